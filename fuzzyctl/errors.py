@@ -1,0 +1,32 @@
+"""Typed errors: each says what went wrong and what to do."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from fuzzyctl.trajectory import Trajectory
+
+
+class FuzzyctlError(Exception):
+    """Base class of fuzzyctl's errors."""
+
+
+class ConfigError(FuzzyctlError, ValueError):
+    """A parameter or configuration value is invalid; the message names it."""
+
+
+class ModelError(FuzzyctlError, ValueError):
+    """An MJCF model, joint or actuator cannot be used; the message lists what exists."""
+
+
+class DivergenceError(FuzzyctlError, RuntimeError):
+    """A rollout left its bounds or produced non-finite values.
+
+    Attributes:
+        trajectory: everything simulated up to (and including) the last finite sample.
+    """
+
+    def __init__(self, message: str, trajectory: Trajectory):
+        super().__init__(message)
+        self.trajectory = trajectory

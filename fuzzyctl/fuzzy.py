@@ -1,0 +1,144 @@
+"""Takagi-Sugeno fuzzy basis with Gaussian memberships (paper Sec. 3.2, Eqs. 12-16).
+
+The rule base of a step is the full grid over its inputs x_1..x_i: with m_j
+memberships on input j there are prod_j m_j rules. Singleton fuzzifier, product
+inference and centre-average defuzzification give the normalised basis
+
+    xi^l(x) = prod_j mu_j^l(x_j) / sum_l prod_j mu_j^l(x_j)          (Eq. 14)
+
+so that sum_l xi^l(x) = 1 (a partition of unity).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fuzzyctl.errors import ConfigError
+from fuzzyctl.jet import Jet
+
+#: Default memberships per input: five Gaussians evenly spread over [-range, range].
+DEFAULT_MEMBERSHIPS = 5
+
+
+@dataclass(frozen=True)
+class GaussianMemberships:
+    """Gaussian membership functions of one input: mu_k(x) = exp(-((x - c_k) / w_k)^2 / 2).
+
+    Attributes:
+        centres: membership centres c_k (state units).
+        widths: standard deviations w_k > 0 (state units), one per centre.
+    """
+
+    centres: tuple[float, ...]
+    widths: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.centres) == 0:
+            raise ConfigError("a fuzzy input needs at least one membership centre")
+        if len(self.centres) != len(self.widths):
+            raise ConfigError(
+                f"membership centres and widths must have equal length, got "
+                f"{len(self.centres)} centres and {len(self.widths)} widths"
+            )
+        if any(not np.isfinite(w) or w <= 0 for w in self.widths):
+            raise ConfigError(f"membership widths must be finite and > 0, got {self.widths}")
+
+    @classmethod
+    def evenly_spaced(cls, half_range: float, count: int = DEFAULT_MEMBERSHIPS) -> GaussianMemberships:
+        """``count`` Gaussians with centres evenly spread over [-half_range, half_range].
+
+        Neighbouring memberships cross at exp(-1/2) ~ 0.61 (width = centre spacing), the
+        usual "constructed as in Fig. 2" layout; one membership gets width = half_range.
+        """
+        if not np.isfinite(half_range) or half_range <= 0:
+            raise ConfigError(f"membership half_range must be finite and > 0, got {half_range}")
+        if count < 1:
+            raise ConfigError(f"membership count must be >= 1, got {count}")
+        if count == 1:
+            return cls(centres=(0.0,), widths=(float(half_range),))
+        centres = np.linspace(-half_range, half_range, count)
+        spacing = float(centres[1] - centres[0])
+        return cls(centres=tuple(float(c) for c in centres), widths=(spacing,) * count)
+
+    def evaluate(self, x: np.ndarray) -> np.ndarray:
+        """Membership grades, shape ``x.shape + (count,)``."""
+        c = np.asarray(self.centres)
+        w = np.asarray(self.widths)
+        u = (np.asarray(x, dtype=float)[..., None] - c) / w
+        return np.exp(-0.5 * u * u)
+
+
+class FuzzyBasis:
+    """Normalised T-S basis xi(x) on the full rule grid over ``len(inputs)`` inputs.
+
+    Evaluation is vectorised over a leading batch of states: ``x`` has shape
+    ``(..., n_inputs)`` and ``xi`` shape ``(..., n_rules)``.
+    """
+
+    def __init__(self, inputs: Sequence[GaussianMemberships]):
+        if len(inputs) == 0:
+            raise ConfigError("a fuzzy basis needs at least one input")
+        self.inputs = tuple(inputs)
+        counts = [len(m.centres) for m in self.inputs]
+        # rule_index[l, j] = which membership of input j rule l uses.
+        self.rule_index = np.array(list(itertools.product(*(range(c) for c in counts))), dtype=int)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def n_rules(self) -> int:
+        return self.rule_index.shape[0]
+
+    def _check(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 0 or x.shape[-1] != self.n_inputs:
+            raise ValueError(
+                f"trailing dimension of x must be {self.n_inputs}, got shape {x.shape}"
+            )
+        return x
+
+    def _grades(self, x: np.ndarray) -> list[np.ndarray]:
+        """Per-input grades of every rule: list over inputs of arrays (..., n_rules)."""
+        return [
+            m.evaluate(x[..., j])[..., self.rule_index[:, j]] for j, m in enumerate(self.inputs)
+        ]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """The normalised basis xi(x), Eq. (14); rows sum to one."""
+        x = self._check(x)
+        w = np.prod(self._grades(x), axis=0)
+        return w / np.sum(w, axis=-1, keepdims=True)
+
+    def jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """xi(x) and d xi / d x, shapes ``(..., n_rules)`` and ``(..., n_rules, n_inputs)``.
+
+        With w_l = prod_j mu_j^l and d ln mu / dx_j = -(x_j - c)/w^2 =: s_lj,
+        d xi_l / d x_j = xi_l (s_lj - sum_k xi_k s_kj).
+        """
+        x = self._check(x)
+        xi = self(x)
+        slopes = []
+        for j, m in enumerate(self.inputs):
+            c = np.asarray(m.centres)[self.rule_index[:, j]]
+            w = np.asarray(m.widths)[self.rule_index[:, j]]
+            slopes.append(-(x[..., j, None] - c) / (w * w))
+        s = np.stack(slopes, axis=-1)  # (..., n_rules, n_inputs)
+        mean_s = np.einsum("...l,...lj->...j", xi, s)
+        return xi, xi[..., None] * (s - mean_s[..., None, :])
+
+    def jet(self, xs: Sequence[Jet]) -> Jet:
+        """xi as a batch of jets over the rules (exact derivatives of any order)."""
+        if len(xs) != self.n_inputs:
+            raise ValueError(f"expected {self.n_inputs} input jets, got {len(xs)}")
+        weight = None
+        for j, m in enumerate(self.inputs):
+            u = (xs[j] - np.asarray(m.centres)) * (1.0 / np.asarray(m.widths))
+            grades = (u * u * -0.5).exp()[self.rule_index[:, j]]
+            weight = grades if weight is None else weight * grades
+        return weight / weight.sum(axis=0)
