@@ -20,21 +20,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 
+from fuzzyctl.control import LawOutput
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.fuzzy import FuzzyBasis, GaussianMemberships
 from fuzzyctl.jet import Jet, JetSpace
-
-
-class LawOutput(NamedTuple):
-    """What a control law returns at one instant."""
-
-    u: float
-    adaptive_rate: np.ndarray  # time derivative of the adaptive state
-    z: np.ndarray  # error variables z_1..z_n (or the law's tracking errors)
 
 
 @dataclass(frozen=True)
@@ -146,12 +138,26 @@ class AdaptiveFuzzyBackstepping:
                     f"got {len(step.memberships)}"
                 )
             self.bases.append(FuzzyBasis(step.memberships))
-        self._space = JetSpace(self.order, self.order - 1)
+        self._space = JetSpace(self.order, self.derivative_order)
 
     @property
     def order(self) -> int:
         """n, the plant order the law is designed for."""
         return len(self.steps)
+
+    def _uses_derivatives(self, i: int) -> bool:
+        """Does phi_i contain |d alpha_{i-1}/d x_l| varphi_l terms (some varphi_l != 0)?"""
+        bounds = (self.steps[l].bound for l in range(i))
+        return self.steps[i].fuzzy and any(b.constant != 0 or b.gain != 0 for b in bounds)
+
+    @property
+    def derivative_order(self) -> int:
+        """Jet order needed for exact u: one per step whose phi_i uses d alpha_{i-1}/dx.
+
+        n - 1 in general (every varphi_l != 0); 0 when every varphi_l = 0, since phi_i then
+        needs no derivative of the previous virtual control.
+        """
+        return sum(self._uses_derivatives(i) for i in range(1, self.order))
 
     @property
     def n_adapted(self) -> int:
@@ -186,7 +192,7 @@ class AdaptiveFuzzyBackstepping:
     ) -> tuple[list[Jet], list[Jet], list[dict]]:
         """alpha_1..alpha_n and z_1..z_n as jets in x, plus per-step internals.
 
-        With the default jet order n - 1, alpha_i is exact to order n - i; pass a larger
+        With the default jet order (:attr:`derivative_order`) u is exact; pass a larger
         ``order`` to get exact gradients of every alpha_i (tests do).
         """
         x, adaptive, ref = self._check(x, adaptive, ref)
@@ -209,9 +215,9 @@ class AdaptiveFuzzyBackstepping:
                 xi = basis.jet(xs[: i + 1])
                 sq = (xi * xi).sum(axis=0)
                 phi = sq.sqrt() + 1.0 + step.bound.evaluate(xs, i)
-                for l in range(i):
-                    varphi = self.steps[l].bound.evaluate(xs, l)
-                    if isinstance(varphi, Jet) or varphi != 0.0:
+                if self._uses_derivatives(i):
+                    for l in range(i):
+                        varphi = self.steps[l].bound.evaluate(xs, l)
                         phi = phi + alphas[i - 1].deriv(l).abs() * varphi
                 s = phi * theta
                 alpha = (

@@ -48,11 +48,13 @@ class GaussianMemberships:
             raise ConfigError(f"membership widths must be finite and > 0, got {self.widths}")
 
     @classmethod
-    def evenly_spaced(cls, half_range: float, count: int = DEFAULT_MEMBERSHIPS) -> GaussianMemberships:
+    def evenly_spaced(
+        cls, half_range: float, count: int = DEFAULT_MEMBERSHIPS
+    ) -> GaussianMemberships:
         """``count`` Gaussians with centres evenly spread over [-half_range, half_range].
 
-        Neighbouring memberships cross at exp(-1/2) ~ 0.61 (width = centre spacing), the
-        usual "constructed as in Fig. 2" layout; one membership gets width = half_range.
+        Neighbouring memberships cross at exp(-1/2) ~ 0.61 (width = half the centre
+        spacing), our reading of Fig. 2; a single membership gets width = half_range.
         """
         if not np.isfinite(half_range) or half_range <= 0:
             raise ConfigError(f"membership half_range must be finite and > 0, got {half_range}")
@@ -62,7 +64,21 @@ class GaussianMemberships:
             return cls(centres=(0.0,), widths=(float(half_range),))
         centres = np.linspace(-half_range, half_range, count)
         spacing = float(centres[1] - centres[0])
-        return cls(centres=tuple(float(c) for c in centres), widths=(spacing,) * count)
+        return cls(centres=tuple(float(c) for c in centres), widths=(spacing / 2,) * count)
+
+    @classmethod
+    def from_config(cls, data: dict, *, where: str = "memberships") -> GaussianMemberships:
+        """From a table {centres, widths} or {half_range, count} (count defaults to 5)."""
+        keys = set(data)
+        if keys <= {"half_range", "count"} and "half_range" in keys:
+            return cls.evenly_spaced(float(data["half_range"]),
+                                     int(data.get("count", DEFAULT_MEMBERSHIPS)))
+        if keys == {"centres", "widths"}:
+            return cls(tuple(map(float, data["centres"])), tuple(map(float, data["widths"])))
+        raise ConfigError(
+            f"{where} must be a table with keys (half_range[, count]) or (centres, widths), "
+            f"got keys {sorted(keys)}"
+        )
 
     def evaluate(self, x: np.ndarray) -> np.ndarray:
         """Membership grades, shape ``x.shape + (count,)``."""

@@ -120,11 +120,11 @@ class Jet:
     def __add__(self, other) -> Jet:
         if isinstance(other, Jet):
             return Jet(self.space, self.coef + other.coef)
-        coef = self.coef.copy() if np.ndim(other) == 0 else np.broadcast_to(
-            self.coef, np.broadcast_shapes(self.coef.shape, np.shape(other) + (1,))
-        ).copy()
-        coef[..., 0] += other
-        return Jet(self.space, coef)
+        if np.ndim(other) == 0:
+            coef = self.coef.copy()
+            coef[..., 0] += other
+            return Jet(self.space, coef)
+        return Jet(self.space, self.coef + self.space.constant(other).coef)
 
     __radd__ = __add__
 
@@ -139,10 +139,16 @@ class Jet:
 
     def __mul__(self, other) -> Jet:
         if isinstance(other, Jet):
-            if self.space.order == 0:
-                return Jet(self.space, self.coef * other.coef)
-            coef = np.einsum("...i,...j,ijk->...k", self.coef, other.coef, self.space._product)
-            return Jet(self.space, coef)
+            a, b = self.coef, other.coef
+            order = self.space.order
+            if order == 0:
+                return Jet(self.space, a * b)
+            if order == 1:  # dual numbers: (a0 + a'h)(b0 + b'h) = a0 b0 + (a0 b' + a' b0) h
+                a0, b0 = a[..., :1], b[..., :1]
+                coef = a0 * b + a * b0
+                coef[..., 0] -= (a0 * b0)[..., 0]
+                return Jet(self.space, coef)
+            return Jet(self.space, np.einsum("...i,...j,ijk->...k", a, b, self.space._product))
         return Jet(self.space, self.coef * np.asarray(other)[..., None])
 
     __rmul__ = __mul__
@@ -173,6 +179,12 @@ class Jet:
     def compose(self, derivatives: list[np.ndarray]) -> Jet:
         """f(self) from f^(k)(self.value), k = 0..order (Taylor composition)."""
         order = self.space.order
+        if order == 0:
+            return Jet(self.space, np.asarray(derivatives[0], dtype=float)[..., None] + 0.0)
+        if order == 1:
+            coef = self.coef * np.asarray(derivatives[1])[..., None]
+            coef[..., 0] = derivatives[0]
+            return Jet(self.space, coef)
         h = Jet(self.space, self.coef.copy())
         h.coef[..., 0] = 0.0
         out = self.space.constant(derivatives[0])

@@ -1,0 +1,35 @@
+"""What every control law in fuzzyctl looks like (one signature for both simulators)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+
+class LawOutput(NamedTuple):
+    """What a control law returns at one instant."""
+
+    u: float
+    adaptive_rate: np.ndarray  # time derivative of the adaptive state
+    z: np.ndarray  # the law's error variables (z_1..z_n for backstepping)
+
+
+class ControlLaw(Protocol):
+    """A pure law: ``law(t, x, adaptive, ref) -> LawOutput``.
+
+    ``ref`` is [y_m, y_m', y_m'', ...] at t with at least ``order + 1`` entries; the law
+    keeps no hidden state: the simulator integrates ``adaptive`` from ``adaptive_rate``.
+    """
+
+    @property
+    def order(self) -> int: ...
+
+    @property
+    def n_adapted(self) -> int: ...
+
+    def initial_adaptive_state(self) -> np.ndarray: ...
+
+    def __call__(
+        self, t: float, x: np.ndarray, adaptive: np.ndarray, ref: np.ndarray
+    ) -> LawOutput: ...

@@ -1,0 +1,184 @@
+"""Experiment configs (TOML) and the objects they build: plant, controllers, reference.
+
+An experiment file holds every printed value of one paper example, each with the section
+or equation it comes from (see ``experiments/*.toml``). ``load_experiment`` validates it:
+an unknown or ill-typed key is a :class:`ConfigError` naming it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fuzzyctl.backstepping import AdaptiveFuzzyBackstepping, StepDesign
+from fuzzyctl.config import apply_overrides, from_data
+from fuzzyctl.control import ControlLaw
+from fuzzyctl.errors import ConfigError
+from fuzzyctl.fuzzy import GaussianMemberships
+from fuzzyctl.iafc import IndirectAdaptiveFuzzy
+from fuzzyctl.ideal import IdealBackstepping
+from fuzzyctl.plants import PLANTS, StrictFeedbackPlant
+from fuzzyctl.reference import SineSum
+from fuzzyctl.simulate import SimulationSettings
+
+CONTROLLERS = ("afbc", "iafc", "ideal")
+
+
+@dataclass(frozen=True)
+class AFBCConfig:
+    """The paper's controller: one step table per state (see :class:`StepDesign`)."""
+
+    steps: tuple[StepDesign, ...]
+    gamma_power: int = 2
+    feedforward: bool = False
+
+
+@dataclass(frozen=True)
+class IAFCConfig:
+    """Wang's IAFC (Example 1's comparison); see :class:`IndirectAdaptiveFuzzy`."""
+
+    memberships: tuple[GaussianMemberships, ...]
+    gamma_f: float = 50.0
+    gamma_g: float = 1.0
+    k: tuple[float, float] = (2.0, 1.0)
+    p_matrix: tuple[tuple[float, float], tuple[float, float]] = ((15.0, 5.0), (5.0, 5.0))
+    projection: bool = False
+    epsilon: float = 0.1
+    init_range: float = 2.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class IdealConfig:
+    """Exact-model backstepping gains k_1..k_n."""
+
+    gains: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class PaperResult:
+    """What the paper prints for this experiment (for the comparison table)."""
+
+    figure: str = ""
+    iae: float | None = None
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class MujocoConfig:
+    """MuJoCo backend settings (the model, names and physics step); see fuzzyctl.mujoco_plant."""
+
+    model: str = ""
+    joint: str = ""
+    actuator: str = ""
+    timestep: float = 0.01
+    integrator: str = "RK4"
+    motor: bool = False
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One experiment: plant, reference, initial state, simulation and controllers."""
+
+    name: str
+    plant: str
+    reference: SineSum
+    x0: tuple[float, ...]
+    simulation: SimulationSettings
+    afbc: AFBCConfig
+    description: str = ""
+    controller: str = "afbc"
+    plant_params: dict = field(default_factory=dict)
+    iafc: IAFCConfig | None = None
+    ideal: IdealConfig | None = None
+    paper: PaperResult = field(default_factory=PaperResult)
+    mujoco: MujocoConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.plant not in PLANTS:
+            raise ConfigError(f"unknown plant {self.plant!r}; available: {', '.join(PLANTS)}")
+        if self.controller not in CONTROLLERS:
+            raise ConfigError(
+                f"unknown controller {self.controller!r}; available: {', '.join(CONTROLLERS)}"
+            )
+        self.build_plant()  # validates plant_params
+
+    def build_plant(self) -> StrictFeedbackPlant:
+        cls = PLANTS[self.plant]
+        allowed = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(self.plant_params) - allowed)
+        if unknown:
+            raise ConfigError(
+                f"unknown key plant_params.{unknown[0]}; allowed keys here: "
+                f"{', '.join(sorted(allowed))}"
+            )
+        return from_data(cls, self.plant_params, where="plant_params")
+
+    def build_controller(self, name: str | None = None) -> ControlLaw:
+        """The controller ``name`` (default: the experiment's own) as a pure law."""
+        name = name or self.controller
+        if name == "afbc":
+            c = self.afbc
+            return AdaptiveFuzzyBackstepping(
+                c.steps, gamma_power=c.gamma_power, feedforward=c.feedforward
+            )
+        if name == "iafc":
+            if self.iafc is None:
+                raise ConfigError(f"experiment {self.name!r} has no [iafc] table")
+            fields = dataclasses.asdict(self.iafc)
+            fields["memberships"] = self.iafc.memberships
+            return IndirectAdaptiveFuzzy(**fields)
+        if name == "ideal":
+            if self.ideal is None:
+                raise ConfigError(f"experiment {self.name!r} has no [ideal] table")
+            return IdealBackstepping(self.build_plant(), self.ideal.gains)
+        raise ConfigError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+
+    def available_controllers(self) -> list[str]:
+        out = ["afbc"]
+        if self.iafc is not None:
+            out.append("iafc")
+        if self.ideal is not None:
+            out.append("ideal")
+        return out
+
+
+def experiments_dir() -> Path:
+    """The folder of the shipped experiment files."""
+    return Path(__file__).resolve().parent.parent / "experiments"
+
+
+def available_experiments() -> list[str]:
+    return sorted(p.stem for p in experiments_dir().glob("*.toml"))
+
+
+def experiment_path(name_or_path: str | Path) -> Path:
+    """Resolve an experiment name (``ex2_tracking``) or a path to a TOML file."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" and path.exists():
+        return path
+    candidate = experiments_dir() / f"{name_or_path}.toml"
+    if candidate.exists():
+        return candidate
+    raise ConfigError(
+        f"unknown experiment {str(name_or_path)!r} (looked for {candidate}); available: "
+        f"{', '.join(available_experiments())}"
+    )
+
+
+def read_experiment_data(name_or_path: str | Path) -> dict[str, Any]:
+    path = experiment_path(name_or_path)
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_experiment(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> ExperimentConfig:
+    """Load, override (``section.key=value``) and validate an experiment."""
+    data = apply_overrides(read_experiment_data(name_or_path), overrides)
+    return from_data(ExperimentConfig, data)

@@ -1,0 +1,130 @@
+"""The one loader of the packaged MJCF models, and name-to-index helpers.
+
+The XML files live in the repository's top-level ``models/`` folder. A wheel ships them as
+the data-only package ``fuzzyctl._models`` (pyproject maps that package to ``models/``); a
+source checkout or an editable install reads the folder directly. Models are named by file
+stem: ``load_model("cartpole")`` reads ``cartpole.xml``. Anything else containing a path
+separator or ending in ``.xml`` is read as a path.
+
+MuJoCo names are resolved here, once (``joint_id``, ``actuator_id``), so that no caller
+writes ``qpos[1]``: a wrong name raises :class:`~fuzzyctl.errors.ModelError` listing the
+names the model has.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from pathlib import Path
+
+import mujoco
+
+from fuzzyctl.errors import ModelError
+
+_RESOURCE_PACKAGE = "fuzzyctl._models"
+_CHECKOUT_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _models_dir() -> Path:
+    """The folder holding the packaged ``*.xml`` files (wheel first, then the checkout)."""
+    # A real folder is needed: MuJoCo reads files by path (no zipped installs).
+    spec = importlib.util.find_spec(_RESOURCE_PACKAGE)
+    locations = spec.submodule_search_locations if spec is not None else None
+    for location in locations or ():
+        packaged = Path(location)
+        if packaged.is_dir() and any(packaged.glob("*.xml")):
+            return packaged
+    checkout = _CHECKOUT_ROOT / "models"
+    # Only trust ``../models`` next to a source tree, never a stray site-packages/models.
+    if (_CHECKOUT_ROOT / "pyproject.toml").is_file() and checkout.is_dir():
+        return checkout
+    raise ModelError(
+        f"cannot find fuzzyctl's MJCF models: no package {_RESOURCE_PACKAGE!r} with XML files "
+        f"and no source checkout folder {checkout}; reinstall fuzzyctl (the wheel must "
+        "include models/*.xml) or pass a path to the XML file"
+    )
+
+
+def available_models() -> list[str]:
+    """Names of the packaged models (file stems of ``models/*.xml``), sorted."""
+    return sorted(path.stem for path in _models_dir().glob("*.xml"))
+
+
+def model_path(name: str | os.PathLike[str]) -> Path:
+    """Path of a packaged model given its name (``"cartpole"``) or of an existing XML file.
+
+    Raises:
+        ModelError: the name is not a packaged model (the message lists those that are), or
+            the path does not exist.
+    """
+    text = os.fspath(name)
+    separators = {os.sep, os.altsep} - {None}
+    if isinstance(name, os.PathLike) or text.endswith(".xml") or separators & set(text):
+        path = Path(text).expanduser()
+        if not path.is_file():
+            raise ModelError(
+                f"no MJCF file at {path}; give an existing path or one of the packaged "
+                f"models {available_models()}"
+            )
+        return path
+    path = _models_dir() / f"{text}.xml"
+    if not path.is_file():
+        raise ModelError(
+            f"unknown model {text!r}: available models are {available_models()} "
+            f"(looked for {path}); or pass a path to an MJCF file"
+        )
+    return path
+
+
+def load_spec(name_or_path: str | os.PathLike[str]) -> mujoco.MjSpec:
+    """Parse a packaged model (by name) or an MJCF file into an editable ``mujoco.MjSpec``.
+
+    Use this to make variants (e.g. :func:`fuzzyctl.motor.add_dcmotor`), then ``compile()``.
+    Note that compiling raises while a Python ``mjcb_control`` callback is installed.
+    """
+    path = model_path(name_or_path)
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as error:
+        raise ModelError(f"MuJoCo cannot parse {path}: {error}") from error
+
+
+def load_model(name_or_path: str | os.PathLike[str]) -> mujoco.MjModel:
+    """Compile a packaged model (by name) or an MJCF file into a ``mujoco.MjModel``."""
+    path = model_path(name_or_path)
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as error:
+        raise ModelError(f"MuJoCo cannot compile {path}: {error}") from error
+
+
+def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
+    return [mujoco.mj_id2name(model, obj, i) or f"<unnamed #{i}>" for i in range(count)]
+
+
+def _resolve(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int, kind: str, name: str) -> int:
+    index = mujoco.mj_name2id(model, obj, name)
+    if index < 0:
+        raise ModelError(
+            f"model has no {kind} named {name!r}; its {kind}s are {_names(model, obj, count)}"
+        )
+    return index
+
+
+def joint_id(model: mujoco.MjModel, name: str) -> int:
+    """Index of joint ``name`` (use ``model.jnt_qposadr`` / ``jnt_dofadr`` for qpos / qvel).
+
+    Raises:
+        ModelError: no such joint; the message lists the model's joints.
+    """
+    return _resolve(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt, "joint", name)
+
+
+def actuator_id(model: mujoco.MjModel, name: str) -> int:
+    """Index of actuator ``name``; its first ``data.ctrl`` slot is ``model.actuator_ctrladr[id]``
+    (the same number when every actuator has one input, as in the packaged models).
+
+    Raises:
+        ModelError: no such actuator; the message lists the model's actuators.
+    """
+    return _resolve(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu, "actuator", name)

@@ -1,0 +1,132 @@
+"""The armature-controlled DC motor of Example 3, in Python and as MuJoCo's dcmotor.
+
+Paper (Section 6, Example 3), with tau the motor torque and u the armature voltage:
+
+    M tau' + H tau = u - K_m q'        (M = 0.05, H = 0.5, K_m = 10)
+
+:class:`DCMotor` is the Python layer: ``torque_rate`` is exactly the plant's x_3'
+(:class:`fuzzyctl.plants.OneLinkArm`, the equation the analytic simulator integrates), and
+``step`` advances tau over one physics step of length h holding u and q' at their
+start-of-step values, exactly (no truncation error for that held input):
+
+    tau_{k+1} = tau_k + (tau_inf - tau_k) (1 - exp(-h H / M)),   tau_inf = (u - K_m q') / H.
+
+Its only error against the continuous equation is holding q' over the step (O(h)), as for
+any zero-order-hold coupling to a physics step.
+
+:func:`add_dcmotor` builds the equivalent built-in MuJoCo actuator. MuJoCo's dcmotor
+(XMLreference, actuator/dcmotor) has winding current i as its activation,
+L i' + R i = V - K l' and force K i. With tau = K i and V = u this is
+(L/K) tau' + (R/K) tau = u - K q', i.e. the paper's model when
+
+    K = K_m,   R = H K_m,   L = M K_m.
+
+In MuJoCo 4.0.1 this actuator integrates i exactly as above (q' held at its start-of-step
+value, time constant L / R = M / H) and is compiled with ``actearly``: the force applied
+during step k is already K i_{k+1}. Stepping :class:`DCMotor` once per ``mj_step`` and
+applying tau_{k+1} (not tau_k) through a torque actuator therefore reproduces MuJoCo's
+dcmotor to round-off (see tests/test_motor.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+
+from fuzzyctl.errors import ConfigError, ModelError
+from fuzzyctl.plants import OneLinkArm
+
+
+def _positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0.0):
+        raise ConfigError(f"DCMotor.{name} must be a finite number > 0, got {value!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class DCMotor:
+    """M tau' + H tau = u - K_m q' (Example 3); tau in N m, u in V, q' in rad/s."""
+
+    inductance: float = 0.05  # M, armature inductance (V s / (N m))
+    resistance: float = 0.5  # H, armature resistance (V / (N m))
+    back_emf: float = 10.0  # K_m, back-EMF constant (V s / rad)
+
+    def __post_init__(self) -> None:
+        _positive("inductance", self.inductance)
+        _positive("resistance", self.resistance)
+        _positive("back_emf", self.back_emf)
+
+    @classmethod
+    def from_plant(cls, plant: OneLinkArm) -> DCMotor:
+        """The motor of an Example 3 plant (its M, H, K_m)."""
+        return cls(
+            inductance=plant.inductance, resistance=plant.resistance, back_emf=plant.back_emf
+        )
+
+    @property
+    def time_constant(self) -> float:
+        """Electrical time constant M / H (s)."""
+        return self.inductance / self.resistance
+
+    def steady_torque(self, *, voltage: float, velocity: float) -> float:
+        """tau_inf = (u - K_m q') / H, where tau settles for constant u and q'."""
+        return (voltage - self.back_emf * velocity) / self.resistance
+
+    def torque_rate(self, *, torque: float, voltage: float, velocity: float) -> float:
+        """tau' = (u - H tau - K_m q') / M (Example 3's x_3')."""
+        return (voltage - self.resistance * torque - self.back_emf * velocity) / self.inductance
+
+    def step(self, *, torque: float, voltage: float, velocity: float, dt: float) -> float:
+        """tau after ``dt`` s, exact for u and q' held constant over the step.
+
+        Raises:
+            ConfigError: ``dt`` is not a finite number >= 0.
+        """
+        if not (math.isfinite(dt) and dt >= 0.0):
+            raise ConfigError(f"dt must be a finite number >= 0 (seconds), got {dt!r}")
+        target = self.steady_torque(voltage=voltage, velocity=velocity)
+        return torque + (target - torque) * -math.expm1(-dt / self.time_constant)
+
+    def mujoco_parameters(self) -> dict[str, float]:
+        """MuJoCo dcmotor parameters: K = K_m, R = H K_m, L = M K_m."""
+        return {
+            "motorconst": self.back_emf,
+            "resistance": self.resistance * self.back_emf,
+            "inductance": self.inductance * self.back_emf,
+        }
+
+
+def add_dcmotor(
+    spec: mujoco.MjSpec,
+    *,
+    joint: str,
+    motor: DCMotor,
+    name: str = "joint_voltage",
+) -> mujoco.MjsActuator:
+    """Add MuJoCo's built-in dcmotor actuator ``name`` on hinge ``joint``, equal to ``motor``.
+
+    ctrl is the armature voltage u (V), unlimited; the activation (``data.act``) is the
+    winding current i = tau / K_m; ``data.actuator_force`` is tau. Gear 1.
+
+    Raises:
+        ModelError: the spec has no joint ``joint`` (the message lists its joints), or
+            already has an actuator called ``name``.
+    """
+    if spec.joint(joint) is None:
+        joints = [j.name for j in spec.joints]
+        raise ModelError(f"spec has no joint named {joint!r}; its joints are {joints}")
+    if spec.actuator(name) is not None:
+        actuators = [a.name for a in spec.actuators]
+        raise ModelError(
+            f"spec already has an actuator named {name!r} (actuators {actuators}); pass another "
+            "name, or delete it first with spec.delete(spec.actuator(name))"
+        )
+    params = motor.mujoco_parameters()
+    actuator = spec.add_actuator(name=name, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    actuator.set_to_dcmotor(
+        motorconst=[params["motorconst"], params["motorconst"]],
+        resistance=params["resistance"],
+        inductance=[params["inductance"], 0.0],
+    )
+    return actuator
