@@ -20,7 +20,7 @@ reproduce: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/fuzzyctl reproduce --out results
 
 test: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/python -m pytest
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q
 	$(BIN)/ruff check fuzzyctl tests experiments
 
 lint: $(STAMP)

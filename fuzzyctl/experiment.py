@@ -22,6 +22,7 @@ from fuzzyctl.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.ideal import IdealBackstepping
 from fuzzyctl.plants import PLANTS, StrictFeedbackPlant
 from fuzzyctl.reference import SineSum
+from fuzzyctl.resources import data_dir
 from fuzzyctl.simulate import SimulationSettings
 
 CONTROLLERS = ("afbc", "iafc", "ideal")
@@ -148,8 +149,11 @@ class ExperimentConfig:
 
 
 def experiments_dir() -> Path:
-    """The folder of the shipped experiment files."""
-    return Path(__file__).resolve().parent.parent / "experiments"
+    """The folder of the shipped experiment files (wheel or checkout)."""
+    found = data_dir("fuzzyctl._experiments", "experiments", "*.toml")
+    if found is None:
+        raise ConfigError("cannot find fuzzyctl's experiments/ folder; reinstall fuzzyctl")
+    return found
 
 
 def available_experiments() -> list[str]:

@@ -13,36 +13,27 @@ names the model has.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 from pathlib import Path
 
 import mujoco
 
 from fuzzyctl.errors import ModelError
+from fuzzyctl.resources import data_dir
 
 _RESOURCE_PACKAGE = "fuzzyctl._models"
-_CHECKOUT_ROOT = Path(__file__).resolve().parent.parent
 
 
 def _models_dir() -> Path:
     """The folder holding the packaged ``*.xml`` files (wheel first, then the checkout)."""
-    # A real folder is needed: MuJoCo reads files by path (no zipped installs).
-    spec = importlib.util.find_spec(_RESOURCE_PACKAGE)
-    locations = spec.submodule_search_locations if spec is not None else None
-    for location in locations or ():
-        packaged = Path(location)
-        if packaged.is_dir() and any(packaged.glob("*.xml")):
-            return packaged
-    checkout = _CHECKOUT_ROOT / "models"
-    # Only trust ``../models`` next to a source tree, never a stray site-packages/models.
-    if (_CHECKOUT_ROOT / "pyproject.toml").is_file() and checkout.is_dir():
-        return checkout
-    raise ModelError(
-        f"cannot find fuzzyctl's MJCF models: no package {_RESOURCE_PACKAGE!r} with XML files "
-        f"and no source checkout folder {checkout}; reinstall fuzzyctl (the wheel must "
-        "include models/*.xml) or pass a path to the XML file"
-    )
+    found = data_dir(_RESOURCE_PACKAGE, "models", "*.xml")
+    if found is None:
+        raise ModelError(
+            f"cannot find fuzzyctl's MJCF models: no package {_RESOURCE_PACKAGE!r} with XML "
+            "files and no source checkout folder models/; reinstall fuzzyctl (the wheel must "
+            "include models/*.xml) or pass a path to the XML file"
+        )
+    return found
 
 
 def available_models() -> list[str]:

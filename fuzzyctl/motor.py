@@ -21,11 +21,12 @@ L i' + R i = V - K l' and force K i. With tau = K i and V = u this is
 
     K = K_m,   R = H K_m,   L = M K_m.
 
-In MuJoCo 4.0.1 this actuator integrates i exactly as above (q' held at its start-of-step
+Measured in MuJoCo 4.0.1 (the XML reference does not spell it out; tests/test_motor.py
+pins it), this actuator integrates i exactly as above (q' held at its start-of-step
 value, time constant L / R = M / H) and is compiled with ``actearly``: the force applied
 during step k is already K i_{k+1}. Stepping :class:`DCMotor` once per ``mj_step`` and
 applying tau_{k+1} (not tau_k) through a torque actuator therefore reproduces MuJoCo's
-dcmotor to round-off (see tests/test_motor.py).
+dcmotor to round-off.
 """
 
 from __future__ import annotations
