@@ -11,7 +11,9 @@ import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+import numpy as np
 
 from fuzzyctl.backstepping import AdaptiveFuzzyBackstepping, StepDesign
 from fuzzyctl.config import apply_overrides, from_data
@@ -20,10 +22,11 @@ from fuzzyctl.errors import ConfigError
 from fuzzyctl.fuzzy import GaussianMemberships
 from fuzzyctl.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.ideal import IdealBackstepping
+from fuzzyctl.motor import DCMotor
 from fuzzyctl.plants import PLANTS, StrictFeedbackPlant
 from fuzzyctl.reference import SineSum
 from fuzzyctl.resources import data_dir
-from fuzzyctl.simulate import SimulationSettings
+from fuzzyctl.simulate import SimulationSettings, whole_steps
 
 CONTROLLERS = ("afbc", "iafc", "ideal")
 
@@ -70,15 +73,36 @@ class PaperResult:
 
 @dataclass(frozen=True)
 class MujocoConfig:
-    """MuJoCo backend settings (the model, names and physics step); see fuzzyctl.mujoco_plant."""
+    """The MuJoCo backend: which model, which names, and how to step it.
 
-    model: str = ""
-    joint: str = ""
-    actuator: str = ""
+    Attributes:
+        model: packaged model name (``cartpole``) or path to an MJCF file.
+        joint: the hinge or slide joint whose position is y = x_1 and velocity x_2.
+        actuator: the actuator that applies u (or, with a motor, the motor torque x_3).
+        timestep: physics step h (s), written into the compiled model.
+        integrator: MuJoCo integrator name.
+        control_period: the law runs every this many seconds (a whole number of physics
+            steps; u is held in between); None = every physics step.
+        motor: adds the Python DC-motor state x_3 = torque (Eq. of Ex. 3); u is a voltage.
+        input_disturbance: added to u in the actuator (Ex. 1: 0.01 sin 5t N on the cart).
+        state_bound: |x_i| above this stops the run as diverged.
+    """
+
+    model: str
+    joint: str
+    actuator: str
     timestep: float = 0.01
-    integrator: str = "RK4"
-    motor: bool = False
-    extra: dict = field(default_factory=dict)
+    integrator: Literal["Euler", "RK4", "implicit", "implicitfast"] = "RK4"
+    control_period: float | None = None
+    motor: DCMotor | None = None
+    input_disturbance: SineSum = field(default_factory=SineSum)
+    state_bound: float = 1e3
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.timestep) or self.timestep <= 0:
+            raise ConfigError(f"mujoco.timestep must be finite and > 0, got {self.timestep}")
+        if self.control_period is not None:
+            whole_steps(self.control_period, self.timestep, "mujoco.control_period")
 
 
 @dataclass(frozen=True)
