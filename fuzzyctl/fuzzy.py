@@ -119,16 +119,20 @@ class FuzzyBasis:
             )
         return x
 
-    def _grades(self, x: np.ndarray) -> list[np.ndarray]:
-        """Per-input grades of every rule: list over inputs of arrays (..., n_rules)."""
-        return [
-            m.evaluate(x[..., j])[..., self.rule_index[:, j]] for j, m in enumerate(self.inputs)
-        ]
-
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        """The normalised basis xi(x), Eq. (14); rows sum to one."""
+        """The normalised basis xi(x), Eq. (14); rows sum to one.
+
+        Computed from log-weights shifted by their maximum, so states far outside the
+        membership range (where every grade underflows) still give a valid partition.
+        """
         x = self._check(x)
-        w = np.prod(self._grades(x), axis=0)
+        log_w = 0.0
+        for j, m in enumerate(self.inputs):
+            c = np.asarray(m.centres)[self.rule_index[:, j]]
+            w = np.asarray(m.widths)[self.rule_index[:, j]]
+            u = (x[..., j, None] - c) / w
+            log_w = log_w - 0.5 * u * u
+        w = np.exp(log_w - np.max(log_w, axis=-1, keepdims=True))
         return w / np.sum(w, axis=-1, keepdims=True)
 
     def jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -155,6 +159,8 @@ class FuzzyBasis:
         weight = None
         for j, m in enumerate(self.inputs):
             u = (xs[j] - np.asarray(m.centres)) * (1.0 / np.asarray(m.widths))
-            grades = (u * u * -0.5).exp()[self.rule_index[:, j]]
+            log_mu = u * u * -0.5
+            log_mu = log_mu - float(np.max(log_mu.value))  # a common factor: cancels below
+            grades = log_mu.exp()[self.rule_index[:, j]]
             weight = grades if weight is None else weight * grades
         return weight / weight.sum(axis=0)

@@ -67,7 +67,7 @@ class IdealBackstepping:
                 for l in range(i):
                     drift = plant.f(l, xs) + plant.g(l, xs) * xs[l + 1]
                     prev_rate = prev.deriv(l) * drift + prev_rate
-                for k in range(i):
+                for k in range(i + 1):  # alpha_{i-1} depends on y_m..y_m^(i)
                     nxt = rs[k + 1] if k + 1 < n else ref[k + 1]
                     prev_rate = prev.deriv(n + k) * nxt + prev_rate
             rhs = z * (-self.gains[i]) - plant.f(i, xs) + prev_rate

@@ -42,7 +42,8 @@ class SimulationSettings:
             ``step``), so refining the step keeps the paper's noise process; None = one
             sample per control sample.
         seed: seed of the noise generator.
-        state_bound: |x_i| above this counts as divergence.
+        state_bound: |x_i| above this counts as divergence: one number for every state,
+            or one per state (Ex. 1: the pole past horizontal, |x_1| > pi/2, has fallen).
         control_bound: |u| above this counts as divergence (a singular control).
     """
 
@@ -53,14 +54,16 @@ class SimulationSettings:
     noise_variance: float = 0.0
     noise_period: float | None = None
     seed: int = 0
-    state_bound: float = 1e3
+    state_bound: float | tuple[float, ...] = 1e3
     control_bound: float = 1e8
 
     def __post_init__(self) -> None:
-        for name in ("duration", "step", "state_bound", "control_bound"):
+        for name in ("duration", "step", "control_bound"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ConfigError(f"{name} must be finite and > 0, got {value}")
+        if np.any(~(np.asarray(self.state_bound) > 0)):
+            raise ConfigError(f"state_bound must be > 0, got {self.state_bound}")
         if self.noise_variance < 0:
             raise ConfigError(f"noise_variance must be >= 0, got {self.noise_variance}")
         if self.mode not in ("rk4", "zoh"):
@@ -157,6 +160,7 @@ def simulate(
             adaptive=a_log[:k], success=False, message=message, meta=dict(meta or {}),
         )
 
+    bound = np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (n,))
     x, a, t = x0.copy(), a0.copy(), 0.0
     noise = 0.0
     held = None  # zoh: (u, adaptive rate) of the current control period
@@ -192,10 +196,11 @@ def simulate(
             if (k + 1) % m == 0:
                 a = a + (m * h) * held[1]
         bar.update(1)
-        if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= settings.state_bound)
+        if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= bound)
                 and np.all(np.isfinite(a))):
             bar.close()
-            message = f"state left |x| <= {settings.state_bound:g} at t = {t + h:.3f} s"
+            message = (f"state {np.array2string(x, precision=3)} left |x| <= {bound} "
+                       f"at t = {t + h:.3f} s")
             raise DivergenceError(message, partial(k + 1, message))
     bar.close()
     return Trajectory(

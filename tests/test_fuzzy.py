@@ -93,3 +93,13 @@ def test_bad_memberships_are_refused():
         GaussianMemberships.evenly_spaced(-1.0)
     with pytest.raises(ValueError, match="trailing dimension of x must be 2"):
         make_basis(2)(np.zeros((4, 3)))
+
+
+def test_far_outside_the_membership_range_the_basis_stays_a_partition():
+    basis = make_basis(2)
+    xi = basis(np.array([[1e3, -1e4], [50.0, 0.0]]))
+    assert np.all(np.isfinite(xi))
+    np.testing.assert_allclose(xi.sum(axis=-1), 1.0, atol=1e-14)
+    space = JetSpace(2, 1)
+    jet = basis.jet(space.variables(np.array([60.0, -70.0])))
+    assert np.all(np.isfinite(jet.coef))
