@@ -29,6 +29,7 @@ class Trajectory:
         adaptive: adaptive states (psi_1, thetahat_1, ... or IAFC parameters), shape (K, p).
         success: False when the rollout stopped early; ``message`` says why.
         meta: free-form JSON-serialisable description (example, controller, backend...).
+        qpos: MuJoCo runs only: the full generalised position (K, nq), for rendering.
     """
 
     t: np.ndarray
@@ -41,6 +42,7 @@ class Trajectory:
     success: bool = True
     message: str = ""
     meta: dict = field(default_factory=dict)
+    qpos: np.ndarray | None = None
 
     @property
     def error(self) -> np.ndarray:
@@ -54,6 +56,8 @@ class Trajectory:
         """Write atomically to ``path`` (.npz): a partial file never appears."""
         path = Path(path)
         arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
+        if self.qpos is not None:
+            arrays["qpos"] = np.asarray(self.qpos)
         header = json.dumps({"success": self.success, "message": self.message, "meta": self.meta})
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(fh, header=np.array(header), **arrays)
@@ -64,5 +68,6 @@ class Trajectory:
         with np.load(path, allow_pickle=False) as data:
             header = json.loads(str(data["header"]))
             arrays = {name: data[name] for name in _ARRAYS}
+            qpos = data["qpos"] if "qpos" in data.files else None
         return cls(**arrays, success=header["success"], message=header["message"],
-                   meta=header["meta"])
+                   meta=header["meta"], qpos=qpos)
