@@ -85,7 +85,8 @@ class MujocoConfig:
             steps; u is held in between); None = every physics step.
         motor: adds the Python DC-motor state x_3 = torque (Eq. of Ex. 3); u is a voltage.
         input_disturbance: added to u in the actuator (Ex. 1: 0.01 sin 5t N on the cart).
-        state_bound: |x_i| above this stops the run as diverged.
+        state_bound: |x_i| above this stops the run as diverged (one number, or one per
+            state).
     """
 
     model: str
@@ -96,7 +97,7 @@ class MujocoConfig:
     control_period: float | None = None
     motor: DCMotor | None = None
     input_disturbance: SineSum = field(default_factory=SineSum)
-    state_bound: float = 1e3
+    state_bound: float | tuple[float, ...] = 1e3
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.timestep) or self.timestep <= 0:

@@ -1,0 +1,144 @@
+"""The ``fuzzyctl`` command line: list, run, reproduce, render.
+
+Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (see
+:mod:`fuzzyctl.results`); ``reproduce`` is what the README's main command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from fuzzyctl.errors import FuzzyctlError
+
+EPILOG = """examples:
+  fuzzyctl list
+  fuzzyctl run ex1_pendulum --backend mujoco
+  fuzzyctl run ex2_tracking --step 0.005 --set simulation.noise_period=0.01
+  fuzzyctl run ex1_pendulum --controller iafc --set iafc.projection=true --seed 3
+  fuzzyctl render results/ex1_pendulum/<run-id>
+  fuzzyctl reproduce --out results
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fuzzyctl",
+        description="Adaptive fuzzy backstepping control (Ho, Wong & Rad 2008) on analytic "
+        "plants and MuJoCo physics.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("list", help="list experiments, models and controllers",
+                       description="List the shipped experiment files, MJCF models and "
+                       "controllers.")
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("run", help="run one experiment and write its results folder",
+                       description="Run one experiment (a name from `fuzzyctl list` or a "
+                       "path to a TOML file) and write results/<experiment>/<run-id>/ with "
+                       "config, manifest, trajectory.npz, metrics.json, plots and (MuJoCo) "
+                       "a video.")
+    p.add_argument("experiment", help="experiment name (e.g. ex1_pendulum) or TOML path")
+    p.add_argument("--backend", choices=("analytic", "mujoco"), default="analytic",
+                   help="analytic ODE plant or MuJoCo physics (default: analytic)")
+    p.add_argument("--controller", choices=("afbc", "iafc", "ideal"), default=None,
+                   help="afbc = the paper's law, iafc = Wang's IAFC, ideal = exact-model "
+                   "backstepping (default: the experiment's own)")
+    p.add_argument("--seed", type=int, help="noise (and IAFC init) seed")
+    p.add_argument("--duration", type=float, help="horizon in seconds")
+    p.add_argument("--step", type=float, help="integration / physics step in seconds")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="override any config value, e.g. afbc.steps.1.k=6 (repeatable; "
+                   "values are TOML: 1.5, true, \"rk4\", [1, 2])")
+    p.add_argument("--out", default="results", help="results root (default: results)")
+    p.add_argument("--no-video", action="store_true", help="skip the MuJoCo video")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("reproduce", help="reproduce the paper: figures, IAE table, videos",
+                       description="Reproduce the paper's examples: Figs. 3-8 and the IAE "
+                       "table (analytic), the IAFC survival study, and Examples 1 and 3 in "
+                       "MuJoCo with videos, all under --out.")
+    p.add_argument("--out", default="results", help="results root (default: results)")
+    p.add_argument("--quick", action="store_true",
+                   help="short horizons (a smoke test, minutes -> seconds)")
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("render", help="render the video of a saved MuJoCo run",
+                       description="Render video.mp4 for a saved MuJoCo run folder "
+                       "(offscreen, EGL), from its trajectory.npz and config.json.")
+    p.add_argument("run_dir", type=Path, help="a results/<experiment>/<run-id> folder")
+    p.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--output", type=Path, help="MP4 path (default: RUN_DIR/video.mp4)")
+    p.set_defaults(func=cmd_render)
+    return parser
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from fuzzyctl.experiment import CONTROLLERS, available_experiments, load_experiment
+    from fuzzyctl.models import available_models
+
+    print("experiments:")
+    for name in available_experiments():
+        cfg = load_experiment(name)
+        backends = "analytic" + (", mujoco" if cfg.mujoco else "")
+        print(f"  {name:22s} [{backends}] {cfg.description}")
+    print("models:\n  " + "\n  ".join(available_models()))
+    print("controllers:\n  " + "\n  ".join(CONTROLLERS))
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.runner import run_experiment, with_cli_settings
+
+    config = load_experiment(args.experiment, tuple(args.overrides))
+    config = with_cli_settings(config, seed=args.seed, duration=args.duration, step=args.step)
+    record = run_experiment(config, backend=args.backend, controller=args.controller,
+                            out=args.out, video=not args.no_video, progress=True,
+                            argv=sys.argv)
+    m = record.metrics
+    print(f"{config.name}: {'completed' if record.trajectory.success else 'DIVERGED'} "
+          f"({record.trajectory.message})")
+    print(f"  IAE = {m['iae']:.4g}, sum|e_k| = {m['iae_sum']:.4g}, max|u| = "
+          f"{m['max_control']:.4g}")
+    print(f"  results: {record.path}")
+    return 0 if record.trajectory.success else 1
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from fuzzyctl.reproduce import reproduce_all
+
+    started = time.perf_counter()
+    summary = reproduce_all(Path(args.out), quick=args.quick)
+    print(summary["text"])
+    print(f"done in {time.perf_counter() - started:.0f} s; results under {args.out}/")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from fuzzyctl.reproduce import render_run
+
+    path = render_run(args.run_dir, fps=args.fps, width=args.width, height=args.height,
+                      output=args.output)
+    print(f"video: {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except FuzzyctlError as exc:
+        print(f"fuzzyctl: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

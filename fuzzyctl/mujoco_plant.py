@@ -1,0 +1,257 @@
+"""A MuJoCo model seen as the paper's strict-feedback plant: state vector in, control out.
+
+One joint gives the output and its rate, one actuator takes the control: an actuator on
+that joint, or on a joint of a parent body (the cart-pole's force acts on the cart's slide
+and reaches the pole's hinge through the cart). With a motor it must be on the joint
+itself, whose velocity is the motor's back-EMF velocity. Names are resolved once, at
+construction (:func:`fuzzyctl.models.joint_id`, ``actuator_id``), and every access goes
+through them: nothing here writes ``qpos[1]``.
+
+=====  ================================  =========================================
+state  without a motor (Ex. 1 cart-pole)  with ``motor`` (Ex. 3 arm)
+=====  ================================  =========================================
+x_1    ``qpos`` of ``joint`` (rad or m)   ``qpos`` of ``joint`` (rad)
+x_2    ``qvel`` of ``joint``              ``qvel`` of ``joint`` (rad/s)
+x_3    --                                motor torque tau (N m), kept by the caller
+u      ``ctrl`` of ``actuator``           armature voltage (V); ``ctrl`` = tau
+=====  ================================  =========================================
+
+With a motor, the torque x_3 is a Python state (:class:`fuzzyctl.motor.DCMotor`), not a
+MuJoCo one: the caller keeps it, advances it with :meth:`MujocoPlant.motor_step` once per
+physics step and writes it to the actuator with :meth:`MujocoPlant.apply`. The actuator
+then has to be a plain force actuator (no activation dynamics), or the motor would be
+modelled twice.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import mujoco
+import numpy as np
+
+from fuzzyctl.callback import control_callback
+from fuzzyctl.errors import ConfigError, ModelError
+from fuzzyctl.experiment import MujocoConfig
+from fuzzyctl.models import actuator_id, joint_id, load_model
+from fuzzyctl.motor import DCMotor
+
+INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+_JOINT_TYPES = {
+    mujoco.mjtJoint.mjJNT_HINGE: "hinge",
+    mujoco.mjtJoint.mjJNT_SLIDE: "slide",
+    mujoco.mjtJoint.mjJNT_BALL: "ball",
+    mujoco.mjtJoint.mjJNT_FREE: "free",
+}
+_SINGLE_DOF = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
+_JOINT_TRANSMISSIONS = (mujoco.mjtTrn.mjTRN_JOINT, mujoco.mjtTrn.mjTRN_JOINTINPARENT)
+
+
+def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
+    return [mujoco.mj_id2name(model, obj, i) or f"<unnamed #{i}>" for i in range(count)]
+
+
+def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
+    """``config.model`` compiled (or a copy of ``model``) with the config's step and integrator.
+
+    A given ``model`` is copied, not changed. Compilation runs with the control callback
+    suspended, so this works even inside another rollout's callback context.
+
+    Raises:
+        ConfigError: unknown integrator name.
+        ModelError: the model cannot be found or compiled.
+    """
+    if config.integrator not in INTEGRATORS:
+        raise ConfigError(
+            f"unknown mujoco.integrator {config.integrator!r}; use one of {list(INTEGRATORS)}"
+        )
+    if model is None:
+        with control_callback(None):
+            model = load_model(config.model)
+    else:
+        model = copy.copy(model)
+    model.opt.timestep = config.timestep
+    model.opt.integrator = INTEGRATORS[config.integrator]
+    return model
+
+
+class MujocoPlant:
+    """One hinge/slide joint and the actuator driving it, optionally behind a DC motor.
+
+    Attributes:
+        model: the MjModel (its step and integrator are the caller's business; see
+            :meth:`from_config`).
+        joint, actuator: the names, as given.
+        motor: the Python motor layer, or None.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        *,
+        joint: str,
+        actuator: str,
+        motor: DCMotor | None = None,
+    ) -> None:
+        self.model = model
+        self.joint, self.actuator, self.motor = joint, actuator, motor
+        self._joint = joint_id(model, joint)
+        self._actuator = actuator_id(model, actuator)
+        kind = mujoco.mjtJoint(int(model.jnt_type[self._joint]))
+        if kind not in _SINGLE_DOF:
+            usable = [
+                name
+                for i, name in enumerate(_names(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt))
+                if mujoco.mjtJoint(int(model.jnt_type[i])) in _SINGLE_DOF
+            ]
+            raise ModelError(
+                f"joint {joint!r} is a {_JOINT_TYPES.get(kind, kind)} joint; x_1 needs a "
+                f"single-degree-of-freedom hinge or slide joint: one of {usable}"
+            )
+        transmission = mujoco.mjtTrn(int(model.actuator_trntype[self._actuator]))
+        target = int(model.actuator_trnid[self._actuator, 0])
+        if not self._reaches(transmission, target, direct=motor is not None):
+            what = (
+                f"joint {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, target)!r}"
+                if transmission in _JOINT_TRANSMISSIONS
+                else f"through a {transmission.name} transmission"
+            )
+            need = (
+                f"joint {joint!r} itself (the motor's back-EMF is that joint's velocity)"
+                if motor is not None
+                else f"joint {joint!r} or a joint of one of its parent bodies"
+            )
+            usable = [
+                name
+                for i, name in enumerate(_names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu))
+                if self._reaches(
+                    mujoco.mjtTrn(int(model.actuator_trntype[i])),
+                    int(model.actuator_trnid[i, 0]),
+                    direct=motor is not None,
+                )
+            ]
+            raise ModelError(
+                f"actuator {actuator!r} drives {what}; it must drive {need}: one of {usable}"
+            )
+        dyntype = mujoco.mjtDyn(int(model.actuator_dyntype[self._actuator]))
+        if motor is not None and dyntype != mujoco.mjtDyn.mjDYN_NONE:
+            raise ModelError(
+                f"actuator {actuator!r} has its own dynamics ({dyntype.name}); the Python motor "
+                'layer needs a plain force actuator (<motor joint=... gear="1"/>), or drop '
+                "mujoco.motor to use the model's actuator as it is"
+            )
+        self._qpos = int(model.jnt_qposadr[self._joint])
+        self._qvel = int(model.jnt_dofadr[self._joint])
+        self._ctrl = int(model.actuator_ctrladr[self._actuator])
+
+    def _reaches(self, transmission: mujoco.mjtTrn, target: int, *, direct: bool) -> bool:
+        """Whether a joint transmission on joint ``target`` drives our joint: it is the joint
+        itself, or (``direct`` False) a joint of its body or of a parent body, as the cart's
+        slide drives the pole's hinge in the cart-pole."""
+        if transmission not in _JOINT_TRANSMISSIONS:
+            return False
+        if target == self._joint:
+            return True
+        if direct:
+            return False
+        body = int(self.model.jnt_bodyid[self._joint])
+        actuated = int(self.model.jnt_bodyid[target])
+        while body > 0:  # up the tree to the world body
+
+            if body == actuated:
+                return True
+            body = int(self.model.body_parentid[body])
+        return False
+
+    @classmethod
+    def from_config(cls, config: MujocoConfig, model: mujoco.MjModel | None = None) -> MujocoPlant:
+        """The plant of a ``[mujoco]`` table, on :func:`configured_model` (``model`` copied)."""
+        return cls(
+            configured_model(config, model),
+            joint=config.joint,
+            actuator=config.actuator,
+            motor=config.motor,
+        )
+
+    @property
+    def order(self) -> int:
+        """n: 2 (position, velocity), or 3 with the motor torque."""
+        return 2 if self.motor is None else 3
+
+    @property
+    def timestep(self) -> float:
+        """The model's physics step h (s)."""
+        return float(self.model.opt.timestep)
+
+    def joint_position(self, data: mujoco.MjData) -> float:
+        return float(data.qpos[self._qpos])
+
+    def joint_velocity(self, data: mujoco.MjData) -> float:
+        return float(data.qvel[self._qvel])
+
+    def command(self, data: mujoco.MjData) -> float:
+        """The actuator's current ``ctrl`` (u, or the motor torque)."""
+        return float(data.ctrl[self._ctrl])
+
+    def state(self, data: mujoco.MjData, motor_torque: float | None = None) -> np.ndarray:
+        """x = (x_1, x_2) or, with a motor, (x_1, x_2, motor_torque).
+
+        Raises:
+            ConfigError: a motor plant without ``motor_torque``.
+        """
+        if self.motor is None:
+            return np.array([self.joint_position(data), self.joint_velocity(data)])
+        if motor_torque is None:
+            raise ConfigError("this plant has a motor: state() needs motor_torque (x_3, N m)")
+        return np.array([self.joint_position(data), self.joint_velocity(data), motor_torque])
+
+    def set_state(self, data: mujoco.MjData, x0: np.ndarray) -> None:
+        """Reset ``data`` (``mj_resetData``: every other joint at ``qpos0``, zero velocities,
+        activations and controls, time 0), set the joint to x0[0], x0[1] and, with a motor,
+        the actuator to the torque x0[2]; then ``mj_forward``.
+
+        The forward pass runs with the control callback suspended, so no callback (ours or
+        anybody's) sees this half-set state. The caller keeps x0[2] as its motor state.
+
+        Raises:
+            ConfigError: x0 does not have :attr:`order` finite entries.
+        """
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (self.order,) or not np.all(np.isfinite(x0)):
+            names = "(x_1, x_2)" if self.motor is None else "(x_1, x_2, motor torque)"
+            raise ConfigError(
+                f"x0 must be {self.order} finite numbers {names} for this plant, got {x0}"
+            )
+        mujoco.mj_resetData(self.model, data)
+        data.qpos[self._qpos] = x0[0]
+        data.qvel[self._qvel] = x0[1]
+        if self.motor is not None:
+            data.ctrl[self._ctrl] = x0[2]
+        with control_callback(None):
+            mujoco.mj_forward(self.model, data)
+
+    def apply(self, data: mujoco.MjData, command: float) -> None:
+        """Write the actuator command: u (force / torque), or the motor torque x_3."""
+        data.ctrl[self._ctrl] = command
+
+    def motor_step(self, data: mujoco.MjData, *, torque: float, voltage: float) -> float:
+        """The motor torque one physics step later (exact for the voltage and the joint
+        velocity held at their values now; :meth:`DCMotor.step`).
+
+        MuJoCo's own dcmotor is ``actearly``: the torque to apply during the step is this
+        end-of-step value (see :mod:`fuzzyctl.motor`).
+
+        Raises:
+            ConfigError: the plant has no motor.
+        """
+        if self.motor is None:
+            raise ConfigError("this plant has no motor (mujoco.motor is not set)")
+        return self.motor.step(
+            torque=torque, voltage=voltage, velocity=self.joint_velocity(data), dt=self.timestep
+        )

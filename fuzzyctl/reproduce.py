@@ -1,0 +1,95 @@
+"""The README's main job: every paper example reproduced, in MuJoCo too, under one folder.
+
+``reproduce_all(out)`` writes
+
+* ``out/paper/``: Figs. 3-8, the IAE table beside the paper's values, the IAFC survival
+  study (:func:`fuzzyctl.paper.reproduce_paper`);
+* ``out/<experiment>/<run-id>/``: Examples 1 and 3 simulated in MuJoCo with the paper's
+  controller (and IAFC on the cart-pole), each with trajectory, metrics, plots and video;
+* ``out/physics/``: the real-physics variants table (friction, end stops, limits...);
+* ``out/summary.md``: what was made, where, and how long it took.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from fuzzyctl.config import from_data
+from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.io import write_text
+from fuzzyctl.progress import progress_bar
+from fuzzyctl.runner import run_experiment
+from fuzzyctl.trajectory import Trajectory
+
+#: (experiment, controller) pairs run in MuJoCo by ``reproduce``.
+MUJOCO_RUNS = (("ex1_pendulum", "afbc"), ("ex1_pendulum", "iafc"), ("ex3_arm_tracking", "afbc"))
+
+
+def reproduce_all(out: Path, *, quick: bool = False) -> dict:
+    """Run everything; returns {"text": a summary, "sections": timings and paths}."""
+    from fuzzyctl.paper import reproduce_paper
+
+    out = Path(out)
+    sections: dict[str, dict] = {}
+    started = time.perf_counter()
+    reproduce_paper(out / "paper", progress=True, quick=quick)
+    sections["paper"] = {"path": str(out / "paper"), "seconds": time.perf_counter() - started}
+
+    overrides = ("simulation.duration=3.0",) if quick else ()
+    bar = progress_bar(total=len(MUJOCO_RUNS), desc="mujoco runs")
+    for name, controller in MUJOCO_RUNS:
+        t0 = time.perf_counter()
+        record = run_experiment(load_experiment(name, overrides), backend="mujoco",
+                                controller=controller, out=out, progress=True)
+        sections[f"mujoco {name} {controller}"] = {
+            "path": str(record.path), "seconds": time.perf_counter() - t0,
+            "success": record.trajectory.success, "iae": record.metrics["iae"],
+        }
+        bar.update(1)
+    bar.close()
+
+    try:
+        from fuzzyctl.physics_table import write_physics_table
+    except ImportError:  # pragma: no cover - built in a later step
+        write_physics_table = None
+    if write_physics_table is not None:
+        t0 = time.perf_counter()
+        write_physics_table(out / "physics", quick=quick, progress=True)
+        sections["physics variants"] = {"path": str(out / "physics"),
+                                        "seconds": time.perf_counter() - t0}
+
+    total = time.perf_counter() - started
+    lines = ["# fuzzyctl reproduce", "", f"Total wall time: {total:.0f} s"
+             + (" (quick mode)" if quick else ""), "", "| part | where | seconds | result |",
+             "|---|---|---|---|"]
+    for key, info in sections.items():
+        result = ""
+        if "success" in info:
+            result = ("bounded" if info["success"] else "DIVERGED") + f", IAE {info['iae']:.3g}"
+        lines.append(f"| {key} | {info['path']} | {info['seconds']:.0f} | {result} |")
+    text = "\n".join(lines) + "\n"
+    write_text(out / "summary.md", text)
+    return {"text": text, "sections": sections, "seconds": total}
+
+
+def render_run(run_dir: Path, *, fps: int = 30, width: int = 640, height: int = 480,
+               output: Path | None = None) -> Path:
+    """Render ``video.mp4`` for a saved MuJoCo run folder."""
+    from fuzzyctl.errors import ConfigError
+    from fuzzyctl.mujoco_plant import configured_model
+    from fuzzyctl.render import render_video
+
+    run_dir = Path(run_dir)
+    for name in ("config.json", "trajectory.npz"):
+        if not (run_dir / name).exists():
+            raise ConfigError(f"{run_dir} is not a run folder: {name} is missing")
+    import json
+
+    config = from_data(ExperimentConfig, json.loads((run_dir / "config.json").read_text()))
+    if config.mujoco is None:
+        raise ConfigError(f"{run_dir}: the experiment has no [mujoco] table to render")
+    traj = Trajectory.load(run_dir / "trajectory.npz")
+    return render_video(traj, configured_model(config.mujoco), joint=config.mujoco.joint,
+                        path=output or run_dir / "video.mp4", fps=fps, width=width,
+                        height=height, progress=True)
