@@ -49,10 +49,8 @@ def rollout(
         if backend == "analytic":
             return simulate(config.build_plant(), law, config.reference, np.array(config.x0),
                             config.simulation, progress=progress, meta=meta)
+        check_backend(config, backend)
         if backend == "mujoco":
-            if config.mujoco is None:
-                raise ConfigError(f"experiment {config.name!r} has no [mujoco] table; "
-                                  "use --backend analytic or add one")
             from fuzzyctl.mujoco_rollout import rollout_mujoco
 
             traj = rollout_mujoco(config, law, progress=progress)
@@ -61,7 +59,16 @@ def rollout(
     except DivergenceError as exc:
         exc.trajectory.meta = {**exc.trajectory.meta, **meta}
         return exc.trajectory
-    raise ConfigError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
+    raise AssertionError("unreachable")  # check_backend refused it
+
+
+def check_backend(config: ExperimentConfig, backend: str) -> None:
+    """Refuse an unknown backend, or MuJoCo for an experiment without a [mujoco] table."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
+    if backend == "mujoco" and config.mujoco is None:
+        raise ConfigError(f"experiment {config.name!r} has no [mujoco] table; "
+                          "use --backend analytic or add one")
 
 
 def run_experiment(
@@ -71,6 +78,8 @@ def run_experiment(
 ) -> RunRecord:
     """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run."""
     controller = controller or config.controller
+    check_backend(config, backend)
+    config.build_controller(controller)  # a bad controller fails before any folder exists
     label = f"{backend}-{controller}-seed{config.simulation.seed}"
     run_dir = new_run_dir(out, config.name, label)
     manifest = {
@@ -86,8 +95,6 @@ def run_experiment(
     files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
     traj.save(run_dir / "trajectory.npz")
     metrics = compute_metrics(traj)
-    metrics = {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
-               for k, v in metrics.items()}
     metrics |= {"success": traj.success, "message": traj.message,
                 "n_adapted": config.build_controller(controller).n_adapted}
     write_json(run_dir / "metrics.json", metrics)

@@ -101,6 +101,16 @@ def whole_steps(period: float, step: float, name: str) -> int:
     return m
 
 
+def describe_bad_state(x: np.ndarray, adaptive: np.ndarray, bound: np.ndarray,
+                       names: tuple[str, ...]) -> str:
+    """Which state broke its bound (or went non-finite), by name."""
+    for i, value in enumerate(x):
+        name = names[i] if i < len(names) else f"x_{i + 1}"
+        if not np.isfinite(value) or abs(value) > bound[i]:
+            return f"{name} = {value:.4g} left +-{bound[i]:g}"
+    return "an adaptive state became non-finite"
+
+
 def _rk4(fun, t: float, s: np.ndarray, h: float) -> np.ndarray:
     k1 = fun(t, s)
     k2 = fun(t + h / 2, s + h / 2 * k1)
@@ -199,8 +209,7 @@ def simulate(
         if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= bound)
                 and np.all(np.isfinite(a))):
             bar.close()
-            message = (f"state {np.array2string(x, precision=3)} left |x| <= {bound} "
-                       f"at t = {t + h:.3f} s")
+            message = f"{describe_bad_state(x, a, bound, plant.state_names)} at t = {t + h:.3f} s"
             raise DivergenceError(message, partial(k + 1, message))
     bar.close()
     return Trajectory(

@@ -1,0 +1,243 @@
+"""Figures drawn from saved :class:`~fuzzyctl.trajectory.Trajectory` objects.
+
+The layouts follow Ho, Wong & Rad (2008), Section 6:
+
+* Fig. 3 (IAFC, Ex. 1): (a) y_m (solid) and y (dashed), (b) control u.
+* Figs. 4-6 (AFBC, Ex. 1-2): (a), (b) as above, (c) the adapted thetahat_i and psi_i.
+* Figs. 7-8 (AFBC, Ex. 3): (a), (b), (c) thetahat_2, thetahat_3, (d) psi_2, psi_3.
+
+Figures are built on :class:`matplotlib.figure.Figure` with an explicit Agg canvas: no
+pyplot, hence no global figure registry to leak, no display needed. ``save_figure`` writes
+a PNG atomically.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from fuzzyctl.io import atomic_path
+from fuzzyctl.trajectory import Trajectory
+
+#: One adaptive-parameter panel: adaptive-state column -> legend label.
+AdaptivePanel = Mapping[int, str]
+
+_PANEL_LETTERS = "abcdefgh"
+
+
+def new_figure(rows: int, cols: int = 1, *, width: float = 7.0, row_height: float = 2.3,
+               sharex: bool = True) -> tuple[Figure, np.ndarray]:
+    """A Figure on an Agg canvas with a (rows, cols) array of axes."""
+    fig = Figure(figsize=(width * cols, row_height * rows + 0.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, sharex=sharex, squeeze=False)
+    return fig, axes
+
+
+def _end_note(traj: Trajectory) -> str:
+    return "" if traj.success else f" (stopped at t = {traj.t[-1]:.2f} s)"
+
+
+def _mark_stop(ax: Axes, traj: Trajectory, color) -> None:
+    """A vertical dotted line where a diverged rollout stopped."""
+    if not traj.success and len(traj.t):
+        ax.axvline(float(traj.t[-1]), color=color, linestyle=":", linewidth=1.0)
+
+
+def _letter(ax: Axes, index: int, text: str) -> None:
+    ax.set_title(f"({_PANEL_LETTERS[index]}) {text}", loc="left", fontsize=10)
+
+
+def _colors(n: int) -> list:
+    return [f"C{i % 10}" for i in range(n)]
+
+
+def plot_output(ax: Axes, traj_by_label: Mapping[str, Trajectory], *,
+                show_measured: bool = True) -> None:
+    """Panel (a) of Figs. 3-8: y_m solid, the system output y = x_1 dashed.
+
+    With output noise (measured y != x_1, Ex. 2-3) the measured output the controller saw
+    is drawn thin and faint behind.
+    """
+    first = next(iter(traj_by_label.values()))
+    ax.plot(first.t, first.y_m, color="k", linewidth=1.4, label=r"$y_m$")
+    for (label, traj), color in zip(traj_by_label.items(), _colors(len(traj_by_label)),
+                                    strict=True):
+        noisy = show_measured and not np.allclose(traj.y, traj.x[:, 0])
+        if noisy:
+            ax.plot(traj.t, traj.y, color=color, linewidth=0.4, alpha=0.35)
+        name = label if len(traj_by_label) > 1 else "y"
+        ax.plot(traj.t, traj.x[:, 0], color=color, linestyle="--", linewidth=1.3,
+                label=f"{name}{_end_note(traj)}")
+        _mark_stop(ax, traj, color)
+    ax.set_ylabel("output (rad)")
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def plot_control(ax: Axes, traj_by_label: Mapping[str, Trajectory]) -> None:
+    """Panel (b) of Figs. 3-8: the control input u(t)."""
+    for (label, traj), color in zip(traj_by_label.items(), _colors(len(traj_by_label)),
+                                    strict=True):
+        ax.plot(traj.t, traj.u, color=color, linewidth=0.9, label=label)
+        _mark_stop(ax, traj, color)
+    ax.set_ylabel("u")
+    if len(traj_by_label) > 1:
+        ax.legend(loc="upper right", fontsize=8)
+
+
+def plot_adaptive(ax: Axes, traj: Trajectory, panel: AdaptivePanel) -> None:
+    """Panels (c)/(d) of Figs. 4-8: the named adaptive-state columns against t."""
+    for (column, label), color in zip(panel.items(), _colors(len(panel)), strict=True):
+        if not 0 <= column < traj.adaptive.shape[1]:
+            raise ValueError(
+                f"adaptive column {column} outside 0..{traj.adaptive.shape[1] - 1}"
+            )
+        ax.plot(traj.t, traj.adaptive[:, column], color=color, linewidth=1.1, label=label)
+    _mark_stop(ax, traj, "grey")
+    ax.set_ylabel("estimate")
+    ax.legend(loc="best", fontsize=8)
+
+
+def plot_paper_figure(
+    traj_by_label: Mapping[str, Trajectory],
+    *,
+    title: str,
+    adaptive_labels: Sequence[AdaptivePanel] = (),
+    show_measured: bool = True,
+) -> Figure:
+    """The layout of the paper's Figs. 3-8.
+
+    Args:
+        traj_by_label: one trajectory (or several to overlay in (a) and (b)); the adaptive
+            panels use the first.
+        title: the figure title.
+        adaptive_labels: one mapping per adaptive panel, column of ``traj.adaptive`` ->
+            legend label. Empty for Fig. 3 (IAFC: output and control only); one panel for
+            Figs. 4-6; two (thetahat, psi) for Figs. 7-8.
+        show_measured: draw the noisy measured output behind y in (a).
+    """
+    if not traj_by_label:
+        raise ValueError("plot_paper_figure needs at least one trajectory")
+    fig, axes = new_figure(2 + len(adaptive_labels))
+    ax = axes[:, 0]
+    plot_output(ax[0], traj_by_label, show_measured=show_measured)
+    _letter(ax[0], 0, r"desired $y_m$ (solid) and output $y$ (dashed)")
+    plot_control(ax[1], traj_by_label)
+    _letter(ax[1], 1, "control input $u$")
+    first = next(iter(traj_by_label.values()))
+    for i, panel in enumerate(adaptive_labels):
+        plot_adaptive(ax[2 + i], first, panel)
+        _letter(ax[2 + i], 2 + i, "estimated parameters: " + ", ".join(panel.values()))
+    ax[-1].set_xlabel("t (s)")
+    fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def plot_comparison(traj_by_label: Mapping[str, Trajectory], *, title: str) -> Figure:
+    """Several controllers on one experiment: (a) outputs, (b) error x_1 - y_m, (c) u.
+
+    Used for Ex. 1's AFBC-vs-IAFC comparison (Figs. 3-4 side by side) and to set each
+    AFBC run against the exact-model backstepping controller.
+    """
+    if not traj_by_label:
+        raise ValueError("plot_comparison needs at least one trajectory")
+    fig, axes = new_figure(3)
+    ax = axes[:, 0]
+    plot_output(ax[0], traj_by_label, show_measured=False)
+    _letter(ax[0], 0, r"$y_m$ (solid, black) and outputs $x_1$ (dashed)")
+    for (label, traj), color in zip(traj_by_label.items(), _colors(len(traj_by_label)),
+                                    strict=True):
+        ax[1].plot(traj.t, traj.error, color=color, linewidth=1.0, label=label)
+        _mark_stop(ax[1], traj, color)
+    ax[1].axhline(0.0, color="k", linewidth=0.5)
+    ax[1].set_ylabel(r"$x_1 - y_m$ (rad)")
+    ax[1].legend(loc="upper right", fontsize=8)
+    _letter(ax[1], 1, "tracking error")
+    plot_control(ax[2], traj_by_label)
+    _letter(ax[2], 2, "control input $u$")
+    ax[2].set_xlabel("t (s)")
+    fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def _robust_limits(values: Sequence[np.ndarray], floor: float) -> tuple[float, float]:
+    """Symmetric y-limits covering the bulk of the data (a diverged run would flatten it)."""
+    finite = np.concatenate([np.asarray(v, float)[np.isfinite(v)] for v in values] or [[0.0]])
+    span = float(np.percentile(np.abs(finite), 98)) if finite.size else floor
+    span = max(span, floor) * 1.3
+    return -span, span
+
+
+def plot_survival(
+    groups: Mapping[str, Mapping[str, Trajectory]],
+    *,
+    title: str,
+    second: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    second_label: str = "",
+) -> Figure:
+    """Many runs per group (e.g. 20 IAFC seeds, without and with projection).
+
+    One column per group: the top row overlays every run's output x_1 on y_m, survivors
+    in blue and diverged runs in red with a cross where they stopped; the optional second
+    row draws a per-run signal (e.g. IAFC's ghat(x(t)), whose zero crossing makes u
+    singular) with the same colours. Extends the paper's Fig. 3, which shows one run.
+    """
+    if not groups:
+        raise ValueError("plot_survival needs at least one group")
+    rows = 1 if second is None else 2
+    fig, axes = new_figure(rows, len(groups), width=5.5, row_height=3.0)
+    for col, (group, runs) in enumerate(groups.items()):
+        ax = axes[0, col]
+        failed = sum(not tr.success for tr in runs.values())
+        t_ref = next(iter(runs.values())).t if runs else np.zeros(1)
+        ym = next(iter(runs.values())).y_m if runs else np.zeros(1)
+        lo, hi = _robust_limits([ym], floor=0.05)
+        lo, hi = min(lo, -0.5), max(hi, 0.5)
+        for tr in runs.values():
+            color = "tab:blue" if tr.success else "tab:red"
+            ax.plot(tr.t, tr.x[:, 0], color=color, linewidth=0.8, alpha=0.7,
+                    zorder=3 if tr.success else 2)
+            if not tr.success and len(tr.t):
+                ax.plot(tr.t[-1], np.clip(tr.x[-1, 0], lo, hi), "x", color=color)
+        ax.plot(t_ref, ym, color="k", linewidth=1.4)
+        ax.set_ylim(lo, hi)
+        ax.set_title(f"{group}: {len(runs) - failed}/{len(runs)} survive "
+                     f"(red = diverged, x = stop)", fontsize=9)
+        ax.set_ylabel(r"$x_1$ (rad)")
+        if second is not None:
+            ax2 = axes[1, col]
+            signals = second.get(group, {})
+            for name, tr in runs.items():
+                if name in signals:
+                    color = "tab:blue" if tr.success else "tab:red"
+                    ax2.plot(tr.t[: len(signals[name])], signals[name], color=color,
+                             linewidth=0.8, alpha=0.7, zorder=3 if tr.success else 2)
+            ax2.axhline(0.0, color="k", linewidth=0.6)
+            # Limits from the survivors: a diverging run's signal would flatten the rest.
+            kept = [signals[n] for n, tr in runs.items() if tr.success and n in signals]
+            if kept or signals:
+                lo2, hi2 = _robust_limits(kept or list(signals.values()), floor=0.5)
+                ax2.set_ylim(min(lo2, -0.5 * hi2), hi2)
+            ax2.set_ylabel(second_label)
+        axes[-1, col].set_xlabel("t (s)")
+    fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120) -> Path:
+    """Write ``fig`` as PNG, atomically (a reader never sees a half-written image).
+
+    The temporary file's suffix is not ``.png``, so the format is given explicitly.
+    The figure's canvas is cleared afterwards; the Figure is not reused.
+    """
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    fig.clear()
+    return path

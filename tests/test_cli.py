@@ -1,0 +1,93 @@
+"""The fuzzyctl command line, end to end in a temporary folder."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fuzzyctl.cli import main
+from fuzzyctl.trajectory import Trajectory
+
+
+def test_help_explains_every_subcommand(capsys):
+    for argv in (["--help"], ["run", "--help"], ["reproduce", "--help"], ["render", "--help"],
+                 ["list", "--help"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert "--backend" in out and "--set KEY=VALUE" in out and "Figs. 3-8" in out
+
+
+def test_list_names_experiments_models_and_controllers(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("ex1_pendulum", "ex3_arm_tracking", "cartpole", "one_link_arm", "iafc"):
+        assert name in out
+
+
+def test_run_writes_a_complete_results_folder(tmp_path, capsys):
+    code = main(["run", "ex1_pendulum", "--duration", "1.0", "--seed", "4", "--set",
+                 "afbc.steps.1.k=5.0", "--out", str(tmp_path)])
+    assert code == 0
+    (run_dir,) = (tmp_path / "ex1_pendulum").iterdir()
+    names = {p.name for p in run_dir.iterdir()}
+    assert {"config.json", "manifest.json", "trajectory.npz", "metrics.json",
+            "response.png"} <= names
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["afbc"]["steps"][1]["k"] == 5.0 and config["simulation"]["seed"] == 4
+    assert config["simulation"]["duration"] == 1.0
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert manifest["seed"] == 4 and manifest["metadata"]["packages"]["mujoco"] == "4.0.1"
+    traj = Trajectory.load(run_dir / "trajectory.npz")
+    assert traj.success and traj.t[-1] == pytest.approx(1.0)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    e = np.abs(traj.error)
+    assert metrics["iae"] == pytest.approx(float(np.sum((e[1:] + e[:-1]) / 2 * 0.01)))
+    assert str(run_dir) in capsys.readouterr().out
+
+
+def test_a_second_run_never_overwrites_the_first(tmp_path):
+    for _ in range(2):
+        assert main(["run", "ex1_pendulum", "--duration", "0.2", "--out", str(tmp_path)]) == 0
+    runs = sorted((tmp_path / "ex1_pendulum").iterdir())
+    assert len(runs) == 2 and runs[0].name != runs[1].name
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_a_diverging_run_exits_nonzero_and_keeps_the_partial_trajectory(tmp_path, capsys):
+    code = main(["run", "ex1_pendulum", "--controller", "iafc", "--set", "iafc.seed=5",
+                 "--duration", "5", "--out", str(tmp_path)])
+    assert code == 1
+    (run_dir,) = (tmp_path / "ex1_pendulum").iterdir()
+    traj = Trajectory.load(run_dir / "trajectory.npz")
+    assert not traj.success and 0 < traj.t[-1] < 5
+    assert json.loads((run_dir / "metrics.json").read_text())["success"] is False
+    assert "DIVERGED" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "ex1_pendulum", "--set", "afbc.steps.1.kk=2"],
+         r"unknown key afbc\.steps\[1\]\.kk; allowed keys here: .*coupling"),
+        (["run", "nope"], r"unknown experiment 'nope'.*available: ex1_pendulum"),
+        (["run", "ex2_tracking", "--backend", "mujoco"], r"has no \[mujoco\] table"),
+    ],
+)
+def test_bad_input_exits_nonzero_with_a_message_naming_it(tmp_path, capsys, argv, message):
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    assert not list(tmp_path.rglob("*.json"))  # refused before any results folder
+    err = capsys.readouterr().err
+    assert "fuzzyctl: error:" in err
+    import re
+
+    assert re.search(message, err), err
+
+
+def test_console_script_is_installed():
+    done = subprocess.run([sys.executable, "-m", "fuzzyctl.cli", "--help"],
+                          capture_output=True, text=True, check=False)
+    assert done.returncode == 0 and "reproduce" in done.stdout
