@@ -1,0 +1,473 @@
+"""Videos of a saved rollout, rendered afterwards from its :class:`~fuzzyctl.trajectory.Trajectory`.
+
+Nothing here runs physics: each frame poses a copy of the model at a recorded sample and
+draws it offscreen (``mujoco.Renderer``, headless EGL by default, see :mod:`fuzzyctl.gl`).
+
+What a frame shows (``width`` x ``height`` pixels of 3D view, then a plot strip below):
+
+* the robot at the recorded pose: ``traj.qpos[k]`` when the run recorded it (MuJoCo runs),
+  otherwise the model's ``qpos0`` with only the tracked joint set to ``x_1``;
+* a translucent green *ghost* of the reference pose: the same ``qpos`` with the tracked
+  joint at ``y_m``; only the bodies that joint moves are drawn (a cart that the joint rides
+  on is not doubled). It is added to the scene with ``mujoco.mjv_addGeoms`` from a second
+  ``MjData``, re-coloured and drawn a little thicker (:data:`GHOST_INFLATE`) so that it shows
+  around the robot even when tracking is perfect;
+* text, bottom left: time, ``x_1`` and ``y_m``, and the tracking error ``e = x_1 - y_m``
+  (rad and degrees for a hinge, m for a slide); the ghost's legend top right;
+* a plot strip of height ``plot_height(height)``: the true ``x_1``, the measured ``y`` (when
+  it differs, i.e. with noise) and ``y_m`` over the whole run, with a moving time cursor and
+  the not-yet-reached part greyed. The static plot is drawn once with matplotlib (Agg); the
+  cursor is drawn per frame by pixel operations.
+
+Frame-time rule: frame ``k`` shows time ``t_0 + k / fps`` for ``k = 0 .. N - 1`` with
+``N = floor((t_end - t_0) fps) + 1`` (so 10 s at 30 fps gives 301 frames, and one sample
+gives one frame); each frame shows the sample nearest that time (the earlier one on a tie).
+See :func:`frame_samples`.
+
+Speed (Mesa llvmpipe, 2 cores): about 14 frames/s at 640 x 480 with everything on. To get
+there, floor reflections are off by default (they cost about 1.5x and mirror the robot into
+the floor; ``reflection=True`` turns them on) and the shadow map is capped at
+:data:`SHADOW_SIZE` (the models ask for 4096, which doubles the render time).
+
+Sizes must fit the model's offscreen buffer (``<visual><global offwidth offheight>``; the
+packaged models allow 1280 x 720); MuJoCo's ``ValueError`` names the XML line otherwise.
+Videos are H.264 MP4 (yuv420p), so ``render_video`` needs even ``width`` and ``height``;
+ffmpeg is the one bundled with ``imageio-ffmpeg``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import math
+import numbers
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from fuzzyctl.gl import RenderingUnavailableError, ensure_gl_backend, make_renderer
+
+# Select headless EGL before mujoco loads, if nobody chose a backend yet. When mujoco is
+# already loaded with an unusable backend, make_renderer raises the explanation at render.
+with contextlib.suppress(RenderingUnavailableError):
+    ensure_gl_backend()
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from PIL import Image, ImageDraw, ImageFont  # noqa: E402
+
+from fuzzyctl.errors import ConfigError, ModelError  # noqa: E402
+from fuzzyctl.io import atomic_path  # noqa: E402
+from fuzzyctl.models import joint_id  # noqa: E402
+from fuzzyctl.progress import progress_bar  # noqa: E402
+from fuzzyctl.trajectory import Trajectory  # noqa: E402
+
+GHOST_RGBA = (0.2, 1.0, 0.35, 0.3)
+"""Colour of the reference-pose ghost (RGB, alpha)."""
+GHOST_INFLATE = 1.7
+"""The ghost's capsules and cylinders are this much thicker (spheres half as much more), so
+that it stays visible around the robot when tracking is perfect."""
+
+SHADOW_SIZE = 1024
+"""Shadow-map size (px) used at most: the models ask for 4096, which doubles the render time
+with software EGL and looks the same at video sizes."""
+
+_ROUND = (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER))
+_BALL = (int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_ELLIPSOID))
+
+_X1_COLOR = "#1f5fbf"
+_YM_COLOR = "#d62728"
+_Y_COLOR = "#7f9fcf"
+_CURSOR_RGB = (40, 40, 40)
+
+
+def plot_height(height: int) -> int:
+    """Height (px) of the plot strip under a ``height``-pixel 3D view: 3/8 of it, even, >= 48."""
+    return max(48, 2 * round(3 * height / 16))
+
+
+def frame_samples(t: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Frame times ``t_0 + k / fps`` (k = 0..N-1, N = floor((t_end - t_0) fps) + 1) and, for
+    each, the index of the nearest sample of ``t`` (the earlier one on a tie).
+
+    Raises:
+        ConfigError: ``fps`` is not finite and positive.
+        ValueError: ``t`` is empty, not 1-D, not finite or not strictly increasing.
+    """
+    if isinstance(fps, bool) or not isinstance(fps, numbers.Real) or not (
+            math.isfinite(fps) and fps > 0):
+        raise ConfigError(f"fps must be a finite number > 0, got {fps!r}")
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError(f"trajectory times must be a non-empty 1-D array, got shape {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("trajectory times must be finite and strictly increasing")
+    count = math.floor((t[-1] - t[0]) * fps + 1e-9) + 1
+    times = t[0] + np.arange(count) / fps
+    if len(t) == 1:
+        return times, np.zeros(count, dtype=int)
+    right = np.clip(np.searchsorted(t, times), 1, len(t) - 1)
+    left = right - 1
+    nearest = np.where(times - t[left] <= t[right] - times, left, right)
+    return times, nearest
+
+
+@dataclass(frozen=True)
+class _Track:
+    """The tracked joint, resolved once."""
+
+    qadr: int
+    unit: str
+    bodies: frozenset[int]
+
+
+def _track(model: mujoco.MjModel, joint: str) -> _Track:
+    jid = joint_id(model, joint)
+    kind = int(model.jnt_type[jid])
+    hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+    if kind not in (hinge, slide):
+        raise ModelError(f"joint {joint!r} must be a hinge or slide joint (one qpos) to be "
+                         f"x_1, but its type is {mujoco.mjtJoint(kind).name}")
+    root = int(model.jnt_bodyid[jid])
+    bodies = set()
+    for body in range(model.nbody):
+        b = body
+        while b > 0 and b != root:
+            b = int(model.body_parentid[b])
+        if b == root:
+            bodies.add(body)
+    unit = "rad" if kind == hinge else "m"
+    return _Track(int(model.jnt_qposadr[jid]), unit, frozenset(bodies))
+
+
+def _check_trajectory(traj: Trajectory, model: mujoco.MjModel) -> None:
+    k = len(traj.t)
+    x = np.asarray(traj.x)
+    if x.ndim != 2 or x.shape[0] != k or x.shape[1] < 1:
+        raise ValueError(f"trajectory x must have shape (K, n) with K = {k}, got {x.shape}")
+    for name in ("y", "y_m"):
+        shape = np.shape(getattr(traj, name))
+        if shape != (k,):
+            raise ValueError(f"trajectory {name} must have shape ({k},), got {shape}")
+    if traj.qpos is not None and np.shape(traj.qpos) != (k, model.nq):
+        raise ValueError(f"trajectory qpos must have shape (K, nq) = ({k}, {model.nq}) for "
+                         f"this model, got {np.shape(traj.qpos)}")
+
+
+def _resolve_camera(model: mujoco.MjModel, camera: str | int | None) -> str | int:
+    if camera is not None:
+        return camera
+    has_side = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "side") >= 0
+    return "side" if has_side else -1
+
+
+def _font(size: int) -> ImageFont.FreeTypeFont:
+    from matplotlib import font_manager
+
+    path = font_manager.findfont(font_manager.FontProperties(family="DejaVu Sans Mono"))
+    return ImageFont.truetype(path, size)
+
+
+# Every field of an mjvGeom, to move one inside the scene's geom buffer.
+_GEOM_FIELDS = ("type", "dataid", "objtype", "objid", "category", "matid", "texcoord", "segid",
+                "size", "pos", "mat", "rgba", "emission", "specular", "shininess",
+                "reflectance", "label", "camdist", "modelrbound", "transparent", "castshadow",
+                "texid", "texrepeat", "texuniform")
+
+
+def _copy_geom(dst: mujoco.MjvGeom, src: mujoco.MjvGeom) -> None:
+    for name in _GEOM_FIELDS:
+        if hasattr(src, name):
+            setattr(dst, name, getattr(src, name))
+
+
+def _add_ghost(model: mujoco.MjModel, ghost: mujoco.MjData, option: mujoco.MjvOption,
+               scene: mujoco.MjvScene, bodies: frozenset[int]) -> None:
+    """Append the geoms of ``bodies`` posed by ``ghost`` to ``scene``, translucent and tinted."""
+    start = scene.ngeom
+    mujoco.mjv_addGeoms(model, ghost, option, mujoco.MjvPerturb(),
+                        mujoco.mjtCatBit.mjCAT_DYNAMIC, scene)
+    keep = start
+    for i in range(start, scene.ngeom):
+        geom = scene.geoms[i]
+        if geom.objtype != mujoco.mjtObj.mjOBJ_GEOM or model.geom_bodyid[geom.objid] not in bodies:
+            continue
+        if keep != i:
+            _copy_geom(scene.geoms[keep], geom)
+        target = scene.geoms[keep]
+        if target.type in _ROUND:  # capsule, cylinder: thicker, same length
+            target.size[:2] *= GHOST_INFLATE
+        elif target.type in _BALL:
+            target.size[:] *= 1 + (GHOST_INFLATE - 1) / 2
+        target.rgba[:] = GHOST_RGBA
+        target.matid = -1
+        target.emission = 0.25
+        target.specular = 0.2
+        target.castshadow = False
+        target.transparent = True
+        keep += 1
+    scene.ngeom = keep
+
+
+class _Plot:
+    """The static plot strip, drawn once; ``frame(t)`` adds the cursor by pixel operations."""
+
+    def __init__(self, traj: Trajectory, *, joint: str, unit: str, width: int, height: int):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        t = np.asarray(traj.t, dtype=float)
+        x1 = np.asarray(traj.x, dtype=float)[:, 0]
+        y = np.asarray(traj.y, dtype=float)
+        y_m = np.asarray(traj.y_m, dtype=float)
+        # Sizes below are in points, which scale with dpi: a 640 x 180 strip is the design.
+        scale = max(min(width / 640, height / 180), 0.6)
+        dpi = 100 * scale
+        fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+        FigureCanvasAgg(fig)
+        ax = fig.add_axes((0.085, 0.2, 0.895, 0.66))
+        noisy = np.nanmax(np.abs(y - x1), initial=0.0) > 0
+        if noisy:
+            ax.plot(t, y, color=_Y_COLOR, lw=0.6, alpha=0.7, label="y (measured)")
+        ax.plot(t, x1, color=_X1_COLOR, lw=1.6, label=f"x1 = {joint}")
+        ax.plot(t, y_m, color=_YM_COLOR, lw=1.4, ls="--", label="y_m (reference)")
+        finite = np.concatenate([x1[np.isfinite(x1)], y_m[np.isfinite(y_m)]])
+        low, high = (finite.min(), finite.max()) if finite.size else (-1.0, 1.0)
+        pad = max(0.08 * (high - low), 1e-3)
+        ax.set_ylim(low - pad, high + pad)
+        ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
+        ax.tick_params(labelsize=9, length=3, width=0.6, pad=2)
+        ax.set_xlabel("t (s)", fontsize=9, labelpad=1)
+        ax.set_ylabel(unit, fontsize=9, labelpad=2)
+        ax.grid(True, lw=0.4, alpha=0.5)
+        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), fontsize=8, ncol=3,
+                  frameon=False, handlelength=2.0, borderaxespad=0.1, columnspacing=1.2)
+        for spine in ax.spines.values():
+            spine.set_linewidth(0.6)
+        fig.canvas.draw()
+        image = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+        self.background = np.full((height, width, 3), 255, dtype=np.uint8)
+        h, w = min(height, image.shape[0]), min(width, image.shape[1])
+        self.background[:h, :w] = image[:h, :w]
+        box = ax.get_window_extent()
+        self._cols = (int(math.ceil(box.x0)) + 1, int(math.floor(box.x1)))
+        self._rows = (height - int(math.floor(box.y1)) + 1, height - int(math.ceil(box.y0)))
+        self._to_pixel = ax.transData.transform
+        self._height = height
+        self._radius = max(2, round(3.5 * scale))
+        self._cursor = max(2, round(2 * scale))
+        self._x1 = x1
+        self._y_m = y_m
+
+    def frame(self, time: float, sample: int) -> np.ndarray:
+        panel = self.background.copy()
+        (c0, c1), (r0, r1) = self._cols, self._rows
+        col = int(round(self._to_pixel((time, 0.0))[0]))
+        col = min(max(col, c0), c1 - 1)
+        future = panel[r0:r1, col + 1:c1]
+        future[:] = (future * 0.4 + 255 * 0.6).astype(np.uint8)
+        panel[r0:r1, max(col + 1 - self._cursor, c0):col + 1] = _CURSOR_RGB
+        for value, color in ((self._y_m[sample], _YM_COLOR), (self._x1[sample], _X1_COLOR)):
+            if np.isfinite(value):
+                row = int(round(self._height - self._to_pixel((time, value))[1]))
+                self._dot(panel, row, col, color)
+        return panel
+
+    def _dot(self, panel: np.ndarray, row: int, col: int, color: str) -> None:
+        r = self._radius
+        rows, cols = np.ogrid[-r:r + 1, -r:r + 1]
+        mask = rows**2 + cols**2 <= r * r + r
+        top, left = row - r, col - r
+        r0, c0 = max(top, self._rows[0]), max(left, self._cols[0])
+        r1 = min(row + r + 1, self._rows[1])
+        c1 = min(col + r + 1, self._cols[1])
+        if r0 >= r1 or c0 >= c1:
+            return
+        rgb = np.array([int(color[i:i + 2], 16) for i in (1, 3, 5)], dtype=np.uint8)
+        region = panel[r0:r1, c0:c1]
+        region[mask[r0 - top:r1 - top, c0 - left:c1 - left]] = rgb
+
+
+class _Overlay:
+    """Time, x_1, y_m and the error, written bottom left; the ghost's legend top right."""
+
+    def __init__(self, *, unit: str, width: int, height: int, ghost: bool):
+        size = max(8, round(height / 34))
+        self._font = _font(size)
+        self._small = _font(max(7, round(size * 0.85)))
+        self._unit = unit
+        self._ghost = ghost
+        self._pad = pad = max(3, size // 2)
+        self._line_h = round(size * 1.25)
+        probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+        widest = self._lines(-8888.88, -88.8888, 88.8888)  # a fixed box: it never jitters
+        text_w = max(probe.textlength(line, font=self._font) for line in widest)
+        text_h = self._line_h * (len(widest) - 1) + size
+        self._box = (pad, height - pad * 3 - text_h, pad * 3 + text_w, height - pad)
+        label = "ghost: reference pose (y_m)"
+        swatch = round(self._small.size * 0.9)
+        right = width - pad
+        left = right - probe.textlength(label, font=self._small) - swatch - 4 * pad
+        self._legend = (label, (left, pad, right, pad * 3 + swatch),
+                        (left + pad, pad * 2, left + pad + swatch, pad * 2 + swatch),
+                        (left + 3 * pad + swatch, pad * 2))
+
+    def _lines(self, time: float, x1: float, y_m: float) -> list[str]:
+        def value(v: float) -> str:
+            text = f"{v:+8.4f} {self._unit}"
+            if self._unit == "rad":
+                text += f" {math.degrees(v):+8.2f}\N{DEGREE SIGN}"
+            return text
+        return [f"t   = {time:8.2f} s", f"x1  = {value(x1)}", f"y_m = {value(y_m)}",
+                f"e   = {value(x1 - y_m)}"]
+
+    def draw(self, frame: np.ndarray, time: float, x1: float, y_m: float) -> np.ndarray:
+        image = Image.fromarray(frame)
+        draw = ImageDraw.Draw(image, "RGBA")
+        pad = self._pad
+        draw.rounded_rectangle(self._box, radius=pad, fill=(0, 0, 0, 150))
+        for i, line in enumerate(self._lines(time, x1, y_m)):
+            color = (255, 225, 110, 255) if line.startswith("e ") else (255, 255, 255, 255)
+            position = (self._box[0] + pad, self._box[1] + pad + i * self._line_h)
+            draw.text(position, line, font=self._font, fill=color)
+        if self._ghost:
+            label, box, swatch, position = self._legend
+            draw.rounded_rectangle(box, radius=pad, fill=(0, 0, 0, 150))
+            rgb = tuple(round(255 * c) for c in GHOST_RGBA[:3])
+            draw.rectangle(swatch, fill=(*rgb, 255))
+            draw.text(position, label, font=self._small, fill=(255, 255, 255, 255))
+        return np.asarray(image)
+
+
+def _check_size(width: int, height: int) -> None:
+    for name, value in (("width", width), ("height", height)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 16:
+            raise ConfigError(f"{name} must be an integer >= 16 pixels, got {value!r}")
+
+
+def _iter_frames(traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float,
+                 width: int, height: int, camera: str | int | None, ghost: bool,
+                 overlay: bool, plot: bool, reflection: bool,
+                 progress: bool) -> Iterator[np.ndarray]:
+    _check_size(width, height)
+    times, samples = frame_samples(traj.t, fps)
+    _check_trajectory(traj, model)
+    track = _track(model, joint)
+    x1 = np.asarray(traj.x, dtype=float)[:, 0]
+    y_m = np.asarray(traj.y_m, dtype=float)
+    qpos = None if traj.qpos is None else np.asarray(traj.qpos, dtype=float)
+    used = x1[samples] if qpos is None else qpos[samples]
+    if not np.all(np.isfinite(used)) or (ghost and not np.all(np.isfinite(y_m[samples]))):
+        raise ValueError("the trajectory has non-finite positions or references at the "
+                         "rendered samples; render only its finite part")
+    cam = _resolve_camera(model, camera)
+    strip = _Plot(traj, joint=joint, unit=track.unit, width=width,
+                  height=plot_height(height)) if plot else None
+    text = _Overlay(unit=track.unit, width=width, height=height,
+                    ghost=ghost) if overlay else None
+    if model.vis.quality.shadowsize > SHADOW_SIZE:
+        model = copy.copy(model)  # the caller's model is left alone
+        model.vis.quality.shadowsize = SHADOW_SIZE
+    data = mujoco.MjData(model)
+    reference = mujoco.MjData(model)
+    option = mujoco.MjvOption()
+    bar = progress_bar(total=len(times), desc="render", enabled=progress, unit="frame")
+    with make_renderer(model, height, width) as renderer, bar:
+        # A fresh renderer's first image can differ from all later ones (the cartpole's
+        # floor comes out brighter), so render once and throw it away.
+        mujoco.mj_forward(model, data)
+        renderer.update_scene(data, camera=cam, scene_option=option)
+        renderer.render()
+        for time, k in zip(times, samples, strict=True):
+            data.qpos[:] = model.qpos0 if qpos is None else qpos[k]
+            data.qpos[track.qadr] = x1[k]
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera=cam, scene_option=option)
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = reflection
+            if ghost:
+                reference.qpos[:] = data.qpos
+                reference.qpos[track.qadr] = y_m[k]
+                mujoco.mj_forward(model, reference)
+                _add_ghost(model, reference, option, renderer.scene, track.bodies)
+            frame = renderer.render()
+            if text is not None:
+                frame = text.draw(frame, time, x1[k], y_m[k])
+            if strip is not None:
+                frame = np.concatenate([frame, strip.frame(time, k)], axis=0)
+            bar.update()
+            yield frame
+
+
+def render_frames(traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float = 30,
+                  width: int = 640, height: int = 480, camera: str | int | None = None,
+                  ghost: bool = True, overlay: bool = True, plot: bool = True,
+                  reflection: bool = False, progress: bool = False) -> np.ndarray:
+    """Render the video's frames into memory: uint8 array (N, H, width, 3).
+
+    ``H = height + plot_height(height)`` with ``plot``, else ``height``; N follows the
+    frame-time rule of the module docstring (:func:`frame_samples`). Arguments as in
+    :func:`render_video`. Use it for short clips and tests; :func:`render_video` streams.
+    """
+    return np.stack(list(_iter_frames(
+        traj, model, joint=joint, fps=fps, width=width, height=height, camera=camera,
+        ghost=ghost, overlay=overlay, plot=plot, reflection=reflection, progress=progress)))
+
+
+def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
+                 path: str | os.PathLike, fps: float = 30, width: int = 640, height: int = 480,
+                 camera: str | int | None = None, ghost: bool = True, overlay: bool = True,
+                 plot: bool = True, reflection: bool = False, progress: bool = False) -> Path:
+    """Render ``traj`` on ``model`` to an H.264 MP4 at ``path``, written atomically.
+
+    Args:
+        traj: the saved rollout; ``traj.qpos`` is used when present.
+        model: the model the run used (same ``nq`` as ``traj.qpos``).
+        joint: the tracked hinge/slide joint, whose position is x_1.
+        path: output ``.mp4``; its folder is created. A partial file never appears.
+        fps: frames per second; frame k shows the sample nearest ``t_0 + k / fps``.
+        width, height: size of the 3D view (even; within the model's offwidth/offheight).
+        camera: camera name or id; None = the model's ``side`` camera if it has one, else
+            MuJoCo's default free camera.
+        ghost: draw the translucent reference pose (tracked joint at y_m).
+        overlay: write time, x_1, y_m and the error e = x_1 - y_m in the frame.
+        plot: add the strip plot of x_1 (and noisy y) and y_m with a time cursor below.
+        reflection: draw floor reflections (about 1.5x slower with software EGL).
+        progress: show a progress bar (on a terminal).
+
+    Returns:
+        ``path``.
+
+    Raises:
+        ConfigError: odd or too small size, non-positive fps.
+        ModelError: unknown joint, or not a hinge/slide.
+        ValueError: trajectory arrays of the wrong shape, or a size beyond the model's
+            offscreen buffer (the message names the XML to add).
+        RenderingUnavailableError: no OpenGL here (see :mod:`fuzzyctl.gl`).
+    """
+    import imageio_ffmpeg
+    import mediapy
+
+    _check_size(width, height)
+    total_height = height + (plot_height(height) if plot else 0)
+    if width % 2 or total_height % 2:
+        raise ConfigError(f"H.264 video needs even dimensions: width={width}, "
+                          f"height={height} (frame height {total_height}); use even sizes")
+    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
+    path = Path(path)
+    frames = _iter_frames(traj, model, joint=joint, fps=fps, width=width, height=height,
+                          camera=camera, ghost=ghost, overlay=overlay, plot=plot,
+                          reflection=reflection, progress=progress)
+    with contextlib.closing(frames):  # the renderer is released even if writing fails
+        # The first frame before ffmpeg starts: bad input or no GL raises here, not inside
+        # the writer (whose exit would report ffmpeg's complaint about an empty stream).
+        first = next(frames)
+        # The temporary file's name ends in .tmp, so the container is named explicitly.
+        mp4 = ["-f", "mp4", "-movflags", "+faststart"]
+        with atomic_path(path) as tmp, mediapy.VideoWriter(
+                tmp, shape=(total_height, width), fps=fps, crf=20, encoded_format="yuv420p",
+                ffmpeg_args=mp4) as out:
+            out.add_image(first)
+            for frame in frames:
+                out.add_image(frame)
+    return path

@@ -1,0 +1,280 @@
+"""Rendering: videos of saved trajectories, and the OpenGL backend choice.
+
+What these protect:
+* the frame-time rule: frame k shows t_0 + k / fps, k = 0..N-1, N = floor((t_end - t_0) fps)
+  + 1 (1 s at 10 fps = 11 frames), each from the nearest sample; the MP4 holds exactly N;
+* the picture: frames are not blank, the robot moves when x_1 moves (and not when the pose
+  is the same), the reference ghost adds green pixels, the overlay and the plot are drawn,
+  ``traj.qpos`` is used when present;
+* the errors: wrong shapes, odd video sizes, sizes beyond the model's offscreen buffer;
+* fuzzyctl.gl: EGL is chosen before mujoco loads, and a too-late or invalid choice is
+  explained.
+
+Videos are read back with imageio-ffmpeg's reader: mediapy 1.2.7's ``read_video`` passes
+``-vsync``, which the ffmpeg 9 bundled with imageio-ffmpeg 0.8.2 no longer accepts.
+Sizes are 160 x 120 (the models' offscreen buffers allow 1280 x 720) to keep this file fast.
+"""
+
+from __future__ import annotations
+
+from fuzzyctl.gl import check_rendering, ensure_gl_backend
+
+ensure_gl_backend()  # before anything imports mujoco (tests/conftest.py does it too)
+
+import os  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import imageio_ffmpeg  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from fuzzyctl.errors import ConfigError, ModelError  # noqa: E402
+from fuzzyctl.models import load_model  # noqa: E402
+from fuzzyctl.render import (  # noqa: E402
+    frame_samples,
+    plot_height,
+    render_frames,
+    render_video,
+)
+from fuzzyctl.trajectory import Trajectory  # noqa: E402
+
+W, H, FPS = 160, 120, 10
+N_FRAMES = 11  # 1 s at 10 fps: floor(1.0 * 10) + 1
+VIEW_ONLY = dict(ghost=False, overlay=False, plot=False)
+
+
+def trajectory(x1: np.ndarray, y_m: np.ndarray, *, qpos: np.ndarray | None = None,
+               step: float = 0.01) -> Trajectory:
+    t = np.arange(len(x1)) * step
+    x = np.stack([x1, np.gradient(x1, step)], axis=1)
+    return Trajectory(t=t, x=x, y=x1.copy(), y_m=y_m, u=np.zeros_like(t), z=x.copy(),
+                      adaptive=np.zeros((len(t), 1)), qpos=qpos)
+
+
+def swing(start: float, end: float, y_m: float = 0.0, samples: int = 101) -> Trajectory:
+    """1 s at 0.01 s: x_1 goes linearly from start to end; y_m constant."""
+    return trajectory(np.linspace(start, end, samples), np.full(samples, y_m))
+
+
+def read_mp4(path: Path) -> tuple[np.ndarray, float]:
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    width, height = meta["size"]
+    frames = [np.frombuffer(raw, np.uint8).reshape(height, width, 3) for raw in reader]
+    return np.stack(frames), meta["fps"]
+
+
+def mean_abs(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a.astype(int) - b.astype(int)).mean())
+
+
+def changed(a: np.ndarray, b: np.ndarray, level: int = 20) -> np.ndarray:
+    """Mask of pixels where some channel differs by more than ``level``."""
+    return np.abs(a.astype(int) - b.astype(int)).max(axis=-1) > level
+
+
+ROBOT = (slice(0, int(0.7 * H)), slice(W // 4, 3 * W // 4))  # cart and pole, side camera
+
+
+@pytest.fixture(scope="module")
+def cartpole():
+    return load_model("cartpole")
+
+
+@pytest.fixture(scope="module")
+def pole_swing():
+    return swing(-0.3, 0.3)
+
+
+@pytest.fixture(scope="module")
+def cartpole_video(tmp_path_factory, cartpole, pole_swing):
+    folder = tmp_path_factory.mktemp("video")
+    path = render_video(pole_swing, cartpole, joint="pole_hinge", path=folder / "pole.mp4",
+                        fps=FPS, width=W, height=H)
+    return path
+
+
+@pytest.fixture(scope="module")
+def pole_frames(cartpole, pole_swing):
+    return render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=W, height=H,
+                         **VIEW_ONLY)
+
+
+# The frame-time rule
+
+def test_frame_count_and_nearest_sample():
+    t = np.arange(101) * 0.01
+    times, index = frame_samples(t, 10)
+    assert len(times) == N_FRAMES
+    np.testing.assert_allclose(times, np.arange(11) / 10)
+    np.testing.assert_array_equal(index, np.arange(0, 101, 10))
+    assert len(frame_samples(np.arange(1001) * 0.01, 30)[0]) == 301  # 10 s at 30 fps
+    assert len(frame_samples(np.arange(96) * 0.01, 10)[0]) == 10  # 0.95 s: 0.0 .. 0.9
+    assert len(frame_samples(np.array([2.0]), 30)[0]) == 1
+    # Nearest sample, the earlier one on a tie: samples at 0, 0.4, 0.5; frames at 0.2 (tie), 0.4
+    _, index = frame_samples(np.array([0.0, 0.4, 0.5]), 5)
+    np.testing.assert_array_equal(index, [0, 0, 1])
+
+
+@pytest.mark.parametrize("fps", [0, -1.0, float("nan"), float("inf")])
+def test_bad_fps_is_refused(fps):
+    with pytest.raises(ConfigError, match="fps must be a finite number > 0"):
+        frame_samples(np.arange(3) * 0.1, fps)
+
+
+def test_times_must_increase():
+    with pytest.raises(ValueError, match="strictly increasing"):
+        frame_samples(np.array([0.0, 0.2, 0.1]), 10)
+
+
+# The MP4
+
+def test_video_is_an_mp4_with_one_frame_per_frame_time(cartpole_video):
+    assert cartpole_video.name == "pole.mp4" and cartpole_video.stat().st_size > 0
+    assert [p.name for p in cartpole_video.parent.iterdir()] == ["pole.mp4"]  # no temp left
+    frames, fps = read_mp4(cartpole_video)
+    assert fps == FPS
+    assert frames.shape == (N_FRAMES, H + plot_height(H), W, 3)
+
+
+def test_video_frames_are_not_blank(cartpole_video):
+    frames, _ = read_mp4(cartpole_video)
+    assert min(frame.std() for frame in frames) > 20
+
+
+def test_video_holds_the_rendered_frames(cartpole_video, cartpole, pole_swing):
+    decoded, _ = read_mp4(cartpole_video)
+    frames = render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=W,
+                           height=H)
+    assert frames.shape == decoded.shape
+    assert mean_abs(frames, decoded) < 4  # H.264 loss only
+
+
+# The picture
+
+def test_pole_moves_when_x1_moves(pole_frames, cartpole, pole_swing):
+    again = render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=W,
+                          height=H, **VIEW_ONLY)
+    same_pose = mean_abs(pole_frames[0][ROBOT], again[0][ROBOT])
+    moved = mean_abs(pole_frames[0][ROBOT], pole_frames[-1][ROBOT])
+    assert moved > 1  # measured 2.3: a 2-px pole swept through 0.6 rad
+    assert moved > 10 * same_pose + 0.5  # rendering is deterministic: same_pose is 0
+    assert changed(pole_frames[0], pole_frames[-1])[ROBOT].sum() > 80  # measured 195
+    # The change is the pole, not the whole scene: the bottom rows (floor) stay put.
+    assert mean_abs(pole_frames[0][-20:], pole_frames[-1][-20:]) < 1
+
+
+def test_ghost_draws_the_reference_pose(pole_frames, cartpole, pole_swing):
+    # Frame 0: x_1 = -0.3 rad, y_m = 0, so the ghost stands upright beside the pole.
+    ghost = render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=W,
+                          height=H, ghost=True, overlay=False, plot=False)
+    mask = changed(pole_frames[0], ghost[0])
+    assert mask.sum() > 30
+    before, after = pole_frames[0][mask].astype(int), ghost[0][mask].astype(int)
+    greener = (after[:, 1] - after[:, 0]).mean() - (before[:, 1] - before[:, 0]).mean()
+    assert greener > 20
+
+
+def test_overlay_and_plot_are_drawn(pole_frames, cartpole, pole_swing):
+    full = render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=W,
+                         height=H, ghost=False)
+    assert full.shape == (N_FRAMES, H + plot_height(H), W, 3)
+    view, strip = full[:, :H], full[:, H:]
+    text = changed(pole_frames[0], view[0])
+    assert text[H // 2:, : W // 2].sum() > 100  # the overlay box, bottom left
+    assert strip[0].std() > 20  # axes, curves, labels
+    assert changed(strip[0], strip[-1]).sum() > 50  # the time cursor moved
+
+
+def test_recorded_qpos_is_used(cartpole):
+    # Same pole angle; the recorded cart position differs, and the side camera follows it.
+    upright = trajectory(np.zeros(3), np.zeros(3), step=0.1)
+    moved = trajectory(np.zeros(3), np.zeros(3), step=0.1,
+                       qpos=np.array([[0.0, 0.0], [0.5, 0.0], [1.3, 0.0]]))
+    plain = render_frames(upright, cartpole, joint="pole_hinge", fps=FPS, width=W, height=H,
+                          **VIEW_ONLY)
+    recorded = render_frames(moved, cartpole, joint="pole_hinge", fps=FPS, width=W,
+                             height=H, **VIEW_ONLY)
+    assert mean_abs(plain[0], recorded[0]) < 0.5
+    assert mean_abs(plain[-1], recorded[-1]) > 2  # the floor slid under the tracking camera
+
+
+def test_one_link_arm_video(tmp_path):
+    model = load_model("one_link_arm")
+    x1 = np.linspace(0.0, 1.2, 101)
+    traj = trajectory(x1, np.full(101, 0.6), qpos=x1[:, None].copy())
+    path = render_video(traj, model, joint="shoulder", path=tmp_path / "arm.mp4", fps=FPS,
+                        width=W, height=H)
+    frames, _ = read_mp4(path)
+    assert frames.shape == (N_FRAMES, H + plot_height(H), W, 3)
+    assert min(frame.std() for frame in frames) > 20
+    view = render_frames(traj, model, joint="shoulder", fps=FPS, width=W, height=H,
+                         **VIEW_ONLY)
+    assert mean_abs(view[0], view[-1]) > 0.3  # the arm swung up by 1.2 rad (measured 0.78)
+    assert changed(view[0], view[-1]).sum() > 80  # measured 232
+    ghost = render_frames(traj, model, joint="shoulder", fps=FPS, width=W, height=H,
+                          ghost=True, overlay=False, plot=False)
+    assert changed(view[0], ghost[0]).sum() > 30
+
+
+# Errors
+
+def test_wrong_qpos_shape_is_refused(cartpole):
+    traj = swing(0.0, 0.1)
+    traj.qpos = np.zeros((101, 3))
+    with pytest.raises(ValueError, match=r"qpos must have shape \(K, nq\) = \(101, 2\)"):
+        render_frames(traj, cartpole, joint="pole_hinge", fps=FPS, width=W, height=H)
+
+
+def test_unknown_joint_is_refused_and_no_file_appears(cartpole, tmp_path):
+    with pytest.raises(ModelError, match="no joint named 'elbow'"):
+        render_video(swing(0.0, 0.1), cartpole, joint="elbow", path=tmp_path / "x.mp4",
+                     fps=FPS, width=W, height=H)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_odd_video_size_is_refused(cartpole, tmp_path):
+    with pytest.raises(ConfigError, match="even dimensions"):
+        render_video(swing(0.0, 0.1), cartpole, joint="pole_hinge", path=tmp_path / "x.mp4",
+                     width=161, height=H)
+
+
+def test_size_beyond_the_offscreen_buffer_names_the_xml(cartpole):
+    with pytest.raises(ValueError, match="offwidth"):
+        render_frames(swing(0.0, 0.1, samples=2), cartpole, joint="pole_hinge", width=1282,
+                      height=H, **VIEW_ONLY)
+
+
+# The OpenGL backend (fuzzyctl.gl)
+
+def test_backend_is_headless_and_renders():
+    backend = ensure_gl_backend()
+    assert os.environ["MUJOCO_GL"] == backend
+    assert check_rendering() == backend
+
+
+def _python(code: str, **env: str | None) -> subprocess.CompletedProcess:
+    environ = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    environ.update({k: v for k, v in env.items() if v is not None})
+    return subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_backend_chosen_too_late_is_explained():
+    done = _python("import mujoco\nfrom fuzzyctl.gl import ensure_gl_backend\n"
+                   "ensure_gl_backend()")
+    assert done.returncode != 0
+    assert "RenderingUnavailableError" in done.stderr
+    assert "set MUJOCO_GL=egl" in done.stderr
+    assert "before the first `import mujoco`" in done.stderr
+
+
+def test_unset_backend_becomes_egl_and_invalid_is_refused():
+    code = "import os\nfrom fuzzyctl.gl import ensure_gl_backend\nprint(ensure_gl_backend())"
+    unset = _python(code)
+    assert unset.returncode == 0 and unset.stdout.strip() == "egl", unset.stderr
+    bogus = _python(code, MUJOCO_GL="vulkan")
+    assert bogus.returncode != 0
+    assert "MUJOCO_GL='vulkan' is not a MuJoCo backend" in bogus.stderr
