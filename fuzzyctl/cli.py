@@ -1,4 +1,4 @@
-"""The ``fuzzyctl`` command line: list, run, reproduce, render.
+"""The ``fuzzyctl`` command line: list, run, reproduce, render, sweep.
 
 Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (see
 :mod:`fuzzyctl.results`); ``reproduce`` is what the README's main command runs.
@@ -19,6 +19,7 @@ EPILOG = """examples:
   fuzzyctl run ex2_tracking --step 0.005 --set simulation.noise_period=0.01
   fuzzyctl run ex1_pendulum --controller iafc --set iafc.projection=true --seed 3
   fuzzyctl render results/ex1_pendulum/<run-id>
+  fuzzyctl sweep ex1_gains --out results/sweeps/ex1_gains
   fuzzyctl reproduce --out results
 """
 
@@ -77,6 +78,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--output", type=Path, help="MP4 path (default: RUN_DIR/video.mp4)")
     p.set_defaults(func=cmd_render)
+
+    from fuzzyctl.sweep import add_sweep_parser
+
+    add_sweep_parser(sub)  # `fuzzyctl sweep FILE ...`; sets its own func
     return parser
 
 

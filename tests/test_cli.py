@@ -13,7 +13,7 @@ from fuzzyctl.trajectory import Trajectory
 
 def test_help_explains_every_subcommand(capsys):
     for argv in (["--help"], ["run", "--help"], ["reproduce", "--help"], ["render", "--help"],
-                 ["list", "--help"]):
+                 ["list", "--help"], ["sweep", "--help"]):
         with pytest.raises(SystemExit) as info:
             main(argv)
         assert info.value.code == 0
