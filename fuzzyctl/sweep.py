@@ -1,37 +1,15 @@
 """Parameter sweeps: many rollouts of one experiment, in parallel, resumable, one table.
 
-A sweep file (TOML) names a base experiment and what to vary::
+What a sweep file says, and how it expands into runs with stable ids, is
+:mod:`fuzzyctl.sweep_spec`; the plots are :mod:`fuzzyctl.sweep_plots`. This module runs
+the runs and writes the results.
 
-    experiment = "ex1_pendulum"        # a name from `fuzzyctl list`, or a path (.toml)
-    backend = "analytic"               # or "mujoco"
-    controllers = ["afbc", "iafc"]     # an axis of its own (default: the experiment's)
-    overrides = ["simulation.duration=10.0"]   # applied to every run, before the axes
-    heatmap = ["afbc.steps.1.k", "afbc.steps.1.rate_theta"]  # default: first two grid axes
-    transient = 5.0                    # s; "max error after transient" starts here
-
-    [grid]                             # the Cartesian product of every axis
-    "afbc.steps.1.k" = [2.0, 4.0, 8.0]                 # any config value, as --set takes it
-    seed = { keys = ["simulation.seed", "iafc.seed"], values = [0, 1, 2] }  # one axis, 2 keys
-
-    [random]                           # n samples, drawn once (numpy PCG64, ``seed``)
-    n = 20
-    seed = 0
-    "plant_params.pole_mass" = { low = 0.05, high = 0.5 }           # uniform
-    "afbc.steps.1.gamma" = { low = 0.1, high = 10.0, log = true }   # log-uniform
-    "simulation.mode" = { choices = ["rk4", "zoh"] }
-
-Runs are controllers x grid points x random samples, in that order (the first grid axis
-varies slowest). An axis on another controller's section (``afbc.*``, ``iafc.*``,
-``ideal.*``) is not applied to that controller's runs, so an AFBC gain grid does not
-repeat each IAFC run: the duplicates collapse and the axis column is left empty there.
-
-Each run has a stable id, a hash of everything that decides it (the base experiment's
-data, backend, controller, the override strings, ``transient``). Finished runs, whatever
-their outcome, are written one JSON file each, atomically, to ``OUT/runs/<id>.json`` by
-the process that drives the sweep as results come in: killing a sweep loses only the
-runs in flight, and a rerun skips every run whose record exists. A run that raises
-(a :class:`ConfigError` from an axis value, a crash in a law) is recorded as ``failed``
-with the error; one that leaves its bounds as ``diverged``; the others go on.
+Finished runs, whatever their outcome, are written one JSON file each, atomically, to
+``OUT/runs/<id>.json`` by the process that drives the sweep as results come in: killing
+a sweep loses only the runs in flight, and a rerun skips every run whose record exists.
+A run that raises (a :class:`ConfigError` from an axis value, a crash in a law) is
+recorded as ``failed`` with the error; one that leaves its bounds as ``diverged``; the
+others go on.
 
 At the end: ``OUT/sweep.csv`` (one row per run, in run order; floats written exactly, so
 the same sweep gives the same table on a process pool and on Dask; ``wall_time_s`` is the
@@ -48,10 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
-import hashlib
 import io
-import itertools
 import json
 import math
 import os
@@ -59,481 +34,56 @@ import sys
 import tempfile
 import threading
 import time
-import tomllib
 import traceback
-import types
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Any
 
-from fuzzyctl.config import apply_overrides, from_data, parse_override
+from fuzzyctl.config import apply_overrides, from_data
 from fuzzyctl.errors import ConfigError, FuzzyctlError
 from fuzzyctl.io import write_json, write_text
-
-if TYPE_CHECKING:
-    import numpy as np
+from fuzzyctl.sweep_plots import plot_heatmap, plot_iae_boxplot, write_plots
+from fuzzyctl.sweep_spec import (
+    FIXED_COLUMNS,
+    METRICS,
+    RESULT_COLUMNS,
+    Grid,
+    GridAxis,
+    RandomAxis,
+    RandomSamples,
+    Run,
+    Sweep,
+    SweepSpec,
+    cell_text,
+    check_config_key,
+    expand,
+    load_sweep,
+    sweep_path,
+    sweeps_dir,
+    toml_value,
+)
 
 # numpy, fuzzyctl.experiment (and MuJoCo through it) are imported where used, so that
 # building the CLI's parser (add_sweep_parser) stays as quick as the rest of fuzzyctl's.
 
+__all__ = [
+    # running a sweep, and its CLI
+    "START_METHOD", "STATUSES", "SweepResult", "add_sweep_parser", "cmd_sweep",
+    "execute_run", "main", "rows_to_csv", "run_sweep", "table_columns", "table_rows",
+    # re-exported from fuzzyctl.sweep_spec and fuzzyctl.sweep_plots
+    "METRICS", "Grid", "GridAxis", "RandomAxis", "RandomSamples", "Run", "Sweep",
+    "SweepSpec", "check_config_key", "expand", "load_sweep", "plot_heatmap",
+    "plot_iae_boxplot", "sweep_path", "sweeps_dir", "toml_value",
+]
+
 #: Start method of the local worker processes (see the module docstring).
 START_METHOD = "spawn"
 STATUSES = ("ok", "diverged", "failed")
-#: Metric columns of the table, in order (from :func:`fuzzyctl.metrics.compute_metrics`).
-METRICS = ("iae", "iae_sum", "max_error_after_transient", "max_control", "t_end")
-_FIXED_COLUMNS = ("run", "id", "controller")
-_RESULT_COLUMNS = ("status", "error", *METRICS, "wall_time_s")
-_RESERVED = {*_FIXED_COLUMNS, *_RESULT_COLUMNS}
-
-
-# ---------------------------------------------------------------------------- the spec
-
-
-@dataclass(frozen=True)
-class GridAxis:
-    """One grid axis: every value is set on every key (usually one key, named by it)."""
-
-    name: str
-    keys: tuple[str, ...]
-    values: tuple[Any, ...]
-
-
-@dataclass(frozen=True)
-class RandomAxis:
-    """One sampled axis: uniform in [low, high] (log-uniform with ``log``) or a choice."""
-
-    name: str
-    keys: tuple[str, ...]
-    low: float | None = None
-    high: float | None = None
-    log: bool = False
-    choices: tuple[Any, ...] | None = None
-
-    def __post_init__(self) -> None:
-        where = f"random.{self.name}"
-        if self.choices is not None:
-            if self.low is not None or self.high is not None or self.log:
-                raise ConfigError(f"{where}: give either choices or low/high, not both")
-            if not self.choices:
-                raise ConfigError(f"{where}.choices is empty")
-            return
-        if self.low is None or self.high is None:
-            raise ConfigError(f"{where} needs low and high (uniform) or choices")
-        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
-            raise ConfigError(f"{where}: need finite low < high, got {self.low}, {self.high}")
-        if self.log and self.low <= 0:
-            raise ConfigError(f"{where}: log sampling needs low > 0, got {self.low}")
-
-    def draw(self, rng: np.random.Generator) -> Any:
-        if self.choices is not None:
-            return self.choices[int(rng.integers(len(self.choices)))]
-        if self.log:
-            return float(math.exp(rng.uniform(math.log(self.low), math.log(self.high))))
-        return float(rng.uniform(self.low, self.high))
-
-
-@dataclass(frozen=True)
-class _NamedGridAxis:
-    keys: tuple[str, ...]
-    values: tuple[Any, ...]
-
-
-@dataclass(frozen=True)
-class _RandomAxisTable:
-    keys: tuple[str, ...] = ()
-    low: float | None = None
-    high: float | None = None
-    log: bool = False
-    choices: tuple[Any, ...] | None = None
-
-
-def _flatten(data: Mapping[str, Any], is_leaf: Callable[[Any], bool], prefix: str = ""):
-    """TOML dotted keys (``afbc.steps.1.k = [...]`` unquoted) arrive as nested tables."""
-    for key, value in data.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping) and not is_leaf(value):
-            yield from _flatten(value, is_leaf, f"{name}.")
-        else:
-            yield name, value
-
-
-@dataclass(frozen=True)
-class Grid:
-    """``[grid]``: key -> list of values, or name -> {keys = [...], values = [...]}."""
-
-    axes: tuple[GridAxis, ...] = ()
-
-    @classmethod
-    def from_config(cls, data: Mapping[str, Any], *, where: str = "grid") -> Grid:
-        axes = []
-        for name, value in _flatten(data, lambda v: "values" in v):
-            at = f"{where}.{name}"
-            if isinstance(value, Mapping):
-                named = from_data(_NamedGridAxis, value, where=at)
-                keys, values = named.keys, named.values
-            elif isinstance(value, list):
-                keys, values = (name,), tuple(value)
-            else:
-                raise ConfigError(f"{at} must be a list of values or a table "
-                                  f"{{keys = [...], values = [...]}}, got {value!r}")
-            if not values:
-                raise ConfigError(f"{at} has no values")
-            axes.append(GridAxis(name, keys, values))
-        return cls(tuple(axes))
-
-
-@dataclass(frozen=True)
-class RandomSamples:
-    """``[random]``: ``n`` samples with ``seed``; every other key is a sampled axis."""
-
-    n: int
-    seed: int = 0
-    axes: tuple[RandomAxis, ...] = ()
-
-    @classmethod
-    def from_config(cls, data: Mapping[str, Any], *, where: str = "random") -> RandomSamples:
-        rest = {k: v for k, v in data.items() if k not in ("n", "seed")}
-        if "n" not in data:
-            raise ConfigError(f"missing required key {where}.n (the number of samples)")
-        n, seed = data["n"], data.get("seed", 0)
-        for key, value in (("n", n), ("seed", seed)):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"{where}.{key} must be an integer, got {value!r}")
-        if n < 1:
-            raise ConfigError(f"{where}.n must be >= 1, got {n}")
-        axes = []
-        leaf = {"low", "high", "choices", "keys", "log"}
-        for name, value in _flatten(rest, lambda v: bool(set(v) & leaf)):
-            at = f"{where}.{name}"
-            if not isinstance(value, Mapping):
-                raise ConfigError(f"{at} must be a table {{low, high}} or {{choices = [...]}}, "
-                                  f"got {value!r}")
-            table = from_data(_RandomAxisTable, value, where=at)
-            axes.append(RandomAxis(name, table.keys or (name,), table.low, table.high,
-                                   table.log, table.choices))
-        if not axes:
-            raise ConfigError(f"{where} has no axes (keys other than n and seed)")
-        return cls(n, seed, tuple(axes))
-
-
-@dataclass(frozen=True)
-class SweepSpec:
-    """A sweep file, validated (unknown keys are errors naming them).
-
-    Attributes:
-        experiment: base experiment: a name from ``fuzzyctl list`` or a ``.toml`` path
-            (relative to the sweep file).
-        name: the sweep's name (default: the file's stem).
-        backend: "analytic" or "mujoco".
-        controllers: the controllers to run (default: the experiment's own).
-        overrides: ``section.key=value`` strings applied to every run, before the axes.
-        grid, random: the axes (see the module docstring).
-        heatmap: two grid axis names (or "controller") for ``heatmap.png``.
-        transient: the start (s) of "max error after transient".
-    """
-
-    experiment: str
-    name: str = ""
-    description: str = ""
-    backend: Literal["analytic", "mujoco"] = "analytic"
-    controllers: tuple[str, ...] = ()
-    overrides: tuple[str, ...] = ()
-    grid: Grid = field(default_factory=Grid)
-    random: RandomSamples | None = None
-    heatmap: tuple[str, str] | None = None
-    transient: float = 5.0
-
-    def __post_init__(self) -> None:
-        from fuzzyctl.experiment import CONTROLLERS
-
-        for c in self.controllers:
-            if c not in CONTROLLERS:
-                raise ConfigError(f"controllers: unknown controller {c!r}; available: "
-                                  f"{', '.join(CONTROLLERS)}")
-        if len(set(self.controllers)) != len(self.controllers):
-            raise ConfigError(f"controllers has duplicates: {list(self.controllers)}")
-        names = [a.name for a in self.axes]
-        for name in names:
-            if name in _RESERVED:
-                raise ConfigError(f"axis name {name!r} is reserved for a table column"
-                                  + ("; list controllers in controllers = [...]"
-                                     if name == "controller" else ""))
-            if names.count(name) > 1:
-                raise ConfigError(f"axis {name!r} is given twice (grid and random?)")
-        keys = [k for a in self.axes for k in a.keys]
-        for key in keys:
-            if keys.count(key) > 1:
-                raise ConfigError(f"config key {key!r} is set by two axes")
-        if self.heatmap is not None:
-            allowed = ["controller", *(a.name for a in self.grid.axes)]
-            for name in self.heatmap:
-                if name not in allowed:
-                    raise ConfigError(f"heatmap: {name!r} is not a grid axis; use two of "
-                                      f"{', '.join(allowed)}")
-            if self.heatmap[0] == self.heatmap[1]:
-                raise ConfigError(f"heatmap needs two different axes, got {list(self.heatmap)}")
-        if not math.isfinite(self.transient) or self.transient < 0:
-            raise ConfigError(f"transient must be finite and >= 0, got {self.transient}")
-
-    @property
-    def axes(self) -> tuple[GridAxis | RandomAxis, ...]:
-        return self.grid.axes + (self.random.axes if self.random else ())
-
-    @property
-    def heatmap_axes(self) -> tuple[str, str] | None:
-        """The heat map's two axes: as given, else the first two grid axes (or None)."""
-        if self.heatmap is not None:
-            return self.heatmap
-        names = [a.name for a in self.grid.axes]
-        if len(names) >= 2:
-            return names[0], names[1]
-        if len(names) == 1 and len(self.controllers) > 1:
-            return "controller", names[0]
-        return None
-
-
-# ------------------------------------------------------------------- config-key checks
-
-
-def _unwrap(tp: Any) -> list[Any]:
-    if get_origin(tp) in (Union, types.UnionType):
-        return [a for a in get_args(tp) if a is not type(None)]
-    return [tp]
-
-
-def check_config_key(key: str, plant: str) -> None:
-    """Raise :class:`ConfigError` unless ``key`` (``afbc.steps.1.k``) names a config value
-    of an :class:`ExperimentConfig` whose plant is ``plant``."""
-    from fuzzyctl.experiment import ExperimentConfig
-    from fuzzyctl.plants import PLANTS
-
-    parts = key.split(".")
-    candidates: list[Any] = [ExperimentConfig]
-    for i, part in enumerate(parts):
-        here = ".".join(parts[:i])
-        nxt, allowed = [], []
-        for tp in (t for c in candidates for t in _unwrap(c)):
-            if dataclasses.is_dataclass(tp):
-                if hasattr(tp, "from_config"):
-                    return  # a custom table (e.g. memberships): checked when the run loads
-                hints = get_type_hints(tp)
-                names = [f.name for f in dataclasses.fields(tp) if f.init]
-                allowed += names
-                if part in names:
-                    nxt.append(hints[part])
-            elif get_origin(tp) is tuple:
-                if part.isdigit():
-                    args = get_args(tp)
-                    if len(args) == 2 and args[1] is Ellipsis:
-                        nxt.append(args[0])
-                    elif int(part) < len(args):
-                        nxt.append(args[int(part)])
-                allowed.append("a list index")
-            elif tp is dict or get_origin(tp) is dict:
-                if here == "plant_params" and plant in PLANTS:
-                    names = [f.name for f in dataclasses.fields(PLANTS[plant])]
-                    if part not in names:
-                        allowed += names
-                        break
-                return  # a free-form table
-        if not nxt:
-            prefix = f"{here}." if here else ""
-            hint = (f"; allowed keys here: {', '.join(sorted(set(allowed)))}" if allowed
-                    else f" ({here} is a single value)")
-            raise ConfigError(f"unknown config key {prefix}{part} (in {key!r}){hint}")
-        candidates = nxt
-
-
-# ------------------------------------------------------------------------- expansion
-
-
-def toml_value(value: Any) -> str:
-    """``value`` as a TOML literal, so ``key=<it>`` parses back to ``value`` exactly."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else ("nan" if math.isnan(value)
-                                                         else ("inf" if value > 0 else "-inf"))
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(toml_value(v) for v in value) + "]"
-    if isinstance(value, Mapping):
-        return "{" + ", ".join(f"{json.dumps(str(k))} = {toml_value(v)}"
-                               for k, v in value.items()) + "}"
-    raise ConfigError(f"cannot write {value!r} ({type(value).__name__}) as a config value")
-
-
-@dataclass(frozen=True)
-class Run:
-    """One run of a sweep: a controller and the override strings that make its config."""
-
-    index: int
-    id: str
-    controller: str
-    overrides: tuple[str, ...]
-    axes: dict[str, Any]  # axis name -> value (absent where the axis does not apply)
-
-
-@dataclass(frozen=True)
-class Sweep:
-    """A loaded sweep: the spec, its base experiment's data and the expanded runs."""
-
-    spec: SweepSpec
-    path: Path | None
-    experiment_file: Path
-    experiment_data: dict
-    controllers: tuple[str, ...]
-    runs: tuple[Run, ...]
-    raw: dict = field(default_factory=dict)
-
-    @property
-    def name(self) -> str:
-        return self.spec.name or (self.path.stem if self.path else "sweep")
-
-
-def _applies(key: str, controller: str) -> bool:
-    from fuzzyctl.experiment import CONTROLLERS
-
-    head = key.split(".", 1)[0]
-    return head not in CONTROLLERS or head == controller
-
-
-def _digest(data: Any) -> str:
-    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _canonical(value: Any) -> str:
-    """JSON text that tells 1 from 1.0 and True from 1, and equates NaN with NaN."""
-    return json.dumps(value, sort_keys=True, default=str)
-
-
-def _override(key: str, value: Any, where: str) -> str:
-    text = f"{key}={toml_value(value)}"
-    parsed = parse_override(text)[1]
-    if _canonical(parsed) != _canonical(value):
-        raise ConfigError(f"{where}: value {value!r} does not survive as an override "
-                          f"({text!r} reads back as {parsed!r})")
-    return text
-
-
-def expand(spec: SweepSpec, experiment_data: Mapping[str, Any],
-           controllers: Sequence[str]) -> tuple[Run, ...]:
-    """The deterministic list of runs (see the module docstring for the order)."""
-    import numpy as np
-
-    grid_points = list(itertools.product(*(a.values for a in spec.grid.axes)))
-    samples: list[tuple[Any, ...]] = [()]
-    if spec.random is not None:
-        rng = np.random.default_rng(spec.random.seed)
-        samples = [tuple(a.draw(rng) for a in spec.random.axes) for _ in range(spec.random.n)]
-    axes = spec.axes
-    base = {"experiment": _digest(experiment_data), "backend": spec.backend,
-            "transient": spec.transient}
-    runs: list[Run] = []
-    seen: set[str] = set()
-    for controller in controllers:
-        for point in grid_points:
-            for sample in samples:
-                overrides = [o for o in spec.overrides if _applies(o, controller)]
-                values = {}
-                for axis, value in zip(axes, point + sample, strict=True):
-                    keys = [k for k in axis.keys if _applies(k, controller)]
-                    if keys:
-                        values[axis.name] = value
-                        overrides += [_override(k, value, f"axis {axis.name}") for k in keys]
-                run_id = _digest({**base, "controller": controller,
-                                  "overrides": overrides})[:16]
-                if run_id not in seen:
-                    seen.add(run_id)
-                    runs.append(Run(len(runs), run_id, controller, tuple(overrides), values))
-    return tuple(runs)
-
-
-def sweeps_dir() -> Path:
-    """The folder of the shipped sweep files (``experiments/sweeps``)."""
-    from fuzzyctl.experiment import experiments_dir
-
-    return experiments_dir() / "sweeps"
-
-
-def sweep_path(name_or_path: str | os.PathLike) -> Path:
-    path = Path(name_or_path)
-    if path.is_file():
-        return path
-    candidate = sweeps_dir() / f"{name_or_path}.toml"
-    if candidate.is_file():
-        return candidate
-    available = sorted(p.stem for p in sweeps_dir().glob("*.toml"))
-    raise ConfigError(f"no sweep file {str(name_or_path)!r} (nor {candidate}); shipped "
-                      f"sweeps: {', '.join(available) or 'none'}")
-
-
-def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any]) -> Sweep:
-    """Read, validate and expand a sweep file (a path, a shipped name, or parsed data).
-
-    Everything that can be checked without running is checked here: keys of the spec and
-    of every axis, the base experiment with the base overrides, the controllers. A bad
-    axis *value* (k = -1) is not an error here: that run is recorded as failed.
-    """
-    from fuzzyctl.experiment import ExperimentConfig, experiment_path, read_experiment_data
-
-    if isinstance(name_or_path, Mapping):
-        path, raw = None, dict(name_or_path)
-    else:
-        path = sweep_path(name_or_path)
-        try:
-            raw = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    try:
-        spec = from_data(SweepSpec, raw)
-    except ConfigError as exc:
-        raise ConfigError(f"{path or 'sweep'}: {exc}") from None
-    where = f"{path or 'sweep'}"
-    exp = Path(spec.experiment)
-    if exp.suffix == ".toml":
-        exp = exp if exp.is_absolute() or path is None else path.parent / exp
-        if not exp.is_file():
-            raise ConfigError(f"{where}: experiment file {exp} does not exist")
-    exp = experiment_path(exp if exp.suffix == ".toml" else spec.experiment)
-    data = read_experiment_data(exp)
-    try:
-        config = from_data(ExperimentConfig, apply_overrides(data, spec.overrides))
-    except ConfigError as exc:
-        raise ConfigError(f"{where}: the base experiment with overrides "
-                          f"{list(spec.overrides)} is invalid: {exc}") from None
-    controllers = spec.controllers or (config.controller,)
-    for c in controllers:
-        if c not in config.available_controllers():
-            raise ConfigError(f"{where}: controllers: experiment {config.name!r} has no "
-                              f"[{c}] table; it has {', '.join(config.available_controllers())}")
-    if spec.backend == "mujoco" and config.mujoco is None:
-        raise ConfigError(f"{where}: backend = 'mujoco' but experiment {config.name!r} has "
-                          "no [mujoco] table")
-    for axis in spec.axes:
-        section = "grid" if isinstance(axis, GridAxis) else "random"
-        for key in axis.keys:
-            if key.split(".", 1)[0] == "controller":
-                raise ConfigError(f"{where}: {section}.{axis.name}: list controllers in "
-                                  "controllers = [...], not as an axis")
-            try:
-                check_config_key(key, config.plant)
-                probe = axis.values[0] if isinstance(axis, GridAxis) else (
-                    axis.choices[0] if axis.choices else axis.low)
-                apply_overrides(data, [*spec.overrides, _override(key, probe, key)])
-            except ConfigError as exc:
-                raise ConfigError(f"{where}: {section}.{axis.name}: {exc}") from None
-    runs = expand(spec, data, controllers)
-    return Sweep(spec, path, exp, data, tuple(controllers), runs, raw)
 
 
 # ---------------------------------------------------------------------- one run
@@ -799,7 +349,7 @@ def run_sweep(
     elapsed = time.perf_counter() - started
     rows = table_rows(sweep, records)
     write_text(out / "sweep.csv", rows_to_csv(sweep, rows))
-    files = ["sweep.csv", *_write_plots(sweep, rows, out)]
+    files = ["sweep.csv", *write_plots(sweep, rows, out)]
     counts = {s: sum(r["status"] == s for r in rows) for s in (*STATUSES, "pending")}
     _write_manifest(sweep, out, counts, executor, elapsed, len(todo), files, argv)
     return SweepResult(out, rows, counts, len(todo), skipped, [*files, "manifest.json"])
@@ -835,7 +385,7 @@ def _write_manifest(sweep: Sweep, out: Path, counts: dict, executor: dict, elaps
 
 
 def table_columns(sweep: Sweep) -> list[str]:
-    return [*_FIXED_COLUMNS, *(a.name for a in sweep.spec.axes), *_RESULT_COLUMNS]
+    return [*FIXED_COLUMNS, *(a.name for a in sweep.spec.axes), *RESULT_COLUMNS]
 
 
 def table_rows(sweep: Sweep, records: Mapping[str, dict]) -> list[dict]:
@@ -856,16 +406,6 @@ def table_rows(sweep: Sweep, records: Mapping[str, dict]) -> list[dict]:
     return rows
 
 
-def _cell(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, list | tuple | Mapping):
-        return toml_value(value)
-    return str(value)
-
-
 def rows_to_csv(sweep: Sweep, rows: Iterable[Mapping[str, Any]]) -> str:
     """The table as CSV text; floats exact (``repr``), empty where not applicable."""
     buffer = io.StringIO()
@@ -873,134 +413,8 @@ def rows_to_csv(sweep: Sweep, rows: Iterable[Mapping[str, Any]]) -> str:
     columns = table_columns(sweep)
     writer.writerow(columns)
     for row in rows:
-        writer.writerow([_cell(row.get(c)) for c in columns])
+        writer.writerow([cell_text(row.get(c)) for c in columns])
     return buffer.getvalue()
-
-
-# ------------------------------------------------------------------------ the plots
-
-
-def _write_plots(sweep: Sweep, rows: list[dict], out: Path) -> list[str]:
-    from fuzzyctl.plots import save_figure
-
-    files = []
-    if any(r["status"] != "pending" for r in rows):
-        save_figure(plot_iae_boxplot(sweep, rows), out / "iae_boxplot.png")
-        files.append("iae_boxplot.png")
-        pair = sweep.spec.heatmap_axes
-        fig = plot_heatmap(sweep, rows, pair) if pair else None
-        if fig is not None:
-            save_figure(fig, out / "heatmap.png")
-            files.append("heatmap.png")
-    return files
-
-
-def plot_iae_boxplot(sweep: Sweep, rows: Sequence[Mapping[str, Any]]):
-    """IAE of the completed runs per controller; diverged and failed runs are counted."""
-    import numpy as np
-
-    from fuzzyctl.plots import new_figure
-
-    fig, axes = new_figure(1, 1, width=max(4.0, 1.6 * len(sweep.controllers) + 2),
-                           row_height=4.0)
-    ax = axes[0, 0]
-    data, labels = [], []
-    for c in sweep.controllers:
-        mine = [r for r in rows if r["controller"] == c]
-        iae = [r["iae"] for r in mine if r["status"] == "ok" and r.get("iae") is not None]
-        bad = {s: sum(r["status"] == s for r in mine) for s in ("diverged", "failed")}
-        data.append(iae)
-        note = ", ".join(f"{n} {s}" for s, n in bad.items() if n)
-        labels.append(f"{c}\n{len(iae)} ok" + (f"\n{note}" if note else ""))
-    ax.boxplot(data, tick_labels=labels, showfliers=False)
-    rng = np.random.default_rng(0)
-    for i, values in enumerate(data, start=1):
-        ax.plot(i + rng.uniform(-0.12, 0.12, len(values)), values, ".", color="C0",
-                alpha=0.6)
-    flat = [v for d in data for v in d]
-    if flat and min(flat) > 0 and max(flat) / min(flat) > 50:
-        ax.set_yscale("log")
-    ax.set_ylabel(r"IAE $\int |x_1 - y_m|\,dt$")
-    ax.set_title(f"{sweep.name}: IAE per controller ({sweep.spec.backend}; completed runs)",
-                 fontsize=10)
-    return fig
-
-
-def plot_heatmap(sweep: Sweep, rows: Sequence[Mapping[str, Any]], pair: tuple[str, str]):
-    """Mean IAE of the completed runs in each cell of two axes (one panel per controller
-    unless "controller" is one of them); cells with diverged or failed runs say how many,
-    cells with none completed are grey. None if no run has both axes."""
-    import matplotlib
-    import numpy as np
-    from matplotlib.colors import LogNorm, Normalize
-    from matplotlib.patches import Rectangle
-
-    from fuzzyctl.plots import new_figure
-
-    a_name, b_name = pair
-
-    def axis_values(name: str) -> list[Any]:
-        if name == "controller":
-            return list(sweep.controllers)
-        return list(next(a for a in sweep.spec.grid.axes if a.name == name).values)
-
-    def value(row: Mapping[str, Any], name: str) -> Any:
-        return row["controller"] if name == "controller" else row.get(name)
-
-    cmap = matplotlib.colormaps["viridis"].with_extremes(bad="lightgrey")
-    a_vals, b_vals = axis_values(a_name), axis_values(b_name)
-    a_idx = {_cell(v): i for i, v in enumerate(a_vals)}
-    b_idx = {_cell(v): i for i, v in enumerate(b_vals)}
-    by_panel: dict[str, list] = {}
-    for row in rows:
-        if value(row, a_name) is None or value(row, b_name) is None:
-            continue
-        panel = "all" if "controller" in pair else row["controller"]
-        by_panel.setdefault(panel, []).append(row)
-    if not by_panel:
-        return None
-    fig, axes = new_figure(1, len(by_panel), width=max(4.5, 0.9 * len(a_vals) + 2.5),
-                           row_height=max(3.5, 0.6 * len(b_vals) + 1.5), sharex=False)
-    for ax, (panel, panel_rows) in zip(axes[0], by_panel.items(), strict=True):
-        cells: dict[tuple[int, int], list] = {}
-        for row in panel_rows:
-            key = (b_idx[_cell(value(row, b_name))], a_idx[_cell(value(row, a_name))])
-            cells.setdefault(key, []).append(row)
-        mean = np.full((len(b_vals), len(a_vals)), np.nan)
-        for (i, j), members in cells.items():
-            iae = [r["iae"] for r in members if r["status"] == "ok" and r["iae"] is not None]
-            if iae:
-                mean[i, j] = float(np.mean(iae))
-        finite = mean[np.isfinite(mean)]
-        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-        norm = LogNorm(lo, hi) if lo > 0 and hi / lo > 20 else Normalize(lo, hi)
-        image = ax.imshow(np.ma.masked_invalid(mean), origin="lower", aspect="auto",
-                          cmap=cmap, norm=norm)
-        for (i, j), members in cells.items():
-            n = len(members)
-            bad = {s: sum(r["status"] == s for r in members) for s in ("diverged", "failed")}
-            pending = sum(r["status"] == "pending" for r in members)
-            lines = [f"{mean[i, j]:.3g}"] if np.isfinite(mean[i, j]) else []
-            lines += [f"{k}/{n} {s}" for s, k in bad.items() if k]
-            lines += [f"{pending}/{n} pending"] if pending else []
-            ax.text(j, i, "\n".join(lines), ha="center", va="center", fontsize=7,
-                    color="black" if not np.isfinite(mean[i, j]) else "white")
-            if bad["diverged"] or bad["failed"]:
-                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="//",
-                                       edgecolor="tab:red", linewidth=1.2))
-        ax.set_xticks(range(len(a_vals)), [_label(v) for v in a_vals], fontsize=8)
-        ax.set_yticks(range(len(b_vals)), [_label(v) for v in b_vals], fontsize=8)
-        ax.set_xlabel(a_name)
-        ax.set_ylabel(b_name)
-        ax.set_title(f"{panel}: mean IAE" if panel != "all" else "mean IAE", fontsize=10)
-        fig.colorbar(image, ax=ax, shrink=0.85)
-    fig.suptitle(f"{sweep.name} ({sweep.spec.backend})\nred hatch: some runs diverged or "
-                 "failed; grey: none completed", fontsize=9)
-    return fig
-
-
-def _label(value: Any) -> str:
-    return f"{value:g}" if isinstance(value, float) else _cell(value)
 
 
 # ------------------------------------------------------------------------------ CLI
@@ -1062,16 +476,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m fuzzyctl.sweep FILE --out DIR ...`` (the same as ``fuzzyctl sweep``)."""
-    parser = argparse.ArgumentParser(prog="fuzzyctl")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_sweep_parser(sub)
-    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except FuzzyctlError as exc:
-        print(f"fuzzyctl: error: {exc}", file=sys.stderr)
-        return 2
+    """``python -m fuzzyctl.sweep FILE --out DIR ...``: the same as ``fuzzyctl sweep``
+    (it is that command, errors included: :func:`fuzzyctl.cli.main` reports them)."""
+    from fuzzyctl.cli import main as cli_main
+
+    return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

@@ -14,15 +14,8 @@ import pytest
 
 from fuzzyctl.config import parse_override
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.sweep import (
-    _run_pool,
-    execute_run,
-    load_sweep,
-    main,
-    run_sweep,
-    sweeps_dir,
-    toml_value,
-)
+from fuzzyctl.sweep import _run_pool, execute_run, main, run_sweep
+from fuzzyctl.sweep_spec import load_sweep, sweeps_dir, toml_value
 
 SEED_AXIS = {"keys": ["simulation.seed", "iafc.seed"], "values": [0, 1]}
 
