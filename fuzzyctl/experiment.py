@@ -27,6 +27,7 @@ from fuzzyctl.plants import PLANTS, StrictFeedbackPlant
 from fuzzyctl.reference import SineSum
 from fuzzyctl.resources import data_dir
 from fuzzyctl.simulate import SimulationSettings, whole_steps
+from fuzzyctl.variants import ModelOverrides
 
 CONTROLLERS = ("afbc", "iafc", "ideal")
 
@@ -85,6 +86,8 @@ class MujocoConfig:
             steps; u is held in between); None = every physics step.
         motor: adds the Python DC-motor state x_3 = torque (Eq. of Ex. 3); u is a voltage.
         input_disturbance: added to u in the actuator (Ex. 1: 0.01 sin 5t N on the cart).
+        overrides: changes to the model made when it is loaded (masses, lengths, friction,
+            damping, gear, actuator limits, contacts, step): :mod:`fuzzyctl.variants`.
         state_bound: |x_i| above this stops the run as diverged (one number, or one per
             state).
     """
@@ -98,12 +101,19 @@ class MujocoConfig:
     motor: DCMotor | None = None
     input_disturbance: SineSum = field(default_factory=SineSum)
     state_bound: float | tuple[float, ...] = 1e3
+    overrides: ModelOverrides = field(default_factory=ModelOverrides)
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.timestep) or self.timestep <= 0:
             raise ConfigError(f"mujoco.timestep must be finite and > 0, got {self.timestep}")
         if self.control_period is not None:
-            whole_steps(self.control_period, self.timestep, "mujoco.control_period")
+            whole_steps(self.control_period, self.physics_step, "mujoco.control_period")
+
+    @property
+    def physics_step(self) -> float:
+        """The step the model runs at: ``overrides.timestep`` if set, else ``timestep``."""
+        step = self.overrides.timestep
+        return self.timestep if step is None else step
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ modelled twice.
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import mujoco
 import numpy as np
@@ -33,8 +34,9 @@ import numpy as np
 from fuzzyctl.callback import control_callback
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import MujocoConfig
-from fuzzyctl.models import actuator_id, joint_id, load_model
+from fuzzyctl.models import actuator_id, joint_id, load_spec
 from fuzzyctl.motor import DCMotor
+from fuzzyctl.variants import ModelOverrides, apply_overrides, compile_spec
 
 INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {
     "Euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -58,14 +60,17 @@ def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
 
 
 def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
-    """``config.model`` compiled (or a copy of ``model``) with the config's step and integrator.
+    """``config.model`` with ``config.overrides`` applied and compiled (or a copy of
+    ``model``), with the config's physics step and integrator.
 
-    A given ``model`` is copied, not changed. Compilation runs with the control callback
-    suspended, so this works even inside another rollout's callback context.
+    A given ``model`` is copied, not changed, and gets no overrides (it is taken as built).
+    Compilation runs with the control callback suspended, so this works even inside another
+    rollout's callback context.
 
     Raises:
         ConfigError: unknown integrator name.
-        ModelError: the model cannot be found or compiled.
+        ModelError: the model cannot be found or compiled, or an override names an element
+            the model does not have (the message lists those it has).
     """
     if config.integrator not in INTEGRATORS:
         raise ConfigError(
@@ -73,12 +78,23 @@ def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) 
         )
     if model is None:
         with control_callback(None):
-            model = load_model(config.model)
+            model = compile_spec(apply_overrides(load_spec(config.model), config.overrides))
     else:
         model = copy.copy(model)
-    model.opt.timestep = config.timestep
+    model.opt.timestep = config.physics_step
     model.opt.integrator = INTEGRATORS[config.integrator]
     return model
+
+
+def variant_config(config: MujocoConfig, overrides: ModelOverrides) -> MujocoConfig:
+    """``config`` whose model is changed by ``overrides`` (they replace any it had)."""
+    return dataclasses.replace(config, overrides=overrides)
+
+
+def build_variant_model(config: MujocoConfig, overrides: ModelOverrides) -> mujoco.MjModel:
+    """``config.model`` with ``overrides`` applied, compiled and configured: ready for
+    ``rollout_mujoco(..., model=...)`` (or run ``variant_config(config, overrides)``)."""
+    return configured_model(variant_config(config, overrides))
 
 
 class MujocoPlant:

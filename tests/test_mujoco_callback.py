@@ -248,13 +248,13 @@ def test_law_runs_once_per_control_period_with_rk4_stages():
 
 def test_our_code_compiles_only_with_no_callback_installed(monkeypatch):
     seen = []
-    real = fuzzyctl.mujoco_plant.load_model
+    real = fuzzyctl.mujoco_plant.compile_spec
 
-    def spy(name):
+    def spy(spec):
         seen.append(mujoco.get_mjcb_control())
-        return real(name)
+        return real(spec)
 
-    monkeypatch.setattr(fuzzyctl.mujoco_plant, "load_model", spy)
+    monkeypatch.setattr(fuzzyctl.mujoco_plant, "compile_spec", spy)
     with control_callback(Sentinel()):  # even inside somebody else's callback context
         rollout_mujoco(_cartpole(), _cartpole().build_controller(), duration=0.1)
     assert seen == [None]
