@@ -54,6 +54,7 @@ from fuzzyctl.plots import (
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
 from fuzzyctl.simulate import SimulationSettings, simulate
+from fuzzyctl.tables import fmt, md_cell
 from fuzzyctl.trajectory import Trajectory
 
 #: Steps tried by :func:`choose_step`, largest first (the printed step always comes first).
@@ -477,17 +478,8 @@ def table_row(run: RunResult, *, transient: float) -> dict:
     }
 
 
-def _fmt(value, digits: int = 4) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "—"
-    if isinstance(value, float):
-        return f"{value:.{digits}g}"
-    return str(value)
 
 
-def _cell(text: str) -> str:
-    """A markdown table cell: pipes escaped, whitespace runs collapsed."""
-    return " ".join(str(text).split()).replace("|", "\\|")
 
 
 def format_iae_table(rows: Sequence[Mapping]) -> str:
@@ -501,18 +493,18 @@ def format_iae_table(rows: Sequence[Mapping]) -> str:
             "step check (next smaller step)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        paper = _fmt(r["paper_iae"]) if r["paper_iae"] is not None else (
+        paper = fmt(r["paper_iae"]) if r["paper_iae"] is not None else (
             "not printed" if r["controller"] == "afbc" else "—")
         cells = [r["experiment"], r["figure"] or "—", r["controller"], r["status"],
-                 _fmt(r["step"]), ", ".join(f"{s:g}" for s in r["steps_diverged"]) or "none",
-                 _fmt(r["horizon"]), _fmt(r["iae"]), _fmt(r["iae_sum"]), paper,
-                 _fmt(r["max_error_after_transient"]), _fmt(r["max_control"]),
+                 fmt(r["step"]), ", ".join(f"{s:g}" for s in r["steps_diverged"]) or "none",
+                 fmt(r["horizon"]), fmt(r["iae"]), fmt(r["iae_sum"]), paper,
+                 fmt(r["max_error_after_transient"]), fmt(r["max_control"]),
                  str(r["n_adapted"]), r["step_check"]]
-        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+        lines.append("| " + " | ".join(md_cell(c) for c in cells) + " |")
     notes = ["", "Step choice (the paper prints 0.01 s; a smaller step is used only when the "
              "printed one diverges, the noise sample held for the printed step):", ""]
-    notes += [f"* {r['experiment']} / {r['controller']}: {_cell(r['step_reason'])}; "
-              f"step check {_cell(r['step_check'])}" for r in rows]
+    notes += [f"* {r['experiment']} / {r['controller']}: {md_cell(r['step_reason'])}; "
+              f"step check {md_cell(r['step_check'])}" for r in rows]
     notes += ["", "Step check: the chosen step's run repeated at the next smaller candidate; "
               f"'resolved' = IAE within {100 * IAE_TOLERANCE:g}% and final adaptive estimates "
               f"within {100 * ADAPTIVE_TOLERANCE:g}% (relative to the smaller step). Bounded "
@@ -680,12 +672,12 @@ def format_survival(summary: Mapping) -> str:
         lines.append(
             f"| {'yes' if g['projection'] else 'no'} | {g['runs']} | {g['survived']} | "
             f"{g['diverged']} | {g['diverged_also_at_half_step']} | "
-            f"{_fmt(i['min'])} / {_fmt(i['median'])} / {_fmt(i['max'])} | "
-            f"{_fmt(s['min'])} / {_fmt(s['median'])} / {_fmt(s['max'])} |")
+            f"{fmt(i['min'])} / {fmt(i['median'])} / {fmt(i['max'])} | "
+            f"{fmt(s['min'])} / {fmt(s['median'])} / {fmt(s['max'])} |")
     afbc = summary.get("afbc") or {}
     if afbc:
-        lines += ["", f"AFBC on the same experiment: IAE integral {_fmt(afbc.get('iae'))}, "
-                  f"sum {_fmt(afbc.get('iae_sum'))}, {afbc.get('status', '')}."]
+        lines += ["", f"AFBC on the same experiment: IAE integral {fmt(afbc.get('iae'))}, "
+                  f"sum {fmt(afbc.get('iae_sum'))}, {afbc.get('status', '')}."]
     lines += ["", "| seed | projection | survived | t reached (s) | IAE integral | min ghat | "
               "message |", "|---|---|---|---|---|---|---|"]
     for r in summary["runs"]:
@@ -693,8 +685,8 @@ def format_survival(summary: Mapping) -> str:
         if r.get("confirm"):
             message += f"; at half step: {r['confirm']['message']}"
         lines.append(f"| {r['seed']} | {'yes' if r['projection'] else 'no'} | "
-                     f"{'yes' if r['survived'] else 'no'} | {_fmt(r['t_reached'])} | "
-                     f"{_fmt(r['iae'])} | {_fmt(r['min_ghat'])} | {_cell(message)} |")
+                     f"{'yes' if r['survived'] else 'no'} | {fmt(r['t_reached'])} | "
+                     f"{fmt(r['iae'])} | {fmt(r['min_ghat'])} | {md_cell(message)} |")
     return "\n".join(lines) + "\n"
 
 

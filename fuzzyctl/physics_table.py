@@ -51,6 +51,7 @@ from fuzzyctl.mujoco_plant import build_variant_model, variant_config
 from fuzzyctl.mujoco_rollout import rollout_mujoco
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
+from fuzzyctl.tables import fmt, md_cell
 from fuzzyctl.variants import ModelOverrides, parse_overrides
 
 #: robot -> the paper example it runs.
@@ -336,16 +337,8 @@ def _run_job(job: tuple[Variant, str, float | None]) -> dict:
 # --------------------------------------------------------------------------- output
 
 
-def _fmt(value: Any, digits: int = 4) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "—"
-    if isinstance(value, float):
-        return f"{value:.{digits}g}"
-    return str(value)
 
 
-def _cell(text: Any) -> str:
-    return " ".join(str(text).split()).replace("|", "\\|")
 
 
 def _status(row: Mapping) -> str:
@@ -376,10 +369,10 @@ def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str
         first = (r["robot"], r["variant"]) != previous  # "what changed" once per variant
         previous = (r["robot"], r["variant"])
         cells = [r["robot"], r["variant"], r["changed"] if first else "″", CONTROLLER_NAMES.get(
-            r["controller"], r["controller"]), _status(r), _fmt(r["horizon"]), _fmt(r["iae"]),
-            _fmt(r["max_error_after_transient"]), _fmt(r["max_control"]),
-            _fmt(r["max_actuator_force"]), _fmt(r["max_actuated_travel"]), _contacts(r)]
-        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+            r["controller"], r["controller"]), _status(r), fmt(r["horizon"]), fmt(r["iae"]),
+            fmt(r["max_error_after_transient"]), fmt(r["max_control"]),
+            fmt(r["max_actuator_force"]), fmt(r["max_actuated_travel"]), _contacts(r)]
+        lines.append("| " + " | ".join(md_cell(c) for c in cells) + " |")
     notes = [
         "",
         "How to read it:",
@@ -465,7 +458,7 @@ def plot_physics_table(rows: Sequence[Mapping], *, title: str):
             i, j = names.index(row["variant"]), ctrls.index(row["controller"])
             if row["iae"] is not None and row["iae"] > 0:
                 grid[i, j] = math.log10(row["iae"])
-            text = "failed" if row["status"] == "failed" else _fmt(row["iae"], 3)
+            text = "failed" if row["status"] == "failed" else fmt(row["iae"], 3)
             if row["status"] == "diverged":
                 text += f"\n✗ t={row['t_diverged']:.1f}s"
             value = grid[i, j]
