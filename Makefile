@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv reproduce test lint clean lock
+.PHONY: venv reproduce test lint bench clean lock
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -21,10 +21,13 @@ reproduce: $(STAMP)
 
 test: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q
-	$(BIN)/ruff check fuzzyctl tests experiments
+	$(BIN)/ruff check fuzzyctl tests experiments benchmarks
 
 lint: $(STAMP)
-	$(BIN)/ruff check fuzzyctl tests experiments
+	$(BIN)/ruff check fuzzyctl tests experiments benchmarks
+
+bench: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/python benchmarks/bench.py
 
 lock: $(STAMP)
 	$(BIN)/pip freeze --exclude-editable | grep -v '^fuzzyctl' > requirements.lock
