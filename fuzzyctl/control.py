@@ -33,3 +33,21 @@ class ControlLaw(Protocol):
     def __call__(
         self, t: float, x: np.ndarray, adaptive: np.ndarray, ref: np.ndarray
     ) -> LawOutput: ...
+
+
+class LawWrapper:
+    """Base for a law that wraps another: forwards order, n_adapted and the initial
+    adaptive state to ``self.law`` (a saturation, a compiled copy, a test recorder)."""
+
+    law: ControlLaw
+
+    @property
+    def order(self) -> int:
+        return self.law.order
+
+    @property
+    def n_adapted(self) -> int:
+        return self.law.n_adapted
+
+    def initial_adaptive_state(self) -> np.ndarray:
+        return self.law.initial_adaptive_state()

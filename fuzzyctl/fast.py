@@ -73,7 +73,7 @@ except ImportError as _error:  # pragma: no cover - depends on the environment
 
 from fuzzyctl.backstepping import AdaptiveFuzzyBackstepping
 from fuzzyctl.callback import control_callback
-from fuzzyctl.control import LawOutput
+from fuzzyctl.control import LawOutput, LawWrapper
 from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
 from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.fuzzy import FuzzyBasis, GaussianMemberships
@@ -602,7 +602,7 @@ def _pack(law: AdaptiveFuzzyBackstepping) -> _Packed:
         bool(law.feedforward))
 
 
-class CompiledAFBC:
+class CompiledAFBC(LawWrapper):
     """The AFBC law compiled: the same :class:`~fuzzyctl.control.ControlLaw` as ``law``, bit
     for bit, for laws with ``derivative_order == 0``.
 
@@ -618,17 +618,6 @@ class CompiledAFBC:
         self.law = law
         self._loops = _ensure_native()
         self._work = self._packed.work()
-
-    @property
-    def order(self) -> int:
-        return self.law.order
-
-    @property
-    def n_adapted(self) -> int:
-        return self.law.n_adapted
-
-    def initial_adaptive_state(self) -> np.ndarray:
-        return self.law.initial_adaptive_state()
 
     def batch(self, x: np.ndarray, adaptive: np.ndarray, ref: np.ndarray):
         """u (B,), adaptive rates (B, 2n) and z (B, n) at rows of x (B, n), adaptive (B, 2n)

@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 
 from fuzzyctl.config import to_data
-from fuzzyctl.control import LawOutput
+from fuzzyctl.control import LawOutput, LawWrapper
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import CONTROLLERS, ExperimentConfig, load_experiment
 from fuzzyctl.io import write_json, write_text
@@ -205,7 +205,7 @@ VARIANTS: tuple[Variant, ...] = (
 )
 
 
-class SaturatedLaw:
+class SaturatedLaw(LawWrapper):
     """``law`` with its control clipped to [-limit, limit]: an amplifier's voltage limit.
 
     Pure, like the law it wraps: the adaptive rates and z are the law's, computed from the
@@ -218,17 +218,6 @@ class SaturatedLaw:
         if not (math.isfinite(limit) and limit > 0):
             raise ConfigError(f"the control limit must be finite and > 0, got {limit}")
         self.law, self.limit = law, float(limit)
-
-    @property
-    def order(self) -> int:
-        return self.law.order
-
-    @property
-    def n_adapted(self) -> int:
-        return self.law.n_adapted
-
-    def initial_adaptive_state(self) -> np.ndarray:
-        return self.law.initial_adaptive_state()
 
     def __call__(self, t: float, x: np.ndarray, adaptive: np.ndarray,
                  ref: np.ndarray) -> LawOutput:

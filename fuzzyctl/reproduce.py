@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -55,7 +56,8 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
         write_physics_table = None
     if write_physics_table is not None:
         t0 = time.perf_counter()
-        write_physics_table(out / "physics", quick=quick, progress=True)
+        write_physics_table(out / "physics", quick=quick, progress=True,
+                            workers=os.cpu_count() or 1)
         sections["physics variants"] = {"path": str(out / "physics"),
                                         "seconds": time.perf_counter() - t0}
 

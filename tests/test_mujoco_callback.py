@@ -18,7 +18,7 @@ import pytest
 
 import fuzzyctl.mujoco_plant
 from fuzzyctl.callback import control_callback
-from fuzzyctl.control import LawOutput
+from fuzzyctl.control import LawOutput, LawWrapper
 from fuzzyctl.errors import DivergenceError, ModelError
 from fuzzyctl.experiment import ExperimentConfig, load_experiment
 from fuzzyctl.models import load_model
@@ -36,23 +36,12 @@ class Sentinel:
         self.calls.append((model, data))
 
 
-class CountingLaw:
+class CountingLaw(LawWrapper):
     """Wraps a law; records every evaluation (t, x seen, adaptive, output)."""
 
     def __init__(self, law, *, fail_at: int | None = None) -> None:
         self.law, self.fail_at = law, fail_at
         self.calls: list[tuple] = []
-
-    @property
-    def order(self) -> int:
-        return self.law.order
-
-    @property
-    def n_adapted(self) -> int:
-        return self.law.n_adapted
-
-    def initial_adaptive_state(self) -> np.ndarray:
-        return self.law.initial_adaptive_state()
 
     def __call__(self, t, x, adaptive, ref):
         if self.fail_at is not None and len(self.calls) == self.fail_at:
