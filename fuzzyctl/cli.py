@@ -1,4 +1,4 @@
-"""The ``fuzzyctl`` command line: list, run, reproduce, render, sweep.
+"""The ``fuzzyctl`` command line: list, check, run, reproduce, render, sweep.
 
 Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (see
 :mod:`fuzzyctl.results`); ``reproduce`` is what the README's main command runs.
@@ -16,6 +16,8 @@ from fuzzyctl.errors import FuzzyctlError
 EPILOG = """examples:
   fuzzyctl list
   fuzzyctl run ex1_pendulum --backend mujoco
+  fuzzyctl check robots/dmc_cartpole
+  fuzzyctl run robots/geared_arm --backend mujoco
   fuzzyctl run ex2_tracking --step 0.005 --set simulation.noise_period=0.01
   fuzzyctl run ex1_pendulum --controller iafc --set iafc.projection=true --seed 3
   fuzzyctl render results/ex1_pendulum/<run-id>
@@ -38,14 +40,25 @@ def _parser() -> argparse.ArgumentParser:
                        "controllers.")
     p.set_defaults(func=cmd_list)
 
+    p = sub.add_parser("check", help="validate an experiment or plant spec without running it",
+                       description="Load an experiment or plant spec (a name such as "
+                       "robots/dmc_cartpole, or a path to a TOML file), check its MuJoCo side "
+                       "(model file, joint, actuator, steps, x0, input sign) and print what "
+                       "was derived for it: order, memberships and gains. Runs nothing.")
+    p.add_argument("experiment", help="experiment name (e.g. robots/geared_arm) or TOML path")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help="override a config value, as for `run`")
+    p.set_defaults(func=cmd_check)
+
     p = sub.add_parser("run", help="run one experiment and write its results folder",
                        description="Run one experiment (a name from `fuzzyctl list` or a "
                        "path to a TOML file) and write results/<experiment>/<run-id>/ with "
                        "config, manifest, trajectory.npz, metrics.json, plots and (MuJoCo) "
                        "a video.")
     p.add_argument("experiment", help="experiment name (e.g. ex1_pendulum) or TOML path")
-    p.add_argument("--backend", choices=("analytic", "mujoco"), default="analytic",
-                   help="analytic ODE plant or MuJoCo physics (default: analytic)")
+    p.add_argument("--backend", choices=("analytic", "mujoco"), default=None,
+                   help="analytic ODE plant or MuJoCo physics (default: analytic, or mujoco "
+                   "for a plant spec without an analytic plant)")
     p.add_argument("--controller", choices=("afbc", "iafc", "ideal"), default=None,
                    help="afbc = the paper's law, iafc = Wang's IAFC, ideal = exact-model "
                    "backstepping (default: the experiment's own)")
@@ -86,7 +99,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from fuzzyctl.experiment import CONTROLLERS, available_experiments, load_experiment
+    from fuzzyctl.experiment import (
+        CONTROLLERS,
+        available_experiments,
+        experiments_dir,
+        load_experiment,
+        read_experiment_data,
+    )
     from fuzzyctl.models import available_models
 
     print("experiments:")
@@ -94,6 +113,13 @@ def cmd_list(args: argparse.Namespace) -> int:
         cfg = load_experiment(name)
         backends = "analytic" + (", mujoco" if cfg.mujoco else "")
         print(f"  {name:22s} [{backends}] {cfg.description}")
+    specs = sorted(experiments_dir().glob("robots/*.toml"))
+    if specs:
+        print("plant specs (MuJoCo only, `fuzzyctl check` shows what is derived):")
+        for path in specs:
+            name = f"robots/{path.stem}"
+            description = read_experiment_data(path, derive=False).get("description", "")
+            print(f"  {name:22s} [mujoco] {description}")
     print("models:\n  " + "\n  ".join(available_models()))
     print("controllers:\n  " + "\n  ".join(CONTROLLERS))
     return 0
@@ -105,7 +131,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     config = load_experiment(args.experiment, tuple(args.overrides))
     config = with_cli_settings(config, seed=args.seed, duration=args.duration, step=args.step)
-    record = run_experiment(config, backend=args.backend, controller=args.controller,
+    backend = args.backend or config.default_backend
+    if backend == "mujoco" and config.mujoco is not None:
+        from fuzzyctl.robot_spec import validate_mujoco
+
+        validate_mujoco(config)  # before a results folder exists
+    elif backend == "analytic":
+        config.build_plant()  # a MuJoCo-only spec says so here
+    record = run_experiment(config, backend=backend, controller=args.controller,
                             out=args.out, video=not args.no_video, progress=True,
                             argv=sys.argv)
     m = record.metrics
@@ -115,6 +148,13 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{m['max_control']:.4g}")
     print(f"  results: {record.path}")
     return 0 if record.trajectory.success else 1
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from fuzzyctl.robot_spec import check_spec
+
+    print(check_spec(args.experiment, tuple(args.overrides)).text())
+    return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:

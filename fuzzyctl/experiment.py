@@ -3,6 +3,11 @@
 An experiment file holds every printed value of one paper example, each with the section
 or equation it comes from (see ``experiments/*.toml``). ``load_experiment`` validates it:
 an unknown or ill-typed key is a :class:`ConfigError` naming it.
+
+A *plant spec* (``experiments/robots/*.toml``) is an experiment for a MuJoCo model with no
+analytic plant: ``plant`` is left out (MuJoCo only), and a missing or partial ``[afbc]``
+table is derived from the model by :mod:`fuzzyctl.robot_spec` when the file is loaded. A
+relative ``mujoco.model`` path in a file is read relative to that file's folder.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from fuzzyctl.errors import ConfigError
 from fuzzyctl.fuzzy import GaussianMemberships
 from fuzzyctl.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.ideal import IdealBackstepping
+from fuzzyctl.models import PACKAGE_SCHEME, is_model_path
 from fuzzyctl.motor import DCMotor
 from fuzzyctl.plants import PLANTS, StrictFeedbackPlant
 from fuzzyctl.reference import SineSum
@@ -118,14 +124,19 @@ class MujocoConfig:
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """One experiment: plant, reference, initial state, simulation and controllers."""
+    """One experiment: plant, reference, initial state, simulation and controllers.
+
+    ``plant`` names the analytic plant (:data:`fuzzyctl.plants.PLANTS`); None makes a
+    MuJoCo-only experiment (a plant spec for a model of your own), which needs a
+    ``[mujoco]`` table and has no analytic backend and no ``ideal`` controller.
+    """
 
     name: str
-    plant: str
     reference: SineSum
     x0: tuple[float, ...]
     simulation: SimulationSettings
     afbc: AFBCConfig
+    plant: str | None = None
     description: str = ""
     controller: str = "afbc"
     plant_params: dict = field(default_factory=dict)
@@ -135,15 +146,41 @@ class ExperimentConfig:
     mujoco: MujocoConfig | None = None
 
     def __post_init__(self) -> None:
-        if self.plant not in PLANTS:
+        if self.plant is None:
+            if self.mujoco is None:
+                raise ConfigError(
+                    f"experiment {self.name!r} has no plant and no [mujoco] table: nothing to "
+                    f"run; set plant = one of {', '.join(PLANTS)}, or add a [mujoco] table "
+                    "(model, joint, actuator) for a MuJoCo-only experiment"
+                )
+            if self.plant_params:
+                raise ConfigError(
+                    f"experiment {self.name!r} has [plant_params] but no plant; plant_params "
+                    "are the analytic plant's: set plant, or drop [plant_params] (a MuJoCo "
+                    "model's parameters are changed with mujoco.overrides)"
+                )
+        elif self.plant not in PLANTS:
             raise ConfigError(f"unknown plant {self.plant!r}; available: {', '.join(PLANTS)}")
         if self.controller not in CONTROLLERS:
             raise ConfigError(
                 f"unknown controller {self.controller!r}; available: {', '.join(CONTROLLERS)}"
             )
-        self.build_plant()  # validates plant_params
+        if self.plant is not None:
+            self.build_plant()  # validates plant_params
 
     def build_plant(self) -> StrictFeedbackPlant:
+        """The analytic plant.
+
+        Raises:
+            ConfigError: unknown plant_params, or a MuJoCo-only experiment (no ``plant``).
+        """
+        if self.plant is None:
+            raise ConfigError(
+                f"experiment {self.name!r} has no analytic plant (plant is not set: it is a "
+                "MuJoCo-only experiment on its [mujoco] model), so it cannot run on the "
+                f"analytic backend; use --backend mujoco, or set plant = one of "
+                f"{', '.join(PLANTS)} if the model is one of those"
+            )
         cls = PLANTS[self.plant]
         allowed = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(self.plant_params) - allowed)
@@ -169,6 +206,13 @@ class ExperimentConfig:
             fields["memberships"] = self.iafc.memberships
             return IndirectAdaptiveFuzzy(**fields)
         if name == "ideal":
+            if self.plant is None:
+                raise ConfigError(
+                    f"experiment {self.name!r} has no ideal controller: ideal backstepping "
+                    "cancels the exact analytic model (f_i, g_i), and this MuJoCo-only "
+                    "experiment has none (plant is not set); use afbc, or iafc with an "
+                    "[iafc] table"
+                )
             if self.ideal is None:
                 raise ConfigError(f"experiment {self.name!r} has no [ideal] table")
             return IdealBackstepping(self.build_plant(), self.ideal.gains)
@@ -178,9 +222,14 @@ class ExperimentConfig:
         out = ["afbc"]
         if self.iafc is not None:
             out.append("iafc")
-        if self.ideal is not None:
+        if self.ideal is not None and self.plant is not None:
             out.append("ideal")
         return out
+
+    @property
+    def default_backend(self) -> str:
+        """"analytic" when the experiment has an analytic plant, else "mujoco"."""
+        return "analytic" if self.plant is not None else "mujoco"
 
 
 def experiments_dir() -> Path:
@@ -196,10 +245,14 @@ def available_experiments() -> list[str]:
 
 
 def experiment_path(name_or_path: str | Path) -> Path:
-    """Resolve an experiment name (``ex2_tracking``) or a path to a TOML file."""
+    """Resolve an experiment name (``ex2_tracking``, ``robots/dmc_pendulum``: a file under
+    the shipped ``experiments/`` without ``.toml``) or a path to a TOML file."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" and path.exists():
-        return path
+    if path.suffix == ".toml":
+        if path.is_file():
+            return path
+        raise ConfigError(f"no experiment file at {path}; give an existing .toml file, or an "
+                          f"experiment name: {', '.join(available_experiments())}")
     candidate = experiments_dir() / f"{name_or_path}.toml"
     if candidate.exists():
         return candidate
@@ -209,15 +262,44 @@ def experiment_path(name_or_path: str | Path) -> Path:
     )
 
 
-def read_experiment_data(name_or_path: str | Path) -> dict[str, Any]:
+def read_experiment_data(name_or_path: str | Path, *, derive: bool = True) -> dict[str, Any]:
+    """An experiment file's data: parsed TOML, a relative ``mujoco.model`` path made relative
+    to the file's folder and, with ``derive``, a missing or partial ``[afbc]`` table derived
+    from the MuJoCo model as the file gives it
+    (:func:`fuzzyctl.robot_spec.complete_experiment_data`).
+
+    A sweep built on this data keeps that one controller design for all its runs.
+
+    Raises:
+        ConfigError: unknown experiment, invalid TOML, or an ``[afbc]`` that cannot be
+            derived.
+        ModelError: the model to derive it from cannot be loaded or does not fit.
+    """
     path = experiment_path(name_or_path)
     try:
-        return tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    mujoco_table = data.get("mujoco")
+    model = mujoco_table.get("model") if isinstance(mujoco_table, dict) else None
+    if isinstance(model, str) and is_model_path(model) and not model.startswith(PACKAGE_SCHEME):
+        relative = Path(model).expanduser()
+        if not relative.is_absolute():
+            mujoco_table["model"] = str((path.parent / relative).resolve())
+    return _derive(data) if derive else data
+
+
+def _derive(data: dict[str, Any]) -> dict[str, Any]:
+    from fuzzyctl.robot_spec import complete_experiment_data  # (it imports this module)
+
+    return complete_experiment_data(data)
 
 
 def load_experiment(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> ExperimentConfig:
-    """Load, override (``section.key=value``) and validate an experiment."""
-    data = apply_overrides(read_experiment_data(name_or_path), overrides)
-    return from_data(ExperimentConfig, data)
+    """Load, override (``section.key=value``) and validate an experiment.
+
+    A missing or partial ``[afbc]`` is derived after the overrides, so ``--set`` changes to
+    the model (joint, motor, actuator limits) shape the derived controller.
+    """
+    data = apply_overrides(read_experiment_data(name_or_path, derive=False), overrides)
+    return from_data(ExperimentConfig, _derive(data))

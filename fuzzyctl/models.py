@@ -6,6 +6,13 @@ source checkout or an editable install reads the folder directly. Models are nam
 stem: ``load_model("cartpole")`` reads ``cartpole.xml``. Anything else containing a path
 separator or ending in ``.xml`` is read as a path.
 
+A path may start with ``pkg://PACKAGE/``: the rest is read inside the installed package
+``PACKAGE``, found with :func:`importlib.util.find_spec` (not imported), so that an
+experiment file can name a model shipped by another package without a site-packages path:
+``pkg://dm_control/suite/cartpole.xml`` is ``cartpole.xml`` in the folder of the installed
+``dm_control/suite``. The XML's own ``<include file="./common/...">`` files then resolve
+next to it, as MuJoCo always resolves them.
+
 MuJoCo names are resolved here, once (``joint_id``, ``actuator_id``), so that no caller
 writes ``qpos[1]``: a wrong name raises :class:`~fuzzyctl.errors.ModelError` listing the
 names the model has.
@@ -13,6 +20,7 @@ names the model has.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 
@@ -22,6 +30,8 @@ from fuzzyctl.errors import ModelError
 from fuzzyctl.resources import data_dir
 
 _RESOURCE_PACKAGE = "fuzzyctl._models"
+PACKAGE_SCHEME = "pkg://"
+"""Prefix of a model path inside an installed package: ``pkg://dm_control/suite/x.xml``."""
 
 
 def _models_dir() -> Path:
@@ -42,15 +52,17 @@ def available_models() -> list[str]:
 
 
 def model_path(name: str | os.PathLike[str]) -> Path:
-    """Path of a packaged model given its name (``"cartpole"``) or of an existing XML file.
+    """Path of a packaged model given its name (``"cartpole"``), of an existing XML file, or
+    of one inside an installed package (``"pkg://dm_control/suite/cartpole.xml"``).
 
     Raises:
-        ModelError: the name is not a packaged model (the message lists those that are), or
-            the path does not exist.
+        ModelError: the name is not a packaged model (the message lists those that are), the
+            path does not exist, or the ``pkg://`` package is not installed.
     """
     text = os.fspath(name)
-    separators = {os.sep, os.altsep} - {None}
-    if isinstance(name, os.PathLike) or text.endswith(".xml") or separators & set(text):
+    if text.startswith(PACKAGE_SCHEME):
+        return package_path(text)
+    if is_model_path(name):
         path = Path(text).expanduser()
         if not path.is_file():
             raise ModelError(
@@ -65,6 +77,46 @@ def model_path(name: str | os.PathLike[str]) -> Path:
             f"(looked for {path}); or pass a path to an MJCF file"
         )
     return path
+
+
+def is_model_path(name: str | os.PathLike[str]) -> bool:
+    """Whether ``name`` is read as a path (``pkg://...``, ``*.xml``, or with a separator)
+    rather than as the name of a packaged model."""
+    text = os.fspath(name)
+    separators = {os.sep, os.altsep} - {None}
+    return (isinstance(name, os.PathLike) or text.startswith(PACKAGE_SCHEME)
+            or text.endswith(".xml") or bool(separators & set(text)))
+
+
+def package_path(url: str) -> Path:
+    """The file that ``pkg://PACKAGE/REST`` names: REST inside installed package PACKAGE.
+
+    Raises:
+        ModelError: not of that form, the package is not installed, or the file is missing.
+    """
+    rest = url[len(PACKAGE_SCHEME):] if url.startswith(PACKAGE_SCHEME) else ""
+    package, _, inner = rest.partition("/")
+    if not package or not inner or "." in package:
+        raise ModelError(
+            f"{url!r}: a package path looks like {PACKAGE_SCHEME}PACKAGE/path/in/it.xml "
+            f"(PACKAGE a top-level import name, e.g. {PACKAGE_SCHEME}dm_control/suite/"
+            "cartpole.xml)"
+        )
+    try:
+        spec = importlib.util.find_spec(package)
+    except (ImportError, ValueError):
+        spec = None
+    locations = list(spec.submodule_search_locations or ()) if spec is not None else []
+    if not locations:
+        raise ModelError(
+            f"{url!r}: no installed package {package!r} (importlib.util.find_spec found "
+            "no package folder); install it, or give the model as a file path"
+        )
+    for location in locations:
+        path = Path(location) / inner
+        if path.is_file():
+            return path
+    raise ModelError(f"{url!r}: no MJCF file at {Path(locations[0]) / inner}")
 
 
 def load_spec(name_or_path: str | os.PathLike[str]) -> mujoco.MjSpec:

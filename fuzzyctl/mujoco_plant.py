@@ -34,7 +34,7 @@ import numpy as np
 from fuzzyctl.callback import control_callback
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import MujocoConfig
-from fuzzyctl.models import actuator_id, joint_id, load_spec
+from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
 from fuzzyctl.motor import DCMotor
 from fuzzyctl.variants import ModelOverrides, apply_overrides, compile_spec
 
@@ -78,7 +78,15 @@ def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) 
         )
     if model is None:
         with control_callback(None):
-            model = compile_spec(apply_overrides(load_spec(config.model), config.overrides))
+            spec = apply_overrides(load_spec(config.model), config.overrides)
+            try:
+                model = compile_spec(spec)
+            except ModelError as error:  # name the file (and the overrides) it came from
+                cause = error.__cause__ if error.__cause__ is not None else error
+                changed = ("" if config.overrides.empty else
+                           f" with mujoco.overrides ({config.overrides.summary()})")
+                raise ModelError(f"MuJoCo cannot compile {model_path(config.model)}{changed}: "
+                                 f"{cause}") from error
     else:
         model = copy.copy(model)
     model.opt.timestep = config.physics_step

@@ -119,6 +119,7 @@ class _ClosedLoop:
         self.u = np.full(count, np.nan)
         self.z = np.full((count, n), np.nan)
         self.a = np.empty((count, p))
+        self.qpos = np.empty((count, plant.model.nq))  # every joint, for rendering
 
     # ------------------------------------------------------------------ the callback
 
@@ -159,6 +160,7 @@ class _ClosedLoop:
         self.t[k], self.x[k], self.y[k] = t, x, seen[0]
         self.y_m[k] = self.reference.derivatives(t, 0)[0]
         self.u[k], self.z[k], self.a[k] = u, self.out.z, self.adaptive
+        self.qpos[k] = data.qpos
         if not (np.isfinite(u) and abs(u) <= self.control_bound):
             raise _ControlDiverged(
                 f"control became singular or unbounded (u = {u:.3g}, bound "
@@ -182,6 +184,7 @@ class _ClosedLoop:
             t=self.t[:count].copy(), x=self.x[:count].copy(), y=self.y[:count].copy(),
             y_m=self.y_m[:count].copy(), u=self.u[:count].copy(), z=self.z[:count].copy(),
             adaptive=self.a[:count].copy(), success=success, message=message, meta=dict(meta),
+            qpos=self.qpos[:count].copy(),
         )
 
 

@@ -284,3 +284,14 @@ def test_iafc_with_an_unlucky_seed_falls_over():
     with pytest.raises(DivergenceError) as info:
         rollout_mujoco(cfg, cfg.build_controller("iafc"), duration=3.0)
     _last_sample_is_finite(info.value.trajectory)
+
+
+def test_the_trajectory_keeps_every_joint_for_rendering():
+    cfg = _config("ex1_pendulum")
+    traj = rollout_mujoco(cfg, cfg.build_controller(), duration=1.0)
+    model = load_model("cartpole")
+    slide = model.jnt_qposadr[model.joint("cart_slide").id]
+    hinge = model.jnt_qposadr[model.joint("pole_hinge").id]
+    assert traj.qpos.shape == (len(traj), model.nq)
+    np.testing.assert_array_equal(traj.qpos[:, hinge], traj.x[:, 0])
+    assert np.ptp(traj.qpos[:, slide]) > 1e-3  # the cart moves and the video shows it

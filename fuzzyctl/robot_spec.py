@@ -1,0 +1,583 @@
+"""Bring your own robot: the paper's controller derived from an MJCF model, and checked.
+
+A *plant spec* is an experiment file for a MuJoCo model that has no analytic plant: name,
+x0, reference, simulation and a ``[mujoco]`` table (model, joint, actuator, optionally a
+motor, overrides). Everything the controller needs that the file leaves out is derived
+here from the compiled model, when the file is loaded (:func:`complete_experiment_data`),
+and :func:`check_spec` validates the whole spec without running it (``fuzzyctl check``).
+
+What is derived (every default is a module constant below):
+
+* the order: n = 2, x = (q, q') of ``mujoco.joint``, u = the actuator's ``ctrl``; or n = 3
+  with ``mujoco.motor``, x_3 = the motor torque written to ``ctrl`` and u a voltage.
+* step 1 is the known-model step alpha_1 = -k_1 z_1 (``fuzzy = false``): q' = x_2 is exact
+  kinematics for any joint, so f_1 = 0, g_1 = 1 (as in the paper's Ex. 1 and 3).
+* the gains of every step: the paper's Ex. 1 (n = 2, :data:`EX1_STEPS`) or Ex. 3 (n = 3,
+  :data:`EX3_STEPS`), with ``gamma_power = 1`` as the paper prints it, no y_m' feedforward,
+  no known disturbance bound (varphi_i = 0), and the theory's coupling 1 in u (Ex. 3
+  prints 4 there: open point 2).
+* the memberships of each fuzzy step: :data:`MEMBERSHIP_COUNT` Gaussians per input, centres
+  evenly over that state's range, neighbours crossing at exp(-1/2) (width = half the
+  spacing), as the paper presets read Fig. 2. The ranges (:func:`state_ranges`):
+
+  ======  ===============================================================================
+  state   range
+  ======  ===============================================================================
+  x_1     the joint's ``range`` if it is limited; else +-:data:`HINGE_RANGE` rad (hinge)
+          or +-:data:`SLIDE_RANGE` m (slide) around the reference's offset
+  x_2     +-:data:`HINGE_SPEED` rad/s (hinge) or +-:data:`SLIDE_SPEED` m/s (slide)
+  x_3     the actuator's ``ctrlrange`` if limited, and ``forcerange / |gear|`` if limited
+          (both: their overlap); else the largest torque that holds the joint still against
+          gravity and springs over the x_1 range (``qfrc_bias - qfrc_passive`` at zero
+          velocity, other joints at ``qpos0``), divided by ``|gear|``, at least
+          :data:`MIN_TORQUE_RANGE`. For the paper's arm that is N = 10, Ex. 3's own choice.
+  ======  ===============================================================================
+
+An ``[afbc]`` table in the spec may give any part of this: its keys replace the derived
+ones; ``steps`` is a list of n tables, or a table keyed by the 0-based step index
+(``[afbc.steps.1]``), each holding only the keys it changes. A step made fuzzy without
+memberships gets the derived ones (its other constants are :class:`StepDesign`'s defaults
+unless given). A table that already gives every step's ``k`` (and the fuzzy steps'
+memberships) is used as it is and nothing is derived.
+
+When: :func:`fuzzyctl.experiment.load_experiment` derives after the ``--set`` overrides (a
+changed joint, motor or actuator limit shapes the design); data read with
+:func:`fuzzyctl.experiment.read_experiment_data` (sweeps) is derived from the file as
+written, so every run of a sweep keeps that one design while its axes change the robot.
+
+What :func:`check_spec` refuses, each with what to change: a model file that is missing or
+does not compile (MuJoCo's message kept); a joint or actuator that does not exist (the
+model's names listed); a joint that is not one hinge or slide; an actuator that does not
+drive that joint (or, without a motor, one of its parent joints); a physics step <= 0, a
+control or noise period that is not a whole number of physics steps, a horizon shorter
+than one step; an x0 or an ``[afbc]`` of the wrong order; and an actuator that pushes the
+joint the negative way at x0 (d q''/d u <= 0: the paper's Assumption 4.2 needs g > 0; the
+message gives the gear override that flips it).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from fuzzyctl.backstepping import StepDesign
+from fuzzyctl.callback import control_callback
+from fuzzyctl.config import apply_overrides, from_data
+from fuzzyctl.errors import ConfigError, ModelError
+from fuzzyctl.experiment import (
+    AFBCConfig,
+    ExperimentConfig,
+    MujocoConfig,
+    experiment_path,
+    load_experiment,
+    read_experiment_data,
+)
+from fuzzyctl.models import joint_id, model_path
+from fuzzyctl.mujoco_plant import MujocoPlant
+from fuzzyctl.reference import SineSum
+from fuzzyctl.simulate import whole_steps
+
+HINGE_RANGE = math.pi / 2
+"""Half-range (rad) of x_1's memberships for an unlimited hinge."""
+SLIDE_RANGE = 1.0
+"""Half-range (m) of x_1's memberships for an unlimited slide."""
+HINGE_SPEED = 2.0
+"""Half-range (rad/s) of x_2's memberships on a hinge (Ex. 3's velocity range)."""
+SLIDE_SPEED = 1.0
+"""Half-range (m/s) of x_2's memberships on a slide."""
+MIN_TORQUE_RANGE = 1.0
+"""Smallest half-range of x_3's memberships (ctrl units: N m, or N on a slide)."""
+MEMBERSHIP_COUNT = 5
+"""Gaussians per fuzzy input (the paper presets' reading of Fig. 2)."""
+HOLD_SAMPLES = 21
+"""Joint positions over the x_1 range at which the holding torque is evaluated."""
+
+GAMMA_POWER = 1
+"""p in psi/(4 gamma^p): 1, as every example of the paper prints it (open point 1)."""
+
+EX1_STEPS: tuple[dict[str, Any], ...] = (
+    {"k": 8.0, "fuzzy": False},  # alpha_1 = -8 z_1 (Ex. 1)
+    {"k": 4.0, "coupling": 1.0, "gamma": 0.8, "lam": 0.5, "rate_psi": 70.0,
+     "rate_theta": 8.0, "sigma_psi": 0.03, "sigma_theta": 0.03, "psi_nominal": 0.2,
+     "theta_nominal": 0.2, "bound": {"constant": 0.0}},  # u of Ex. 1, varphi_2 = 0
+)
+"""Gains for n = 2: the paper's Example 1 (Sec. 6) with no known disturbance bound."""
+
+EX3_STEPS: tuple[dict[str, Any], ...] = (
+    {"k": 8.0, "fuzzy": False},  # alpha_1 = -8 z_1 (Ex. 3)
+    {"k": 4.0, "coupling": 1.0, "gamma": 0.8, "lam": 0.4, "rate_psi": 75.0,
+     "rate_theta": 5.0, "sigma_psi": 0.05, "sigma_theta": 0.05, "psi_nominal": 0.5,
+     "theta_nominal": 0.5, "bound": {"constant": 0.0}},  # alpha_2 of Ex. 3
+    {"k": 4.0, "coupling": 1.0, "gamma": 0.8, "lam": 0.4, "rate_psi": 60.0,
+     "rate_theta": 4.0, "sigma_psi": 0.05, "sigma_theta": 0.05, "psi_nominal": 0.1,
+     "theta_nominal": 0.1, "bound": {"constant": 0.0}},  # u of Ex. 3, coupling 1 (theory)
+)
+"""Gains for n = 3 (with a motor): the paper's Example 3, with the theory's coupling 1."""
+
+
+@dataclass(frozen=True)
+class StateRange:
+    """The interval one state's memberships spread over, and where it came from."""
+
+    low: float
+    high: float
+    unit: str
+    source: str
+
+    def describe(self) -> str:
+        return f"[{self.low:.4g}, {self.high:.4g}] {self.unit} ({self.source})"
+
+
+def _joint_kind(model: mujoco.MjModel, joint: str) -> str:
+    kind = int(model.jnt_type[joint_id(model, joint)])
+    return "hinge" if kind == int(mujoco.mjtJoint.mjJNT_HINGE) else "slide"
+
+
+def _units(kind: str) -> tuple[str, str]:
+    return ("rad", "rad/s") if kind == "hinge" else ("m", "m/s")
+
+
+def _actuator_units(model: mujoco.MjModel, actuator: int) -> str:
+    target = int(model.actuator_trnid[actuator, 0])
+    hinge = int(model.jnt_type[target]) == int(mujoco.mjtJoint.mjJNT_HINGE)
+    return "N m" if hinge else "N"
+
+
+def _gear(model: mujoco.MjModel, actuator: int) -> float:
+    return float(model.actuator_gear[actuator, 0])
+
+
+def actuator_limits(model: mujoco.MjModel, actuator: str) -> dict[str, tuple[float, float]]:
+    """The actuator's limits, in ctrl units: ``ctrlrange`` and ``forcerange / gear`` (each
+    only when limited)."""
+    a = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, actuator))
+    out: dict[str, tuple[float, float]] = {}
+    if model.actuator_ctrllimited[a]:
+        lo, hi = (float(v) for v in model.actuator_ctrlrange[a])
+        out["ctrlrange"] = (lo, hi)
+    if model.actuator_forcelimited[a]:
+        gear = _gear(model, a)
+        lo, hi = sorted(float(v) / gear for v in model.actuator_forcerange[a])
+        out["forcerange / gear"] = (lo, hi)
+    return out
+
+
+def _holding_torque(plant: MujocoPlant, low: float, high: float) -> float:
+    """max |qfrc_bias - qfrc_passive| at the joint over [low, high], at rest, in ctrl units."""
+    model = plant.model
+    data = mujoco.MjData(model)
+    jid = joint_id(model, plant.joint)
+    qadr, dof = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
+    aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+    worst = 0.0
+    with control_callback(None):
+        for q in np.linspace(low, high, HOLD_SAMPLES):
+            mujoco.mj_resetData(model, data)
+            data.qpos[qadr] = q
+            mujoco.mj_forward(model, data)
+            worst = max(worst, abs(float(data.qfrc_bias[dof] - data.qfrc_passive[dof])))
+    return worst / abs(_gear(model, aid))
+
+
+def state_ranges(plant: MujocoPlant, *, centre: float = 0.0) -> tuple[StateRange, ...]:
+    """The ranges the memberships of x_1..x_n spread over (module docstring's table).
+
+    Args:
+        plant: the validated MuJoCo plant (its model as configured).
+        centre: where an unlimited joint's default range is centred (the reference offset).
+    """
+    model = plant.model
+    jid = joint_id(model, plant.joint)
+    kind = _joint_kind(model, plant.joint)
+    pos_unit, vel_unit = _units(kind)
+    if model.jnt_limited[jid]:
+        lo, hi = (float(v) for v in model.jnt_range[jid])
+        position = StateRange(lo, hi, pos_unit, f"the {kind}'s range")
+    else:
+        half = HINGE_RANGE if kind == "hinge" else SLIDE_RANGE
+        around = f" around the reference offset {centre:g}" if centre else ""
+        position = StateRange(centre - half, centre + half, pos_unit,
+                              f"unlimited {kind}: default +-{half:.4g}{around}")
+    speed = HINGE_SPEED if kind == "hinge" else SLIDE_SPEED
+    ranges = [position, StateRange(-speed, speed, vel_unit, f"default +-{speed:g}")]
+    if plant.motor is not None:
+        aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+        unit = _actuator_units(model, aid)
+        limits = actuator_limits(model, plant.actuator)
+        if limits:
+            lo = max(v[0] for v in limits.values())
+            hi = min(v[1] for v in limits.values())
+            if not lo < hi:
+                raise ModelError(f"actuator {plant.actuator!r}: its limits {limits} leave no "
+                                 "torque range; widen ctrlrange or forcerange")
+            ranges.append(StateRange(lo, hi, unit, "the actuator's " + " and ".join(limits)))
+        else:
+            hold = _holding_torque(plant, position.low, position.high)
+            half = max(hold, MIN_TORQUE_RANGE)
+            ranges.append(StateRange(
+                -half, half, unit, f"unlimited actuator: largest holding torque over the x_1 "
+                f"range {hold:.4g}, at least {MIN_TORQUE_RANGE:g}"))
+    return tuple(ranges)
+
+
+def memberships_data(span: StateRange) -> dict[str, list[float]]:
+    """:data:`MEMBERSHIP_COUNT` Gaussians evenly over the range, crossing at exp(-1/2)."""
+    centres = np.linspace(span.low, span.high, MEMBERSHIP_COUNT)
+    width = float(centres[1] - centres[0]) / 2 if MEMBERSHIP_COUNT > 1 else (
+        (span.high - span.low) / 2)
+    return {"centres": [float(c) for c in centres], "widths": [width] * MEMBERSHIP_COUNT}
+
+
+def _derived(plant: MujocoPlant, centre: float) -> tuple[dict[str, Any], list[dict]]:
+    """The derived [afbc] table (plain data) and the memberships of each state."""
+    inputs = [memberships_data(r) for r in state_ranges(plant, centre=centre)]
+    table = EX1_STEPS if plant.motor is None else EX3_STEPS
+    steps = []
+    for i, entry in enumerate(table):
+        step = copy.deepcopy(dict(entry))
+        if step.get("fuzzy", True):
+            step["memberships"] = copy.deepcopy(inputs[: i + 1])
+        steps.append(step)
+    return {"gamma_power": GAMMA_POWER, "feedforward": False, "steps": steps}, inputs
+
+
+def default_afbc(model: mujoco.MjModel, mujoco_config: MujocoConfig, *,
+                 centre: float = 0.0) -> AFBCConfig:
+    """The paper's controller designed for ``model`` (compiled, with the config's overrides)
+    as ``mujoco_config`` uses it: order, gains and memberships as the module docstring says.
+
+    Raises:
+        ModelError: the joint or actuator does not exist or does not fit (see
+            :class:`~fuzzyctl.mujoco_plant.MujocoPlant`).
+    """
+    plant = MujocoPlant.from_config(mujoco_config, model)
+    table, _ = _derived(plant, centre)
+    return from_data(AFBCConfig, table, where="afbc")
+
+
+# --------------------------------------------------------------------------- the loader
+
+
+def afbc_is_complete(table: Any) -> bool:
+    """Whether an ``[afbc]`` table gives every step's ``k`` and every fuzzy step's
+    memberships (then it is used as it is)."""
+    if not isinstance(table, Mapping) or not isinstance(table.get("steps"), list):
+        return False
+    steps = table["steps"]
+    return bool(steps) and all(
+        isinstance(s, Mapping) and "k" in s and (s.get("fuzzy", True) is False
+                                                 or "memberships" in s)
+        for s in steps)
+
+
+def _order_note(mujoco_config: MujocoConfig) -> str:
+    return "with mujoco.motor" if mujoco_config.motor is not None else "without mujoco.motor"
+
+
+def _given_steps(given: Any, n: int, mujoco_config: MujocoConfig) -> dict[int, Mapping]:
+    if given is None:
+        return {}
+    if isinstance(given, list):
+        if len(given) != n:
+            raise ConfigError(
+                f"afbc.steps has {len(given)} entries but the MuJoCo plant has order {n} "
+                f"({_order_note(mujoco_config)}); give {n} step tables (each may hold only the "
+                "keys it changes), or none to derive them all"
+            )
+        pairs = list(enumerate(given))
+    elif isinstance(given, Mapping):
+        pairs = []
+        for key, entry in given.items():
+            if not (str(key).isdigit() and int(key) < n):
+                raise ConfigError(
+                    f"afbc.steps.{key}: steps are numbered 0..{n - 1} for this plant of order "
+                    f"{n} ({_order_note(mujoco_config)})"
+                )
+            pairs.append((int(key), entry))
+    else:
+        raise ConfigError(f"afbc.steps must be a list of tables or a table keyed by step "
+                          f"index, got {given!r}")
+    out = {}
+    for i, entry in pairs:
+        if not isinstance(entry, Mapping):
+            raise ConfigError(f"afbc.steps.{i} must be a table, got {entry!r}")
+        out[i] = entry
+    return out
+
+
+def _plant_for(data: Mapping[str, Any]) -> tuple[MujocoConfig, MujocoPlant]:
+    table = data.get("mujoco")
+    if table is None:
+        raise ConfigError(
+            "[afbc] is missing or partial and there is no [mujoco] table to derive it from; "
+            "give [afbc] in full (every step's k, and memberships for the fuzzy steps) or add "
+            "a [mujoco] table (model, joint, actuator)"
+        )
+    mujoco_config = from_data(MujocoConfig, table, where="mujoco")
+    return mujoco_config, MujocoPlant.from_config(mujoco_config)
+
+
+def complete_experiment_data(data: Mapping[str, Any]) -> dict[str, Any]:
+    """``data`` with its ``[afbc]`` table derived where it is missing or partial.
+
+    Derived values come from :func:`default_afbc` on ``data["mujoco"]`` (compiled with its
+    overrides); keys the table gives replace them (module docstring). A complete table is
+    returned untouched, without loading any model.
+
+    Raises:
+        ConfigError: no [mujoco] table to derive from, or steps of the wrong count.
+        ModelError: the model cannot be loaded, or its joint or actuator does not fit.
+    """
+    given = data.get("afbc")
+    if afbc_is_complete(given):
+        return dict(data)
+    if given is not None and not isinstance(given, Mapping):
+        raise ConfigError(f"afbc must be a table, got {given!r}")
+    mujoco_config, plant = _plant_for(data)
+    reference = from_data(SineSum, data.get("reference", {}), where="reference")
+    table, inputs = _derived(plant, reference.offset)
+    given = dict(given or {})
+    steps = table.pop("steps")
+    for i, entry in _given_steps(given.pop("steps", None), plant.order, mujoco_config).items():
+        steps[i] = {**steps[i], **copy.deepcopy(dict(entry))}
+    for i, step in enumerate(steps):
+        if step.get("fuzzy", True) and "memberships" not in step:
+            step["memberships"] = copy.deepcopy(inputs[: i + 1])
+    out = dict(data)
+    out["afbc"] = {**table, **copy.deepcopy(given), "steps": steps}
+    return out
+
+
+# --------------------------------------------------------------------------- checking
+
+
+@dataclass(frozen=True)
+class SpecReport:
+    """What :func:`check_spec` found: the loaded config and what to tell the user."""
+
+    path: Path
+    config: ExperimentConfig
+    model_file: Path
+    lines: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+    def text(self) -> str:
+        out = list(self.lines)
+        if self.warnings:
+            out.append("warnings:")
+            out += [f"  - {w}" for w in self.warnings]
+        return "\n".join(out)
+
+
+def input_gain(plant: MujocoPlant, x0: np.ndarray) -> float:
+    """d q''/d u of the joint at state x0 (u = ctrl; with a motor, the torque x_3), measured
+    with two ``mj_forward`` calls inside the actuator's ctrlrange."""
+    model = plant.model
+    data = mujoco.MjData(model)
+    aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+    dof = int(model.jnt_dofadr[joint_id(model, plant.joint)])
+    base = float(x0[2]) if plant.motor is not None else 0.0
+    lo, hi = (-math.inf, math.inf)
+    if model.actuator_ctrllimited[aid]:
+        lo, hi = (float(v) for v in model.actuator_ctrlrange[aid])
+    base = min(max(base, lo), hi)
+    step = 1e-3 * (hi - lo) if math.isfinite(hi - lo) else 1e-3 * max(1.0, abs(base))
+    if base + step > hi:
+        step = -step
+    qacc = []
+    plant.set_state(data, x0)
+    with control_callback(None):
+        for u in (base, base + step):
+            plant.apply(data, u)
+            mujoco.mj_forward(model, data)
+            qacc.append(float(data.qacc[dof]))
+    return (qacc[1] - qacc[0]) / step
+
+
+def validate_mujoco(config: ExperimentConfig) -> MujocoPlant:
+    """Every check of the module docstring on ``config``'s MuJoCo side; the plant if it passes.
+
+    Raises:
+        ConfigError: no [mujoco] table, inconsistent steps, x0 or [afbc] of the wrong order.
+        ModelError: model, joint or actuator problems, or an input gain d q''/d u <= 0.
+    """
+    mj = config.mujoco
+    if mj is None:
+        raise ConfigError(f"experiment {config.name!r} has no [mujoco] table (model, joint, "
+                          "actuator); add one to run it on MuJoCo")
+    plant = MujocoPlant.from_config(mj)
+    h = plant.timestep
+    sim = config.simulation
+    if mj.control_period is not None:
+        whole_steps(mj.control_period, h, "mujoco.control_period")
+    if sim.noise_period is not None:
+        whole_steps(sim.noise_period, h, "simulation.noise_period")
+    if sim.duration < h:
+        raise ConfigError(f"simulation.duration {sim.duration} s is shorter than one physics "
+                          f"step ({h} s); lengthen it or shorten mujoco.timestep")
+    names = "(q, q')" if plant.motor is None else "(q, q', motor torque)"
+    if len(config.x0) != plant.order:
+        raise ConfigError(
+            f"x0 must have {plant.order} entries {names} for this MuJoCo plant "
+            f"({_order_note(mj)}), got {len(config.x0)}: {list(config.x0)}"
+        )
+    if len(config.afbc.steps) != plant.order:
+        raise ConfigError(
+            f"[afbc] has {len(config.afbc.steps)} steps, the MuJoCo plant has order "
+            f"{plant.order} ({_order_note(mj)}); give {plant.order} steps, or leave [afbc] "
+            "out to derive it"
+        )
+    gain = input_gain(plant, np.asarray(config.x0, dtype=float))
+    if not gain > 0:
+        aid = int(mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+        gear = _gear(plant.model, aid)
+        what = "x_3 (the motor torque)" if plant.motor is not None else "u"
+        if abs(gain) < 1e-12:
+            raise ModelError(
+                f"actuator {plant.actuator!r} does not accelerate joint {plant.joint!r} at x0 "
+                f"(d q''/d {what} = {gain:.3g}): the paper's law needs an input gain g > 0 "
+                "(Assumption 4.2); choose another actuator or x0"
+            )
+        raise ModelError(
+            f"actuator {plant.actuator!r} accelerates joint {plant.joint!r} the negative way "
+            f"at x0 (d q''/d {what} = {gain:.3g}), but the paper's law needs g > 0 "
+            f"(Assumption 4.2); flip the actuator in the spec's [mujoco] table: overrides = "
+            f'{{ actuators = [{{ name = "{plant.actuator}", gear = {-gear:g} }}] }}'
+        )
+    return plant
+
+
+def _fmt(values: Any) -> str:
+    return "[" + ", ".join(f"{float(v):.4g}" for v in values) + "]"
+
+
+def _step_line(i: int, step: StepDesign, feedforward: bool) -> str:
+    if not step.fuzzy:
+        coupling = f"-{step.coupling:g} z_{i} " if i > 0 else ""
+        extra = " + y_m'" if i == 0 and feedforward else ""
+        return (f"  step {i + 1}: known model, alpha_{i + 1} = {coupling}-{step.k:g} "
+                f"z_{i + 1}{extra}")
+    return (f"  step {i + 1}: fuzzy, k = {step.k:g}, coupling = {step.coupling:g}, gamma = "
+            f"{step.gamma:g}, lam = {step.lam:g}, rate_psi = {step.rate_psi:g}, rate_theta = "
+            f"{step.rate_theta:g}, sigma_psi = {step.sigma_psi:g}, sigma_theta = "
+            f"{step.sigma_theta:g}, psi_nominal = {step.psi_nominal:g}, theta_nominal = "
+            f"{step.theta_nominal:g}, bound = {step.bound.constant:g} + {step.bound.gain:g}|x|")
+
+
+def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> SpecReport:
+    """Load and validate a spec for MuJoCo without running it; report what was derived.
+
+    Raises:
+        ConfigError, ModelError: the first problem found, saying what to change.
+    """
+    path = experiment_path(name_or_path)
+    raw = apply_overrides(read_experiment_data(path, derive=False), overrides)
+    config = load_experiment(path, overrides)
+    plant = validate_mujoco(config)
+    mj = config.mujoco
+    model = plant.model
+    kind = _joint_kind(model, plant.joint)
+    pos_unit, vel_unit = _units(kind)
+    aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+    target = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.actuator_trnid[aid, 0]))
+    gear = _gear(model, aid)
+    limits = actuator_limits(model, plant.actuator)
+    gain = input_gain(plant, np.asarray(config.x0, dtype=float))
+    with control_callback(None):
+        file_step = float(mujoco.MjModel.from_xml_path(str(model_path(mj.model))).opt.timestep)
+    substeps = 1 if mj.control_period is None else whole_steps(
+        mj.control_period, plant.timestep, "mujoco.control_period")
+    state = [f"{plant.joint} position ({pos_unit})", f"velocity ({vel_unit})"]
+    if plant.motor is not None:
+        state.append(f"motor torque ({_actuator_units(model, aid)})")
+    raw_afbc = raw.get("afbc")
+    given = "none (all derived)" if raw_afbc is None else (
+        "all (used as given)" if afbc_is_complete(raw_afbc) else "partly: " + ", ".join(
+            sorted(_given_keys(raw_afbc))))
+    lines = [
+        f"spec: {path} (experiment {config.name!r}, plant: "
+        f"{config.plant or 'none, MuJoCo only'})",
+        f"model: {mj.model} -> {model_path(mj.model)}",
+        f"  overrides: {mj.overrides.summary()}",
+        f"  joint {plant.joint!r}: {kind}, " + (
+            f"range {_fmt(model.jnt_range[joint_id(model, plant.joint)])} {pos_unit}"
+            if model.jnt_limited[joint_id(model, plant.joint)] else "unlimited"),
+        f"  actuator {plant.actuator!r}: drives joint {target!r}"
+        + ("" if target == plant.joint else " (a parent joint)")
+        + f", gear {gear:g}, limits "
+        + (", ".join(f"{k} {_fmt(v)}" for k, v in limits.items()) if limits else "none"),
+        f"  input gain at x0: d q''/d {'x_3' if plant.motor is not None else 'u'} = "
+        f"{gain:.4g} (> 0, Assumption 4.2 holds there)",
+        f"physics: step {plant.timestep:g} s (the model file says {file_step:g} s), "
+        f"integrator {mj.integrator}, law every {substeps} step(s) "
+        f"({substeps * plant.timestep:g} s)",
+        f"order n = {plant.order}: x = ({', '.join(state)}), u = "
+        + ("armature voltage (V) of the Python motor "
+           f"(M = {plant.motor.inductance:g}, H = {plant.motor.resistance:g}, "
+           f"K_m = {plant.motor.back_emf:g})" if plant.motor is not None
+           else f"ctrl of {plant.actuator!r}"),
+        f"afbc: gamma_power = {config.afbc.gamma_power}, feedforward = "
+        f"{str(config.afbc.feedforward).lower()}; given in the spec: {given}",
+    ]
+    ranges = state_ranges(plant, centre=config.reference.offset)
+    for i, step in enumerate(config.afbc.steps):
+        lines.append(_step_line(i, step, config.afbc.feedforward))
+        if step.fuzzy:
+            for j, m in enumerate(step.memberships):
+                lines.append(f"          memberships x_{j + 1}: centres {_fmt(m.centres)}, "
+                             f"widths {_fmt(m.widths)}")
+    label = ("ranges a derived design would use (unused: the spec gives all of [afbc])"
+             if afbc_is_complete(raw_afbc) else "derived ranges")
+    lines.append(f"  {label}: " + "; ".join(
+        f"x_{j + 1} {r.describe()}" for j, r in enumerate(ranges)))
+    lines.append(f"ok: run it with `fuzzyctl run {name_or_path} --backend mujoco`")
+    return SpecReport(path, config, model_path(mj.model), tuple(lines),
+                      tuple(_warnings(config, plant, limits, file_step)))
+
+
+def _given_keys(table: Mapping) -> set[str]:
+    keys = {k for k in table if k != "steps"}
+    steps = table.get("steps")
+    items = enumerate(steps) if isinstance(steps, list) else (
+        steps.items() if isinstance(steps, Mapping) else ())
+    for i, entry in items:
+        if isinstance(entry, Mapping):
+            keys |= {f"steps.{i}.{k}" for k in entry}
+    return keys
+
+
+def _warnings(config: ExperimentConfig, plant: MujocoPlant,
+              limits: dict[str, tuple[float, float]], file_step: float) -> list[str]:
+    model = plant.model
+    out = []
+    aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+    if limits and plant.motor is None:
+        out.append("MuJoCo clamps u to the actuator's " + " and ".join(
+            f"{k} {_fmt(v)}" for k, v in limits.items()) + "; the law does not know it: a "
+            "reference that needs more saturates the input")
+    if limits and plant.motor is not None:
+        out.append("MuJoCo clamps the motor torque x_3 to the actuator's limits when it "
+                   "applies it, while the motor state goes on: keep the torque inside them")
+    dyn = mujoco.mjtDyn(int(model.actuator_dyntype[aid]))
+    if plant.motor is None and dyn != mujoco.mjtDyn.mjDYN_NONE:
+        out.append(f"actuator {plant.actuator!r} has activation dynamics ({dyn.name}): a state "
+                   "the law does not see")
+    jid = joint_id(model, plant.joint)
+    if model.jnt_limited[jid]:
+        lo, hi = (float(v) for v in model.jnt_range[jid])
+        t = np.linspace(0.0, config.simulation.duration, 2001)
+        y = config.reference(t)
+        if y.min() < lo or y.max() > hi:
+            out.append(f"the reference spans [{y.min():.3g}, {y.max():.3g}], beyond the joint's "
+                       f"range [{lo:g}, {hi:g}]: the limit will stop the joint")
+    if abs(file_step - plant.timestep) > 1e-12:
+        out.append(f"mujoco.timestep {plant.timestep:g} s replaces the model file's "
+                   f"{file_step:g} s")
+    return out

@@ -1,0 +1,328 @@
+"""Plant specs for robots of your own (fuzzyctl.robot_spec): what is derived from the model,
+what is refused and how it says so, pkg:// model paths, and end-to-end runs of models that
+are not in models/ (a temporary MJCF, dm_control's installed suite models)."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import mujoco
+import numpy as np
+import pytest
+
+from fuzzyctl.cli import main
+from fuzzyctl.errors import ConfigError, ModelError
+from fuzzyctl.experiment import (
+    ExperimentConfig,
+    MujocoConfig,
+    experiment_path,
+    load_experiment,
+    read_experiment_data,
+)
+from fuzzyctl.models import load_model, model_path
+from fuzzyctl.motor import DCMotor
+from fuzzyctl.mujoco_plant import configured_model
+from fuzzyctl.mujoco_rollout import rollout_mujoco
+from fuzzyctl.robot_spec import (
+    EX1_STEPS,
+    HINGE_RANGE,
+    check_spec,
+    complete_experiment_data,
+    default_afbc,
+)
+from fuzzyctl.trajectory import Trajectory
+
+ROBOT_XML = """
+<mujoco model="tmp_robot">
+  <compiler angle="radian"/>
+  <option timestep="0.005"/>
+  <worldbody>
+    <body name="link">
+      <joint name="hinge" type="hinge" axis="0 -1 0" range="-1 1" damping="0.5"/>
+      <geom name="rod" type="capsule" fromto="0 0 0 0 0 -0.5" size="0.02" mass="0.5"/>
+    </body>
+    <body name="ballbody" pos="1 0 0">
+      <joint name="ball" type="ball"/>
+      <geom name="ball" type="sphere" size="0.05" mass="0.1"/>
+    </body>
+    <body name="cart" pos="0 0 1">
+      <joint name="slide" type="slide" axis="1 0 0"/>
+      <geom name="cart" type="box" size="0.1 0.1 0.1" mass="1"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="tau" joint="hinge" gear="2" ctrlrange="-5 5"/>
+    <motor name="push" joint="slide"/>
+  </actuator>
+</mujoco>
+"""
+
+SPEC = """
+name = "tmp_robot"
+x0 = [0.1, 0.0]
+[reference]
+amplitudes = [0.3]
+frequencies = [1.0]
+[simulation]
+duration = 2.0
+[mujoco]
+model = "robot.xml"
+joint = "hinge"
+actuator = "tau"
+timestep = 0.005
+"""
+
+
+@pytest.fixture
+def spec(tmp_path):
+    """A plant spec beside its own MJCF file, in a folder that is not models/."""
+    (tmp_path / "robot.xml").write_text(ROBOT_XML)
+    path = tmp_path / "robot.toml"
+    path.write_text(SPEC)
+    return path
+
+
+def with_lines(path, *lines):
+    """The spec at ``path`` with ``lines`` added to its [mujoco] table (its last table)."""
+    path.write_text(path.read_text() + "\n".join(lines) + "\n")
+    return path
+
+
+# ------------------------------------------------------------------ what is derived
+
+
+def test_a_spec_without_plant_or_afbc_gets_the_paper_controller_derived(spec):
+    cfg = load_experiment(spec)
+    assert cfg.plant is None and cfg.default_backend == "mujoco"
+    first, second = cfg.afbc.steps
+    assert (first.fuzzy, first.k) == (False, 8.0)  # alpha_1 = -8 z_1: exact kinematics
+    assert second.fuzzy and (second.k, second.rate_psi, second.rate_theta) == (4.0, 70.0, 8.0)
+    assert cfg.afbc.gamma_power == 1 and not cfg.afbc.feedforward
+    position, velocity = second.memberships
+    assert position.centres == pytest.approx((-1.0, -0.5, 0.0, 0.5, 1.0))  # range="-1 1"
+    assert position.widths == pytest.approx((0.25,) * 5)  # neighbours cross at exp(-1/2)
+    assert velocity.centres == pytest.approx((-2.0, -1.0, 0.0, 1.0, 2.0))  # +-2 rad/s
+
+
+def test_unlimited_joints_use_the_stated_defaults_around_the_reference_offset(spec):
+    mj = MujocoConfig(model=str(spec.parent / "robot.xml"), joint="slide", actuator="push")
+    _, slide = default_afbc(configured_model(mj), mj).steps
+    assert slide.memberships[0].centres == pytest.approx((-1.0, -0.5, 0.0, 0.5, 1.0))  # m
+    assert slide.memberships[1].centres == pytest.approx((-1.0, -0.5, 0.0, 0.5, 1.0))  # m/s
+    hinge = MujocoConfig(model="one_link_arm", joint="shoulder", actuator="joint_torque")
+    _, step = default_afbc(configured_model(hinge), hinge, centre=3.0).steps
+    low, *_, high = step.memberships[0].centres
+    assert (low, high) == pytest.approx((3.0 - HINGE_RANGE, 3.0 + HINGE_RANGE))
+
+
+def test_the_motor_torque_range_comes_from_the_actuator_or_from_gravity(spec):
+    arm = MujocoConfig(model="one_link_arm", joint="shoulder", actuator="joint_torque",
+                       motor=DCMotor())
+    steps = default_afbc(configured_model(arm), arm).steps
+    assert len(steps) == 3 and (steps[2].rate_psi, steps[2].coupling) == (60.0, 1.0)
+    # Unlimited: the largest holding torque over +-pi/2, N sin(pi/2) = 10 N m (Ex. 3's range).
+    assert steps[2].memberships[2].centres[-1] == pytest.approx(10.0, rel=1e-9)
+    limited = MujocoConfig(model=str(spec.parent / "robot.xml"), joint="hinge",
+                           actuator="tau", motor=DCMotor())
+    centres = default_afbc(configured_model(limited), limited).steps[2].memberships[2].centres
+    assert centres == pytest.approx((-5.0, -2.5, 0.0, 2.5, 5.0))  # ctrlrange="-5 5"
+    geared = load_experiment("robots/geared_arm")  # forcerange +-40 N m through gear 20
+    assert geared.afbc.steps[2].memberships[2].centres == pytest.approx((-2, -1, 0, 1, 2))
+
+
+def test_a_partial_afbc_table_replaces_only_the_keys_it_gives(spec):
+    with_lines(spec, "[afbc]", "feedforward = true", "[afbc.steps.1]", "k = 6.0",
+               "lam = 0.3")
+    cfg = load_experiment(spec, ("afbc.steps.0.k=5.0",))
+    assert cfg.afbc.feedforward and cfg.afbc.steps[0].k == 5.0
+    step = cfg.afbc.steps[1]
+    assert (step.k, step.lam, step.rate_psi) == (6.0, 0.3, EX1_STEPS[1]["rate_psi"])
+    assert len(step.memberships) == 2  # still derived
+    made_fuzzy = load_experiment(spec, ("afbc.steps.0.fuzzy=true",)).afbc.steps[0]
+    assert made_fuzzy.fuzzy and made_fuzzy.memberships[0].centres[-1] == pytest.approx(1.0)
+
+
+def test_a_complete_afbc_table_is_used_as_it_is_without_loading_a_model():
+    data = read_experiment_data("ex1_pendulum", derive=False)
+    data["mujoco"]["model"] = "no_such_model"  # would fail if anything were derived
+    assert complete_experiment_data(data) == data
+
+
+@pytest.mark.parametrize(("table", "message"), [
+    ('steps = [{ k = 1.0 }]', r"afbc\.steps has 1 entries but the MuJoCo plant has order 2 "
+                              r"\(without mujoco\.motor\); give 2 step tables"),
+    ('steps = { 7 = { k = 1.0 } }', r"afbc\.steps\.7: steps are numbered 0\.\.1"),
+])
+def test_afbc_steps_of_the_wrong_count_are_refused(spec, table, message):
+    with_lines(spec, "[afbc]", table)
+    with pytest.raises(ConfigError, match=message):
+        load_experiment(spec)
+
+
+def test_without_a_mujoco_table_nothing_can_be_derived(tmp_path):
+    path = tmp_path / "bare.toml"
+    path.write_text('name = "bare"\nplant = "cartpole"\nx0 = [0.0, 0.0]\n'
+                    "[reference]\n[simulation]\nduration = 1.0\n")
+    with pytest.raises(ConfigError, match=r"no \[mujoco\] table to derive it from"):
+        load_experiment(path)
+
+
+# ------------------------------------------------------------------ what is refused
+
+
+@pytest.mark.parametrize(("extra", "error", "message"), [
+    (['model = "missing.xml"'], ModelError, r"no MJCF file at .*missing\.xml"),
+    (['model = "broken.xml"'], ModelError,
+     r"MuJoCo cannot compile .*broken\.xml: .*unknown transmission target 'nojoint'"),
+    (['joint = "knee"'], ModelError,
+     r"model has no joint named 'knee'; its joints are \['hinge', 'ball', 'slide'\]"),
+    (['actuator = "thrust"'], ModelError,
+     r"model has no actuator named 'thrust'; its actuators are \['tau', 'push'\]"),
+    (['joint = "ball"'], ModelError,
+     r"joint 'ball' is a ball joint; x_1 needs a single-degree-of-freedom hinge or slide "
+     r"joint: one of \['hinge', 'slide'\]"),
+    (['actuator = "push"'], ModelError,
+     r"actuator 'push' drives joint 'slide'; it must drive joint 'hinge' or a joint of one "
+     r"of its parent bodies: one of \['tau'\]"),
+    (["control_period = 0.0125"], ConfigError,
+     r"mujoco\.control_period 0\.0125 must be a whole multiple \(>= 1\) of the step 0\.005"),
+    (["timestep = 0.0"], ConfigError, r"mujoco\.timestep must be finite and > 0, got 0\.0"),
+    (['overrides = { actuators = [{ name = "tau", gear = -2.0 }] }'], ModelError,
+     r"actuator 'tau' accelerates joint 'hinge' the negative way .*Assumption 4\.2.*"
+     r'gear = 2 '),
+    (["motor = { inductance = 0.05, resistance = 0.5, back_emf = 1.0 }"], ConfigError,
+     r"x0 must have 3 entries \(q, q', motor torque\) for this MuJoCo plant"),
+])
+def test_each_problem_is_refused_with_what_to_change(spec, extra, error, message):
+    (spec.parent / "broken.xml").write_text(ROBOT_XML.replace('joint="slide"/>',
+                                                              'joint="nojoint"/>'))
+    text = spec.read_text()
+    for line in extra:  # later keys of a TOML table may not repeat: replace in place
+        key = line.split("=", 1)[0].strip()
+        text = re.sub(rf"^{key} = .*$", line, text, flags=re.M) if re.search(
+            rf"^{key} = ", text, flags=re.M) else text + line + "\n"
+    spec.write_text(text)
+    with pytest.raises(error, match=message):
+        check_spec(spec)
+
+
+def test_check_warns_when_the_reference_leaves_the_joints_range(spec):
+    xml = spec.parent / "robot.xml"  # without angle="radian", range="-1 1" is in degrees
+    xml.write_text(ROBOT_XML.replace('<compiler angle="radian"/>', ""))
+    report = check_spec(spec)
+    assert any(re.search(r"the reference spans \[0, 0\.3\], beyond the joint's range "
+                         r"\[-0\.0174533, 0\.0174533\]", w) for w in report.warnings)
+    assert "warnings:" in report.text()
+
+
+def test_a_mujoco_only_spec_refuses_the_analytic_backend_and_the_ideal_controller(spec):
+    cfg = load_experiment(spec)
+    with pytest.raises(ConfigError, match=r"has no analytic plant .*use --backend mujoco"):
+        cfg.build_plant()
+    with pytest.raises(ConfigError, match=r"no ideal controller: ideal backstepping cancels "
+                                          r"the exact analytic model"):
+        cfg.build_controller("ideal")
+    assert cfg.available_controllers() == ["afbc"]
+    data = read_experiment_data(spec)
+    del data["mujoco"]
+    with pytest.raises(ConfigError, match=r"no plant and no \[mujoco\] table: nothing to run"):
+        load_experiment_from(data)
+
+
+def load_experiment_from(data):
+    from fuzzyctl.config import from_data
+
+    return from_data(ExperimentConfig, data)
+
+
+def test_run_refuses_a_bad_spec_before_writing_any_results(spec, tmp_path, capsys):
+    with_lines(spec, 'overrides = { actuators = [{ name = "tau", gear = -2.0 }] }')
+    out = tmp_path / "out"
+    assert main(["run", str(spec), "--no-video", "--out", str(out)]) == 2
+    assert "the negative way" in capsys.readouterr().err and not out.exists()
+    assert main(["run", str(spec), "--backend", "analytic", "--out", str(out)]) == 2
+    assert "no analytic plant" in capsys.readouterr().err and not out.exists()
+
+
+# ------------------------------------------------------------------ end to end
+
+
+def test_a_spec_in_a_temporary_folder_runs_end_to_end(spec, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # the spec's model path is relative to the spec file
+    code = main(["run", spec.name, "--backend", "mujoco", "--duration", "1", "--no-video",
+                 "--out", "tmp"])
+    assert code == 0, capsys.readouterr().err
+    (run_dir,) = (tmp_path / "tmp" / "tmp_robot").iterdir()
+    traj = Trajectory.load(run_dir / "trajectory.npz")
+    assert traj.success and traj.t[-1] == pytest.approx(1.0)
+    assert np.max(np.abs(traj.x[:, 0] - traj.y_m)[100:]) < 0.1  # settled onto y_m
+    config = json.loads((run_dir / "config.json").read_text())
+    assert "plant" not in config and config["mujoco"]["model"] == str(tmp_path / "robot.xml")
+    assert len(config["afbc"]["steps"]) == 2  # the derived design is recorded
+
+
+def test_spec_overrides_change_the_compiled_model(spec):
+    with_lines(spec, 'overrides = { bodies = [{ name = "link", mass = 0.8 }], joints = '
+               '[{ name = "hinge", frictionloss = 0.3 }], timestep = 0.0025 }')
+    cfg = load_experiment(spec)
+    model = configured_model(cfg.mujoco)
+    nominal = load_model(spec.parent / "robot.xml")
+    assert model.body("link").mass[0] == pytest.approx(0.8)
+    assert nominal.body("link").mass[0] == pytest.approx(0.5)
+    dof = model.jnt_dofadr[model.joint("hinge").id]
+    assert model.dof_frictionloss[dof] == 0.3 and nominal.dof_frictionloss[dof] == 0.0
+    assert model.opt.timestep == 0.0025 and nominal.opt.timestep == 0.005
+
+
+@pytest.mark.parametrize(("name", "seconds"), [("dmc_cartpole", 3.0), ("dmc_pendulum", 4.0)])
+def test_dm_control_suite_models_run_from_their_specs_with_bounded_states(name, seconds):
+    cfg = load_experiment(f"robots/{name}")
+    assert cfg.mujoco.model.startswith("pkg://dm_control/suite/")
+    traj = rollout_mujoco(cfg, cfg.build_controller(), duration=seconds)
+    assert traj.success and traj.t[-1] == pytest.approx(seconds)
+    assert np.max(np.abs(traj.x[:, 0])) < 0.2 and np.max(np.abs(traj.x[:, 1])) < 1.0
+    assert np.all(np.isfinite(traj.adaptive)) and np.max(np.abs(traj.adaptive)) < 10
+    assert np.mean(np.abs(traj.error[len(traj) // 2:])) < 0.02
+
+
+def test_list_shows_the_shipped_plant_specs(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("robots/dmc_cartpole", "robots/dmc_pendulum", "robots/geared_arm"):
+        assert name in out
+
+
+def test_check_prints_the_derived_memberships_and_gains(capsys):
+    assert main(["check", "robots/geared_arm"]) == 0
+    out = capsys.readouterr().out
+    assert "given in the spec: none (all derived)" in out
+    assert "step 1: known model, alpha_1 = -8 z_1" in out
+    assert "memberships x_1: centres [-2, -1, 0, 1, 2], widths [0.5, 0.5, 0.5, 0.5, 0.5]" in out
+    assert "x_3 [-2, 2] N m (the actuator's forcerange / gear)" in out
+    assert "input gain at x0: d q''/d x_3 = " in out
+
+
+# ------------------------------------------------------------------ model paths
+
+
+def test_pkg_paths_name_files_inside_installed_packages():
+    path = model_path("pkg://dm_control/suite/cartpole.xml")
+    assert path.is_file() and path.parts[-3:] == ("dm_control", "suite", "cartpole.xml")
+    model = mujoco.MjModel.from_xml_path(str(path))  # its ./common/ includes resolve
+    assert (model.nq, model.nu, model.actuator_gear[0, 0]) == (2, 1, 10.0)
+    with pytest.raises(ModelError, match=r"no installed package 'no_such_pkg_zz'"):
+        model_path("pkg://no_such_pkg_zz/x.xml")
+    with pytest.raises(ModelError, match=r"no MJCF file at .*dm_control.*nope\.xml"):
+        model_path("pkg://dm_control/suite/nope.xml")
+    with pytest.raises(ModelError, match=r"looks like pkg://PACKAGE/path/in/it\.xml"):
+        model_path("pkg://dm_control")
+
+
+def test_robot_specs_resolve_by_name_under_experiments():
+    path = experiment_path("robots/dmc_pendulum")
+    assert path.name == "dmc_pendulum.toml" and path.parent.name == "robots"
+    with pytest.raises(ConfigError, match=r"no experiment file at .*nope\.toml"):
+        experiment_path("nope.toml")
+    assert math.isclose(load_experiment("robots/dmc_pendulum").mujoco.timestep, 0.02)
