@@ -5,7 +5,9 @@
 * ``out/paper/``: Figs. 3-8, the IAE table beside the paper's values, the IAFC survival
   study (:func:`fuzzyctl.paper.reproduce_paper`);
 * ``out/<experiment>/<run-id>/``: Examples 1 and 3 simulated in MuJoCo with the paper's
-  controller (and IAFC on the cart-pole), each with trajectory, metrics, plots and video;
+  controller (and IAFC on the cart-pole), and the robot specs of ``experiments/robots/``
+  (dm_control's cart-pole and pendulum, a geared arm), each with trajectory, metrics,
+  plots and video;
 * ``out/physics/``: the real-physics variants table (friction, end stops, limits...);
 * ``out/summary.md``: what was made, where, and how long it took.
 """
@@ -23,8 +25,13 @@ from fuzzyctl.progress import progress_bar
 from fuzzyctl.runner import run_experiment
 from fuzzyctl.trajectory import Trajectory
 
-#: (experiment, controller) pairs run in MuJoCo by ``reproduce``.
-MUJOCO_RUNS = (("ex1_pendulum", "afbc"), ("ex1_pendulum", "iafc"), ("ex3_arm_tracking", "afbc"))
+#: (experiment, controller) pairs run in MuJoCo by ``reproduce``: the paper's Examples 1
+#: and 3, then robots nobody wrote for the paper (experiments/robots/, plant specs only).
+MUJOCO_RUNS = (
+    ("ex1_pendulum", "afbc"), ("ex1_pendulum", "iafc"), ("ex3_arm_tracking", "afbc"),
+    ("robots/dmc_cartpole", "afbc"), ("robots/dmc_pendulum", "afbc"),
+    ("robots/geared_arm", "afbc"),
+)
 
 
 def reproduce_all(out: Path, *, quick: bool = False) -> dict:

@@ -91,3 +91,21 @@ def test_console_script_is_installed():
     done = subprocess.run([sys.executable, "-m", "fuzzyctl.cli", "--help"],
                           capture_output=True, text=True, check=False)
     assert done.returncode == 0 and "reproduce" in done.stdout
+
+
+def test_reproduce_quick_makes_every_promised_artefact(tmp_path, capsys):
+    """The README's main job, shortened (3 s horizons): figures, tables, videos, summary."""
+    assert main(["reproduce", "--quick", "--out", str(tmp_path)]) == 0
+    paper = tmp_path / "paper"
+    for k in range(3, 9):
+        assert (paper / f"fig{k}.png").stat().st_size > 10_000
+    for name in ("iae_table.md", "iae_table.csv", "iafc_survival.md", "manifest.json"):
+        assert (paper / name).exists()
+    assert (tmp_path / "physics" / "physics_table.md").exists()
+    for experiment in ("ex1_pendulum", "ex3_arm_tracking", "dmc_cartpole", "dmc_pendulum",
+                       "geared_arm"):
+        videos = list((tmp_path / experiment).glob("*/video.mp4"))
+        assert videos and all(v.stat().st_size > 10_000 for v in videos), experiment
+    summary = (tmp_path / "summary.md").read_text()
+    assert "Total wall time" in summary and "mujoco ex1_pendulum afbc" in summary
+    assert "results under" in capsys.readouterr().out
