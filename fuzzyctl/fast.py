@@ -79,9 +79,8 @@ from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.fuzzy import FuzzyBasis, GaussianMemberships
 from fuzzyctl.models import load_spec
 from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
-from fuzzyctl.mujoco_rollout import CallbackNotCalledError
+from fuzzyctl.mujoco_rollout import CallbackNotCalledError, plan_rollout
 from fuzzyctl.reference import SineSum
-from fuzzyctl.simulate import whole_steps
 from fuzzyctl.trajectory import Trajectory
 
 __all__ = [
@@ -798,23 +797,9 @@ def fast_rollout_mujoco(
             f"state in data.userdata: the model needs nuserdata >= {_userdata_needed(config)}, "
             f"it has {model.nuserdata}; build it with fuzzyctl.fast.fast_model(config)")
     plant = _plant(mj, model)
-    if law.order != plant.order:
-        raise ConfigError(
-            f"the law is designed for order {law.order}, the MuJoCo plant has order "
-            f"{plant.order} ({'with' if mj.motor else 'without'} mujoco.motor)")
-    h = plant.timestep
-    horizon = config.simulation.duration if duration is None else float(duration)
-    if not (np.isfinite(horizon) and horizon > 0):
-        raise ConfigError(f"duration must be finite and > 0 (s), got {horizon}")
-    steps = int(round(horizon / h))
-    substeps = 1 if mj.control_period is None else whole_steps(
-        mj.control_period, h, "mujoco.control_period")
+    h, steps, substeps, noise_steps, seed, x0, bound = plan_rollout(
+        config, plant, law, duration=duration, seed=seed)
     sim = config.simulation
-    noise_steps = substeps if sim.noise_period is None else whole_steps(
-        sim.noise_period, h, "simulation.noise_period")
-    seed = sim.seed if seed is None else int(seed)
-    x0 = np.asarray(config.x0, dtype=float)
-    bound = np.broadcast_to(np.asarray(mj.state_bound, dtype=float), (plant.order,))
     noise_std = float(np.sqrt(sim.noise_variance))
     draws = steps // noise_steps + 1
     noise = (np.random.default_rng(seed).normal(0.0, noise_std, size=draws) if noise_std > 0

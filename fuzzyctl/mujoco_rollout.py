@@ -46,6 +46,7 @@ raised by the law propagates out as it is; the previous callback is restored eit
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -200,6 +201,48 @@ def _new_warnings(before: list[int], data: mujoco.MjData) -> list[str]:
     ]
 
 
+class RolloutPlan(NamedTuple):
+    """The step counts of one MuJoCo rollout, shared by the callback and compiled paths."""
+
+    h: float  # physics step (s)
+    steps: int  # physics steps in the horizon
+    substeps: int  # physics steps per control period
+    noise_steps: int  # physics steps per noise sample
+    seed: int
+    x0: np.ndarray
+    bound: np.ndarray  # per-state divergence bound
+
+
+def plan_rollout(config: ExperimentConfig, plant: MujocoPlant, law: ControlLaw, *,
+                 duration: float | None, seed: int | None) -> RolloutPlan:
+    """Check the law fits the plant and turn the config's periods into whole step counts.
+
+    Raises:
+        ConfigError: a law of the wrong order, a bad duration, or a control or noise period
+            that is not a whole number of physics steps.
+    """
+    mj = config.mujoco
+    if law.order != plant.order:
+        raise ConfigError(
+            f"the law is designed for order {law.order}, the MuJoCo plant has order "
+            f"{plant.order} ({'with' if mj.motor else 'without'} mujoco.motor)"
+        )
+    h = plant.timestep
+    horizon = config.simulation.duration if duration is None else float(duration)
+    if not (np.isfinite(horizon) and horizon > 0):
+        raise ConfigError(f"duration must be finite and > 0 (s), got {horizon}")
+    substeps = 1 if mj.control_period is None else whole_steps(
+        mj.control_period, h, "mujoco.control_period")
+    sim = config.simulation
+    noise_steps = substeps if sim.noise_period is None else whole_steps(
+        sim.noise_period, h, "simulation.noise_period")
+    return RolloutPlan(
+        h=h, steps=int(round(horizon / h)), substeps=substeps, noise_steps=noise_steps,
+        seed=sim.seed if seed is None else int(seed), x0=np.asarray(config.x0, dtype=float),
+        bound=np.broadcast_to(np.asarray(mj.state_bound, dtype=float), (plant.order,)),
+    )
+
+
 def rollout_mujoco(
     config: ExperimentConfig,
     law: ControlLaw,
@@ -249,24 +292,9 @@ def rollout_mujoco(
             "one to run it on MuJoCo"
         )
     plant = MujocoPlant.from_config(mj, model)  # compiles here, before any callback of ours
-    if law.order != plant.order:
-        raise ConfigError(
-            f"the law is designed for order {law.order}, the MuJoCo plant has order "
-            f"{plant.order} ({'with' if mj.motor else 'without'} mujoco.motor)"
-        )
-    h = plant.timestep
-    horizon = config.simulation.duration if duration is None else float(duration)
-    if not (np.isfinite(horizon) and horizon > 0):
-        raise ConfigError(f"duration must be finite and > 0 (s), got {horizon}")
-    steps = int(round(horizon / h))
-    substeps = 1 if mj.control_period is None else whole_steps(
-        mj.control_period, h, "mujoco.control_period")
+    h, steps, substeps, noise_steps, seed, x0, bound = plan_rollout(
+        config, plant, law, duration=duration, seed=seed)
     sim = config.simulation
-    noise_steps = substeps if sim.noise_period is None else whole_steps(
-        sim.noise_period, h, "simulation.noise_period")
-    seed = sim.seed if seed is None else int(seed)
-    x0 = np.asarray(config.x0, dtype=float)
-    bound = np.broadcast_to(np.asarray(mj.state_bound, dtype=float), (plant.order,))
 
     data = mujoco.MjData(plant.model)
     plant.set_state(data, x0)  # its mj_forward runs with no callback installed
