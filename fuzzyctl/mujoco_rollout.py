@@ -152,14 +152,15 @@ class _ClosedLoop:
             self.noise = self.rng.normal(0.0, self.noise_std) if self.noise_std > 0 else 0.0
         x = self.plant.state(data, self.torque)
         seen = measure(x, self.noise)
+        ref = self.reference.derivatives(t, self.order)
         if k % self.m == 0:
             self.adaptive = self.adaptive_next
-            self.out = self.law(t, seen, self.adaptive, self.reference.derivatives(t, self.order))
+            self.out = self.law(t, seen, self.adaptive, ref)
             rate = np.asarray(self.out.adaptive_rate, dtype=float)
             self.adaptive_next = self.adaptive + (self.m * self.h) * rate
         u = float(self.out.u)
         self.t[k], self.x[k], self.y[k] = t, x, seen[0]
-        self.y_m[k] = self.reference.derivatives(t, 0)[0]
+        self.y_m[k] = ref[0]
         self.u[k], self.z[k], self.a[k] = u, self.out.z, self.adaptive
         self.qpos[k] = data.qpos
         if not (np.isfinite(u) and abs(u) <= self.control_bound):

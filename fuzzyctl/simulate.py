@@ -180,10 +180,11 @@ def simulate(
         if k % settings.noise_steps == 0:
             noise = rng.normal(0.0, noise_std) if noise_std > 0 else 0.0
         seen = measure(x, noise)
+        ref = reference.derivatives(t, order)
         if settings.mode == "rk4" or k % m == 0:
-            out = law(t, seen, a, reference.derivatives(t, order))
+            out = law(t, seen, a, ref)
         t_log[k], x_log[k], y_log[k] = t, x, seen[0]
-        ym_log[k], u_log[k], z_log[k], a_log[k] = reference.derivatives(t, 0)[0], out.u, out.z, a
+        ym_log[k], u_log[k], z_log[k], a_log[k] = ref[0], out.u, out.z, a
         if not (np.isfinite(out.u) and abs(out.u) <= settings.control_bound):
             bar.close()
             raise DivergenceError(f"control u = {out.u:.3g} at t = {t:.3f} s", partial(k + 1, (
