@@ -111,8 +111,9 @@ def describe_bad_state(x: np.ndarray, adaptive: np.ndarray, bound: np.ndarray,
     return "an adaptive state became non-finite"
 
 
-def _rk4(fun, t: float, s: np.ndarray, h: float) -> np.ndarray:
-    k1 = fun(t, s)
+def _rk4(fun, t: float, s: np.ndarray, h: float, k1: np.ndarray | None = None) -> np.ndarray:
+    """One classical RK4 step; ``k1`` = fun(t, s) when the caller already has it."""
+    k1 = fun(t, s) if k1 is None else k1
     k2 = fun(t + h / 2, s + h / 2 * k1)
     k3 = fun(t + h / 2, s + h / 2 * k2)
     k4 = fun(t + h, s + h * k3)
@@ -198,7 +199,9 @@ def simulate(
                 o = law(tau, measure(xs, noise), as_, reference.derivatives(tau, order))
                 return np.concatenate([plant.dynamics(tau, xs, o.u), o.adaptive_rate])
 
-            s = _rk4(field, t, np.concatenate([x, a]), h)
+            # the law at (t_k, x_k) was just evaluated for the log: it is RK4's first stage
+            k1 = np.concatenate([plant.dynamics(t, x, out.u), out.adaptive_rate])
+            s = _rk4(field, t, np.concatenate([x, a]), h, k1)
             x, a = s[:n], s[n:]
         else:
             if k % m == 0:
