@@ -1,6 +1,7 @@
 """Sweeps: spec validation, deterministic expansion, the table, failures, resuming after a
 kill, a dying worker, and the Dask path giving the process pool's table."""
 
+import contextlib
 import csv
 import json
 import math
@@ -204,7 +205,8 @@ def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path):
             assert time.monotonic() < deadline, "no records appeared"
             time.sleep(0.02)
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its worker: a hard kill
+        with contextlib.suppress(ProcessLookupError):  # it may have died on its own
+            os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its worker: a hard kill
         proc.wait()
     before = {name: (p.stat().st_mtime_ns, p.read_bytes()) for name, p in
               records(out).items()}
