@@ -71,6 +71,10 @@ def _parser() -> argparse.ArgumentParser:
                    "values are TOML: 1.5, true, \"rk4\", [1, 2])")
     p.add_argument("--out", default="results", help="results root (default: results)")
     p.add_argument("--no-video", action="store_true", help="skip the MuJoCo video")
+    p.add_argument("--engine", choices=("reference", "fast", "auto"), default="reference",
+                   help="MuJoCo only: the law in Python inside the control callback "
+                   "(reference), the compiled loop (fast: the same numbers, ~30-50x faster, "
+                   "AFBC only), or fast when possible (auto)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("reproduce", help="reproduce the paper: figures, IAE table, videos",
@@ -140,7 +144,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         config.build_plant()  # a MuJoCo-only spec says so here
     record = run_experiment(config, backend=backend, controller=args.controller,
                             out=args.out, video=not args.no_video, progress=True,
-                            argv=sys.argv)
+                            argv=sys.argv, engine=args.engine)
     m = record.metrics
     print(f"{config.name}: {'completed' if record.trajectory.success else 'DIVERGED'} "
           f"({record.trajectory.message})")

@@ -82,6 +82,7 @@ from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
 from fuzzyctl.mujoco_rollout import CallbackNotCalledError, plan_rollout
 from fuzzyctl.reference import SineSum
 from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.variants import apply_overrides, compile_spec
 
 __all__ = [
     "CompiledAFBC",
@@ -518,6 +519,11 @@ def _phases(signal: SineSum) -> np.ndarray:
             else np.zeros(len(signal.amplitudes)))
 
 
+def supports(law) -> bool:
+    """Can the compiled path run ``law``? (an AFBC law whose phi_i need no derivatives)"""
+    return isinstance(law, AdaptiveFuzzyBackstepping) and law.derivative_order == 0
+
+
 def _refuse_jets(law: AdaptiveFuzzyBackstepping) -> None:
     for i in range(1, law.order):
         if not law._uses_derivatives(i):
@@ -714,18 +720,16 @@ def fast_model(config: ExperimentConfig) -> mujoco.MjModel:
         ModelError: the model cannot be found or compiled.
     """
     mj = _mujoco_table(config)
-    spec = load_spec(mj.model)
-    if _needs_callback(config):
+    spec = apply_overrides(load_spec(mj.model), mj.overrides)  # the same model as the
+    if _needs_callback(config):                                # reference path builds
         spec.nuserdata = spec.nuserdata + _userdata_needed(config)
-    with control_callback(None):
-        model = spec.compile()
-    return configured_model(mj, model)
+    return configured_model(mj, compile_spec(spec))
 
 
 def _plant(mj, model: mujoco.MjModel) -> MujocoPlant:
     """The plant on ``model``: as it is when it already has the config's step and
     integrator (the rollout only reads the model), else on a configured copy."""
-    if (mj.integrator in INTEGRATORS and model.opt.timestep == mj.timestep
+    if (mj.integrator in INTEGRATORS and model.opt.timestep == mj.physics_step
             and model.opt.integrator == INTEGRATORS[mj.integrator]):
         return MujocoPlant(model, joint=mj.joint, actuator=mj.actuator, motor=mj.motor)
     return MujocoPlant.from_config(mj, model)

@@ -24,6 +24,10 @@ from fuzzyctl.trajectory import Trajectory
 
 Backend = Literal["analytic", "mujoco"]
 BACKENDS = ("analytic", "mujoco")
+#: MuJoCo engines: the law in Python inside mjcb_control ("reference"), the compiled loop
+#: of :mod:`fuzzyctl.fast` ("fast": the same trajectory bit for bit, ~30-50x faster), or
+#: "auto": fast when the law allows it (the AFBC with derivative-free phi_i), else reference.
+ENGINES = ("reference", "fast", "auto")
 
 
 @dataclass
@@ -38,10 +42,13 @@ class RunRecord:
 
 def rollout(
     config: ExperimentConfig, *, backend: Backend, controller: str | None = None,
-    progress: bool = False,
+    progress: bool = False, engine: str = "reference",
 ) -> Trajectory:
     """Simulate ``config`` on ``backend``; returns the trajectory (partial if it diverged,
-    with ``success = False``) instead of raising."""
+    with ``success = False``) instead of raising. ``engine``: see :data:`ENGINES` (MuJoCo
+    only; the analytic backend ignores it)."""
+    if engine not in ENGINES:
+        raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     law = config.build_controller(controller)
     meta = {"experiment": config.name, "controller": controller or config.controller,
             "backend": backend}
@@ -51,9 +58,13 @@ def rollout(
                             config.simulation, progress=progress, meta=meta)
         check_backend(config, backend)
         if backend == "mujoco":
+            from fuzzyctl import fast
             from fuzzyctl.mujoco_rollout import rollout_mujoco
 
-            traj = rollout_mujoco(config, law, progress=progress)
+            if engine == "fast" or (engine == "auto" and fast.supports(law)):
+                traj = fast.fast_rollout_mujoco(config, law)
+            else:
+                traj = rollout_mujoco(config, law, progress=progress)
             traj.meta = {**traj.meta, **meta}
             return traj
     except DivergenceError as exc:
@@ -74,7 +85,7 @@ def check_backend(config: ExperimentConfig, backend: str) -> None:
 def run_experiment(
     config: ExperimentConfig, *, backend: Backend = "analytic", controller: str | None = None,
     out: str | os.PathLike = "results", video: bool = True, progress: bool = False,
-    argv: list[str] | None = None,
+    argv: list[str] | None = None, engine: str = "reference",
 ) -> RunRecord:
     """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run."""
     controller = controller or config.controller
@@ -84,12 +95,14 @@ def run_experiment(
     run_dir = new_run_dir(out, config.name, label)
     manifest = {
         "experiment": config.name, "backend": backend, "controller": controller,
+        "engine": engine,
         "seed": config.simulation.seed, "command": argv if argv is not None else sys.argv,
         "metadata": run_metadata(),
     }
     write_json(run_dir / "config.json", to_data(config))
     started = time.perf_counter()
-    traj = rollout(config, backend=backend, controller=controller, progress=progress)
+    traj = rollout(config, backend=backend, controller=controller, progress=progress,
+                   engine=engine)
     manifest["wall_time_s"] = round(time.perf_counter() - started, 3)
     manifest["success"], manifest["message"] = traj.success, traj.message
     files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]

@@ -113,7 +113,8 @@ def execute_run(payload: Mapping[str, Any]) -> dict:
             lock = _MUJOCO_LOCK if payload["backend"] == "mujoco" else nullcontext()
             with lock:
                 traj = rollout(config, backend=payload["backend"],
-                               controller=payload["controller"])
+                               controller=payload["controller"],
+                               engine=payload.get("engine", "reference"))
             metrics = compute_metrics(traj, transient=payload["transient"])
         metrics = {k: (None if v is None or not math.isfinite(v) else v)
                    for k, v in metrics.items()}
@@ -321,7 +322,8 @@ def run_sweep(
     todo = [r for r in sweep.runs if r.id not in records]
     todo = todo[:limit] if limit is not None else todo
     payloads = [{"id": r.id, "experiment_data": sweep.experiment_data,
-                 "backend": sweep.spec.backend, "controller": r.controller,
+                 "backend": sweep.spec.backend, "engine": sweep.spec.engine,
+                 "controller": r.controller,
                  "overrides": list(r.overrides), "transient": sweep.spec.transient}
                 for r in todo]
     bar = progress_bar(total=len(todo), desc=f"sweep {sweep.name}", enabled=progress,

@@ -203,6 +203,8 @@ class SweepSpec:
             (relative to the sweep file).
         name: the sweep's name (default: the file's stem).
         backend: "analytic" or "mujoco".
+        engine: MuJoCo runs: "reference", "fast" or "auto" (see fuzzyctl.runner.ENGINES);
+            the same numbers either way, so it is not part of a run's id.
         controllers: the controllers to run (default: the experiment's own).
         overrides: ``section.key=value`` strings applied to every run, before the axes.
         grid, random: the axes (see the module docstring).
@@ -214,6 +216,7 @@ class SweepSpec:
     name: str = ""
     description: str = ""
     backend: Literal["analytic", "mujoco"] = "analytic"
+    engine: Literal["reference", "fast", "auto"] = "reference"
     controllers: tuple[str, ...] = ()
     overrides: tuple[str, ...] = ()
     grid: Grid = field(default_factory=Grid)

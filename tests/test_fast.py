@@ -304,3 +304,46 @@ def test_the_compiled_callback_ignores_data_it_does_not_own():
         data.ctrl[:] = 1.5
         callback(model._address, data._address)
         assert np.all(data.ctrl == 1.5) and np.all(data.userdata == 0.0)
+
+
+def test_runner_engines_give_the_same_trajectory_and_auto_falls_back():
+    from fuzzyctl.runner import rollout
+
+    cfg = load_experiment("ex1_pendulum", ("simulation.duration=1.0",))
+    ref = rollout(cfg, backend="mujoco", engine="reference")
+    for engine in ("fast", "auto"):
+        other = rollout(cfg, backend="mujoco", engine=engine)
+        assert other.meta.get("engine") == "numba"
+        for name in ("x", "u", "z", "adaptive"):
+            np.testing.assert_array_equal(getattr(other, name), getattr(ref, name))
+    iafc = rollout(cfg, backend="mujoco", controller="iafc", engine="auto")
+    assert iafc.meta.get("engine") != "numba" and iafc.success  # not compilable: reference
+    with pytest.raises(ConfigError, match="unknown engine 'jit'"):
+        rollout(cfg, backend="mujoco", engine="jit")
+
+
+def test_a_sweep_run_on_the_fast_engine_records_the_reference_numbers():
+    from fuzzyctl.experiment import read_experiment_data
+    from fuzzyctl.sweep import execute_run
+
+    payload = {"id": "x", "experiment_data": read_experiment_data("ex1_pendulum"),
+               "backend": "mujoco", "controller": "afbc", "transient": 0.5,
+               "overrides": ["simulation.duration=1.0"]}
+    fast = execute_run({**payload, "engine": "fast"})
+    ref = execute_run({**payload, "engine": "reference"})
+    assert fast["status"] == ref["status"] == "ok"
+    assert fast["metrics"] == ref["metrics"]
+
+
+def test_the_fast_path_builds_the_same_model_variant_as_the_reference():
+    cfg = load_experiment("ex1_pendulum", (
+        "simulation.duration=1.0",
+        'mujoco.overrides.bodies=[{name = "pole", mass_scale = 1.3, length_scale = 0.7}]',
+        'mujoco.overrides.joints=[{name = "pole_hinge", frictionloss = 0.01}]'))
+    nominal = load_experiment("ex1_pendulum", ("simulation.duration=1.0",))
+    law = cfg.build_controller()
+    ref = rollout_mujoco(cfg, law)
+    got = fast.fast_rollout_mujoco(cfg, law)
+    for name in ("x", "u", "z", "adaptive"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
+    assert not np.array_equal(got.x, fast.fast_rollout_mujoco(nominal, law).x)
