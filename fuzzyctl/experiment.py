@@ -71,10 +71,16 @@ class IdealConfig:
 
 @dataclass(frozen=True)
 class PaperResult:
-    """What the paper prints for this experiment (for the comparison table)."""
+    """What the paper prints for this experiment (for the comparison table).
+
+    ``step`` is the printed integration step (0.01 s in every example); the experiment's
+    own ``simulation.step`` may be smaller where the printed one diverges, and the paper
+    reproduction starts from the printed one and says which it used.
+    """
 
     figure: str = ""
     iae: float | None = None
+    step: float | None = None
     note: str = ""
 
 

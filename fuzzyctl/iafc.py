@@ -2,8 +2,13 @@
 
 From L.-X. Wang, Adaptive Fuzzy Systems and Control (1994), for x_2' = f(x) + g(x) u:
 
-    u = ( -fhat(x) + y_m'' + k^T E ) / ghat(x),     E = (e, e'),  e = y_m - x_1
+    u = ( -fhat(x) + y_m'' + k_2 e + k_1 e' ) / ghat(x),     e = y_m - x_1
     theta_f' = -gamma_1 E^T P b xi(x),     theta_g' = -gamma_2 E^T P b xi(x) u
+
+with k = (k_1, k_2) the coefficients of the Hurwitz polynomial s^2 + k_1 s + k_2 (Wang's
+convention). The paper prints k = (2, 1) and P = [[15, 5], [5, 5]]: that P solves the
+Lyapunov equation with Q = 10 I exactly for s^2 + 2 s + 1 (and is only semidefinite for the
+other reading, s^2 + s + 2), so we read k as (k_1, k_2), E = (e, e'), P b = (5, 5).
 
 fhat = theta_f . xi and ghat = theta_g . xi on a 25-rule grid (5 x 5): 50 adapted
 parameters, drawn uniformly in [-init_range, init_range] from ``seed``. Wang's projection
@@ -81,7 +86,7 @@ class IndirectAdaptiveFuzzy:
         theta_f, theta_g = adaptive[:m], adaptive[m:]
         e = np.array([ref[0] - x[0], ref[1] - x[1]])
         ghat = float(theta_g @ xi)
-        u = (-float(theta_f @ xi) + ref[2] + float(self.k @ e)) / ghat
+        u = (-float(theta_f @ xi) + ref[2] + float(self.k[::-1] @ e)) / ghat  # k_2 e + k_1 e'
         s = float(e @ self.pb)
         rate_g = -self.gamma_g * s * u * xi
         if self.projection:

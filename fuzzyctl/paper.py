@@ -217,9 +217,10 @@ def choose_step(
 ) -> StepChoice:
     """Run at the printed step; if that diverges, at each smaller candidate in turn.
 
-    The printed step is ``config.simulation.step``. Every attempt holds a noise sample for
-    ``noise_period`` = the printed step (or the config's own ``noise_period``), so the
-    noise sequence is the same at every step. Stops at the first bounded rollout.
+    The printed step is ``config.paper.step`` (else ``config.simulation.step``). Every
+    attempt holds a noise sample for ``noise_period`` = the printed step (or the config's
+    own ``noise_period``), so the noise sequence is the same at every step. Stops at the
+    first bounded rollout.
 
     Returns:
         ``StepChoice(step, trajectory, tried)``: the largest bounded step and its
@@ -232,7 +233,7 @@ def choose_step(
     """
     controller = controller or config.controller
     base = config.simulation
-    printed = base.step
+    printed = config.paper.step if config.paper.step is not None else base.step
     noise_period = base.noise_period if base.noise_period is not None else printed
     tried: list[Attempt] = []
     best: tuple[float, float, Trajectory] | None = None  # (t_reached, -step, trajectory)

@@ -142,3 +142,19 @@ def test_bad_settings_and_names_give_clear_errors():
         load_experiment("ex9")
     with pytest.raises(ConfigError, match="step must be finite and > 0"):
         load_experiment("ex1_pendulum", ("simulation.step=-0.01",))
+
+
+def test_iafc_gains_make_the_printed_p_a_lyapunov_solution():
+    # u = (-fhat + y_m'' + k_2 e + k_1 e') / ghat with k = (k_1, k_2) = (2, 1) as printed:
+    # error dynamics e'' + 2 e' + e = 0, for which P = [[15, 5], [5, 5]] solves
+    # A^T P + P A = -Q with Q = 10 I (Wang's example); the other reading gives no such P.
+    cfg = load_experiment("ex1_pendulum")
+    law = cfg.build_controller("iafc")
+    m = law.basis.n_rules
+    theta = np.concatenate([np.zeros(m), np.ones(m)])  # fhat = 0, ghat = 1
+    x = np.array([0.03, -0.02])
+    u = law(0.0, x, theta, np.array([0.0, 0.0, 0.0])).u
+    assert u == pytest.approx(-(1.0 * x[0] + 2.0 * x[1]), rel=1e-14)
+    a = np.array([[0.0, 1.0], [-1.0, -2.0]])  # E' = A E for E = (e, e')
+    p = np.array(cfg.iafc.p_matrix)
+    np.testing.assert_allclose(a.T @ p + p @ a, -10.0 * np.eye(2), atol=1e-12)

@@ -156,7 +156,7 @@ def test_choose_step_falls_back_to_a_smaller_step_when_the_printed_one_diverges(
 
 def test_a_refined_step_keeps_the_papers_noise_sequence():
     cfg = load_experiment("ex2_tracking", ("simulation.duration=0.5",))
-    coarse = dataclasses.replace(cfg.simulation, noise_period=0.01)
+    coarse = dataclasses.replace(cfg.simulation, step=0.01, noise_period=0.01)
     fine = dataclasses.replace(coarse, step=0.005)
     a, _ = run_once(cfg, "afbc", coarse)
     b, _ = run_once(cfg, "afbc", fine)
