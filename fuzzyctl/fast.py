@@ -79,7 +79,7 @@ from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.fuzzy import FuzzyBasis, GaussianMemberships
 from fuzzyctl.models import load_spec
 from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
-from fuzzyctl.mujoco_rollout import CallbackNotCalledError, plan_rollout
+from fuzzyctl.mujoco_rollout import CallbackNotCalledError, plan_rollout, rollout_meta
 from fuzzyctl.reference import SineSum
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.variants import apply_overrides, compile_spec
@@ -844,14 +844,8 @@ def fast_rollout_mujoco(
     else:
         status, k, torque_next = _rollout(*args)
 
-    meta = {
-        "backend": "mujoco", "experiment": config.name, "law": type(law).__name__,
-        "model": mj.model, "joint": mj.joint, "actuator": mj.actuator, "timestep": h,
-        "integrator": mj.integrator, "control_period": substeps * h,
-        "motor": mj.motor is not None, "noise_variance": sim.noise_variance,
-        "noise_period": noise_steps * h, "seed": seed, "duration": steps * h,
-        "engine": "numba",
-    }
+    meta = rollout_meta(config, law, h, steps, substeps, noise_steps, seed) | {
+        "engine": "numba"}
 
     def trajectory(samples: int, *, success: bool, message: str) -> Trajectory:
         t, x, y, y_m, u, z, a = (log[:samples].copy() for log in logs)

@@ -244,6 +244,19 @@ def plan_rollout(config: ExperimentConfig, plant: MujocoPlant, law: ControlLaw, 
     )
 
 
+def rollout_meta(config: ExperimentConfig, law: ControlLaw, h: float, steps: int,
+                 substeps: int, noise_steps: int, seed: int) -> dict:
+    """The trajectory metadata of a MuJoCo rollout (both engines)."""
+    mj, sim = config.mujoco, config.simulation
+    return {
+        "backend": "mujoco", "experiment": config.name, "law": type(law).__name__,
+        "model": mj.model, "joint": mj.joint, "actuator": mj.actuator, "timestep": h,
+        "integrator": mj.integrator, "control_period": substeps * h,
+        "motor": mj.motor is not None, "noise_variance": sim.noise_variance,
+        "noise_period": noise_steps * h, "seed": seed, "duration": steps * h,
+    }
+
+
 def rollout_mujoco(
     config: ExperimentConfig,
     law: ControlLaw,
@@ -305,13 +318,7 @@ def rollout_mujoco(
         noise_std=float(np.sqrt(sim.noise_variance)), seed=seed,
         control_bound=sim.control_bound, x0=x0,
     )
-    meta = {
-        "backend": "mujoco", "experiment": config.name, "law": type(law).__name__,
-        "model": mj.model, "joint": mj.joint, "actuator": mj.actuator, "timestep": h,
-        "integrator": mj.integrator, "control_period": substeps * h,
-        "motor": mj.motor is not None, "noise_variance": sim.noise_variance,
-        "noise_period": noise_steps * h, "seed": seed, "duration": steps * h,
-    }
+    meta = rollout_meta(config, law, h, steps, substeps, noise_steps, seed)
 
     def diverged(count: int, message: str) -> DivergenceError:
         return DivergenceError(
