@@ -224,6 +224,12 @@ class ExperimentConfig:
             return IdealBackstepping(self.build_plant(), self.ideal.gains)
         raise ConfigError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
 
+    @property
+    def printed_step(self) -> float:
+        """The paper's step (``paper.step``), else ``simulation.step``: the grid of the
+        paper-style sum of |e_k| and the reproduction's first step."""
+        return self.paper.step if self.paper.step is not None else self.simulation.step
+
     def available_controllers(self) -> list[str]:
         out = ["afbc"]
         if self.iafc is not None:

@@ -233,7 +233,7 @@ def choose_step(
     """
     controller = controller or config.controller
     base = config.simulation
-    printed = config.paper.step if config.paper.step is not None else base.step
+    printed = config.printed_step
     noise_period = base.noise_period if base.noise_period is not None else printed
     tried: list[Attempt] = []
     best: tuple[float, float, Trajectory] | None = None  # (t_reached, -step, trajectory)
@@ -340,7 +340,7 @@ def check_resolution(
     if not attempt.success:
         return ResolutionCheck(smaller[0], False, attempt.message, None, None, None,
                                attempt.wall_time)
-    grid = config.simulation.step
+    grid = config.printed_step
     mine = compute_metrics(ref_traj, sample_period=grid)
     theirs = compute_metrics(traj, sample_period=grid)
     adaptive = None
@@ -445,7 +445,7 @@ def _finite(value: float | None) -> float | None:
 def table_row(run: RunResult, *, transient: float) -> dict:
     """The IAE-table row of one run (JSON-ready: NaN becomes None)."""
     cfg, traj, choice = run.config, run.choice.trajectory, run.choice
-    metrics = compute_metrics(traj, transient=transient, sample_period=cfg.simulation.step)
+    metrics = compute_metrics(traj, transient=transient, sample_period=cfg.printed_step)
     paper = cfg.paper.iae if run.controller == "afbc" else None
     figure = next((f"Fig. {f.number}" for f in PAPER_FIGURES
                    if f.experiment == cfg.name and f.controller == run.controller), "")
@@ -455,7 +455,7 @@ def table_row(run: RunResult, *, transient: float) -> dict:
         "controller": run.controller,
         "bounded": choice.bounded,
         "status": "bounded" if choice.bounded else f"diverged at t = {traj.t[-1]:.2f} s",
-        "printed_step": cfg.simulation.step,
+        "printed_step": cfg.printed_step,
         "step": choice.step,
         "steps_diverged": choice.diverged_steps,
         "step_reason": choice.reason,
@@ -463,7 +463,7 @@ def table_row(run: RunResult, *, transient: float) -> dict:
         "t_reached": float(traj.t[-1]),
         "iae": _finite(metrics["iae"]),
         "iae_sum": _finite(metrics["iae_sum"]),
-        "iae_sum_grid": cfg.simulation.step,
+        "iae_sum_grid": cfg.printed_step,
         "paper_iae": paper,
         "paper_note": cfg.paper.note if run.controller == "afbc" else "",
         "max_error_after_transient": _finite(metrics["max_error_after_transient"]),
@@ -565,7 +565,7 @@ def _survival_run(data: Mapping, seed: int, projection: bool, overrides: Sequenc
     """One IAFC initialisation at the printed step, confirmed at half the step if it fails."""
     cfg = build_config(data, (*overrides, f"iafc.seed={seed}",
                               f"iafc.projection={str(projection).lower()}"))
-    printed = cfg.simulation.step
+    printed = cfg.printed_step
     settings = dataclasses.replace(cfg.simulation, noise_period=printed)
     traj, attempt = run_once(cfg, "iafc", settings)
     record = {"seed": seed, "projection": projection, "survived": attempt.success,

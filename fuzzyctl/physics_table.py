@@ -297,7 +297,7 @@ def run_variant(variant: Variant, controller: str, *, horizon: float | None = No
         transient = TRANSIENT if cfg.simulation.duration > TRANSIENT else (
             cfg.simulation.duration / 2)
         metrics = compute_metrics(traj, transient=transient,
-                                  sample_period=cfg.simulation.step)
+                                  sample_period=cfg.printed_step)
         row.update({
             "status": "bounded" if traj.success else "diverged",
             "bounded": bool(traj.success),

@@ -24,11 +24,13 @@ from fuzzyctl.paper import (
     QUICK_SEEDS,
     STEP_CANDIDATES,
     ResolutionCheck,
+    RunResult,
     choose_step,
     paper_runs,
     reproduce_paper,
     run_once,
     step_ladder,
+    table_row,
 )
 from fuzzyctl.plots import plot_paper_figure
 from fuzzyctl.provenance import run_metadata
@@ -227,3 +229,16 @@ def test_script_help():
     done = subprocess.run([sys.executable, str(ROOT / "experiments" / "paper_figures.py"),
                            "--help"], capture_output=True, text=True, check=True)
     assert "--quick" in done.stdout and "--out" in done.stdout
+
+
+def test_the_paper_style_sum_is_on_the_printed_grid_whatever_step_is_used():
+    # Ex. 3 diverges at the printed 0.01 s (t = 1.47 s), so 2 s end at 0.005 s; the sum of
+    # |e_k| must still be over the printed 0.01 s grid (every second sample).
+    cfg = load_experiment("ex3_arm_tracking", ("simulation.duration=2.0",))
+    assert cfg.printed_step == 0.01 and cfg.simulation.step == 0.002
+    choice = choose_step(cfg, controller="afbc")
+    assert choice.step == 0.005
+    row = table_row(RunResult(cfg, "afbc", choice, "x.npz"), transient=0.5)
+    e = np.abs(choice.trajectory.error)
+    assert row["iae_sum_grid"] == 0.01
+    assert row["iae_sum"] == pytest.approx(float(np.sum(e[::2])), rel=1e-12)
