@@ -52,25 +52,23 @@ def rollout(
     law = config.build_controller(controller)
     meta = {"experiment": config.name, "controller": controller or config.controller,
             "backend": backend}
+    check_backend(config, backend)
     try:
         if backend == "analytic":
             return simulate(config.build_plant(), law, config.reference, np.array(config.x0),
                             config.simulation, progress=progress, meta=meta)
-        check_backend(config, backend)
-        if backend == "mujoco":
-            from fuzzyctl import fast
-            from fuzzyctl.mujoco_rollout import rollout_mujoco
+        from fuzzyctl import fast
+        from fuzzyctl.mujoco_rollout import rollout_mujoco
 
-            if engine == "fast" or (engine == "auto" and fast.supports(law)):
-                traj = fast.fast_rollout_mujoco(config, law)
-            else:
-                traj = rollout_mujoco(config, law, progress=progress)
-            traj.meta = {**traj.meta, **meta}
-            return traj
+        if engine == "fast" or (engine == "auto" and fast.supports(law)):
+            traj = fast.fast_rollout_mujoco(config, law)
+        else:
+            traj = rollout_mujoco(config, law, progress=progress)
+        traj.meta = {**traj.meta, **meta}
+        return traj
     except DivergenceError as exc:
         exc.trajectory.meta = {**exc.trajectory.meta, **meta}
         return exc.trajectory
-    raise AssertionError("unreachable")  # check_backend refused it
 
 
 def check_backend(config: ExperimentConfig, backend: str) -> None:
