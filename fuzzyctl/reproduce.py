@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import datetime
 import os
 import time
 from pathlib import Path
@@ -39,6 +40,7 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     from fuzzyctl.paper import reproduce_paper
 
     out = Path(out)
+    kept = keep_previous(out, ("paper", "physics", "summary.md"))
     sections: dict[str, dict] = {}
     started = time.perf_counter()
     reproduce_paper(out / "paper", progress=True, quick=quick)
@@ -77,9 +79,25 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
         if "success" in info:
             result = ("bounded" if info["success"] else "DIVERGED") + f", IAE {info['iae']:.3g}"
         lines.append(f"| {key} | {info['path']} | {info['seconds']:.0f} | {result} |")
+    if kept is not None:
+        lines += ["", f"The previous paper/, physics/ and summary.md were moved to {kept}."]
     text = "\n".join(lines) + "\n"
     write_text(out / "summary.md", text)
     return {"text": text, "sections": sections, "seconds": total}
+
+
+def keep_previous(out: Path, names: tuple[str, ...]) -> Path | None:
+    """Move earlier ``names`` under ``out`` into ``out/previous/<UTC time>/`` (nothing is
+    overwritten silently: run folders are new anyway, these summaries would be)."""
+    present = [out / n for n in names if (out / n).exists()]
+    if not present:
+        return None
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    target = out / "previous" / stamp
+    target.mkdir(parents=True, exist_ok=False)
+    for path in present:
+        path.rename(target / path.name)
+    return target
 
 
 def render_run(run_dir: Path, *, fps: int = 30, width: int = 640, height: int = 480,

@@ -109,3 +109,16 @@ def test_reproduce_quick_makes_every_promised_artefact(tmp_path, capsys):
     summary = (tmp_path / "summary.md").read_text()
     assert "Total wall time" in summary and "mujoco ex1_pendulum afbc" in summary
     assert "results under" in capsys.readouterr().out
+
+
+def test_reproduce_keeps_the_previous_summaries(tmp_path):
+    from fuzzyctl.reproduce import keep_previous
+
+    (tmp_path / "paper").mkdir()
+    (tmp_path / "paper" / "fig3.png").write_bytes(b"old")
+    (tmp_path / "summary.md").write_text("old")
+    kept = keep_previous(tmp_path, ("paper", "physics", "summary.md"))
+    assert (kept / "paper" / "fig3.png").read_bytes() == b"old"
+    assert (kept / "summary.md").read_text() == "old"
+    assert not (tmp_path / "paper").exists() and kept.parent == tmp_path / "previous"
+    assert keep_previous(tmp_path, ("paper",)) is None  # nothing left to keep
