@@ -188,13 +188,6 @@ class ExperimentConfig:
                 f"{', '.join(PLANTS)} if the model is one of those"
             )
         cls = PLANTS[self.plant]
-        allowed = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(self.plant_params) - allowed)
-        if unknown:
-            raise ConfigError(
-                f"unknown key plant_params.{unknown[0]}; allowed keys here: "
-                f"{', '.join(sorted(allowed))}"
-            )
         return from_data(cls, self.plant_params, where="plant_params")
 
     def build_controller(self, name: str | None = None) -> ControlLaw:
