@@ -162,11 +162,11 @@ def _resolve_camera(model: mujoco.MjModel, camera: str | int | None) -> str | in
     return "side" if has_side else -1
 
 
-def _font(size: int) -> ImageFont.FreeTypeFont:
+def _font_path() -> str:
     from matplotlib import font_manager
 
-    path = font_manager.findfont(font_manager.FontProperties(family="DejaVu Sans Mono"))
-    return ImageFont.truetype(path, size)
+    # str(): matplotlib's FontPath does not pickle
+    return str(font_manager.findfont(font_manager.FontProperties(family="DejaVu Sans Mono")))
 
 
 # Every field of an mjvGeom, to move one inside the scene's geom buffer.
@@ -253,12 +253,17 @@ class _Plot:
         box = ax.get_window_extent()
         self._cols = (int(math.ceil(box.x0)) + 1, int(math.floor(box.x1)))
         self._rows = (height - int(math.floor(box.y1)) + 1, height - int(math.ceil(box.y0)))
-        self._to_pixel = ax.transData.transform
+        # Linear axes: data to pixels is one affine map, kept as its matrix (the strip is
+        # sent to worker processes, which then need no matplotlib).
+        self._affine = ax.transData.frozen().get_matrix().copy()
         self._height = height
         self._radius = max(2, round(3.5 * scale))
         self._cursor = max(2, round(2 * scale))
         self._x1 = x1
         self._y_m = y_m
+
+    def _to_pixel(self, point: tuple[float, float]) -> np.ndarray:
+        return (self._affine @ np.array([point[0], point[1], 1.0]))[:2]
 
     def frame(self, time: float, sample: int) -> np.ndarray:
         panel = self.background.copy()
@@ -294,8 +299,9 @@ class _Overlay:
 
     def __init__(self, *, unit: str, width: int, height: int, ghost: bool):
         size = max(8, round(height / 34))
-        self._font = _font(size)
-        self._small = _font(max(7, round(size * 0.85)))
+        self._font_file = _font_path()
+        self._sizes = (size, max(7, round(size * 0.85)))
+        self._font, self._small = (ImageFont.truetype(self._font_file, s) for s in self._sizes)
         self._unit = unit
         self._ghost = ghost
         self._pad = pad = max(3, size // 2)
@@ -312,6 +318,13 @@ class _Overlay:
         self._legend = (label, (left, pad, right, pad * 3 + swatch),
                         (left + pad, pad * 2, left + pad + swatch, pad * 2 + swatch),
                         (left + 3 * pad + swatch, pad * 2))
+
+    def __getstate__(self) -> dict:  # fonts do not pickle (Pillow 13): reopen them
+        return {k: v for k, v in self.__dict__.items() if k not in ("_font", "_small")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._font, self._small = (ImageFont.truetype(self._font_file, s) for s in self._sizes)
 
     def _lines(self, time: float, x1: float, y_m: float) -> list[str]:
         def value(v: float) -> str:
@@ -346,78 +359,253 @@ def _check_size(width: int, height: int) -> None:
             raise ConfigError(f"{name} must be an integer >= 16 pixels, got {value!r}")
 
 
-def _iter_frames(traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float,
+class _Video:
+    """One video's frames, rendered on demand: ``frame(k)`` for k = 0 .. ``len - 1``.
+
+    Constructing it checks the arguments and draws the static plot strip and the overlay's
+    layout; ``with`` opens the renderer (an OpenGL context). It pickles without the
+    renderer: the parent of a pool builds it once, and each worker opens its own."""
+
+    def __init__(self, traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float,
                  width: int, height: int, camera: str | int | None, ghost: bool,
-                 overlay: bool, plot: bool, reflection: bool,
-                 progress: bool) -> Iterator[np.ndarray]:
-    _check_size(width, height)
-    times, samples = frame_samples(traj.t, fps)
-    _check_trajectory(traj, model)
-    track = _track(model, joint)
-    x1 = np.asarray(traj.x, dtype=float)[:, 0]
-    y_m = np.asarray(traj.y_m, dtype=float)
-    qpos = None if traj.qpos is None else np.asarray(traj.qpos, dtype=float)
-    used = x1[samples] if qpos is None else qpos[samples]
-    if not np.all(np.isfinite(used)) or (ghost and not np.all(np.isfinite(y_m[samples]))):
-        raise ValueError("the trajectory has non-finite positions or references at the "
-                         "rendered samples; render only its finite part")
-    cam = _resolve_camera(model, camera)
-    strip = _Plot(traj, joint=joint, unit=track.unit, width=width,
-                  height=plot_height(height)) if plot else None
-    text = _Overlay(unit=track.unit, width=width, height=height,
-                    ghost=ghost) if overlay else None
-    if model.vis.quality.shadowsize > SHADOW_SIZE:
-        model = copy.copy(model)  # the caller's model is left alone
-        model.vis.quality.shadowsize = SHADOW_SIZE
-    data = mujoco.MjData(model)
-    reference = mujoco.MjData(model)
-    option = mujoco.MjvOption()
-    bar = progress_bar(total=len(times), desc="render", enabled=progress, unit="frame")
-    with make_renderer(model, height, width) as renderer, bar:
-        # A fresh renderer's first image can differ from all later ones (the cartpole's
-        # floor comes out brighter), so render once and throw it away.
+                 overlay: bool, plot: bool, reflection: bool):
+        _check_size(width, height)
+        self.times, self._samples = frame_samples(traj.t, fps)
+        _check_trajectory(traj, model)
+        self._track = _track(model, joint)
+        self._x1 = np.asarray(traj.x, dtype=float)[:, 0]
+        self._y_m = np.asarray(traj.y_m, dtype=float)
+        self._qpos = None if traj.qpos is None else np.asarray(traj.qpos, dtype=float)
+        samples = self._samples
+        used = self._x1[samples] if self._qpos is None else self._qpos[samples]
+        if not np.all(np.isfinite(used)) or (
+                ghost and not np.all(np.isfinite(self._y_m[samples]))):
+            raise ValueError("the trajectory has non-finite positions or references at the "
+                             "rendered samples; render only its finite part")
+        self._width, self._height = width, height
+        self._camera = _resolve_camera(model, camera)
+        self._ghost, self._reflection = ghost, reflection
+        if model.vis.quality.shadowsize > SHADOW_SIZE:
+            model = copy.copy(model)  # the caller's model is left alone
+            model.vis.quality.shadowsize = SHADOW_SIZE
+        self._model = model
+        self._strip = _Plot(traj, joint=joint, unit=self._track.unit, width=width,
+                            height=plot_height(height)) if plot else None
+        self._text = _Overlay(unit=self._track.unit, width=width, height=height,
+                              ghost=ghost) if overlay else None
+        self._renderer: mujoco.Renderer | None = None
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    _OPEN = ("_renderer", "_data", "_reference", "_option")  # made by __enter__
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in self._OPEN}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._renderer = None
+
+    def __enter__(self) -> _Video:
+        model = self._model
+        self._data = mujoco.MjData(model)
+        self._reference = mujoco.MjData(model)
+        self._option = mujoco.MjvOption()
+        renderer = make_renderer(model, self._height, self._width)
+        try:
+            # A fresh renderer's first image can differ from all later ones (the cartpole's
+            # floor comes out brighter), so render once and throw it away.
+            mujoco.mj_forward(model, self._data)
+            renderer.update_scene(self._data, camera=self._camera, scene_option=self._option)
+            renderer.render()
+        except BaseException:
+            renderer.close()
+            raise
+        self._renderer = renderer
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def frame(self, index: int) -> np.ndarray:
+        """Frame ``index``: the same pixels whichever frames this renderer drew before."""
+        model, data, renderer, track = self._model, self._data, self._renderer, self._track
+        time, k = self.times[index], self._samples[index]
+        data.qpos[:] = model.qpos0 if self._qpos is None else self._qpos[k]
+        data.qpos[track.qadr] = self._x1[k]
         mujoco.mj_forward(model, data)
-        renderer.update_scene(data, camera=cam, scene_option=option)
-        renderer.render()
-        for time, k in zip(times, samples, strict=True):
-            data.qpos[:] = model.qpos0 if qpos is None else qpos[k]
-            data.qpos[track.qadr] = x1[k]
-            mujoco.mj_forward(model, data)
-            renderer.update_scene(data, camera=cam, scene_option=option)
-            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = reflection
-            if ghost:
-                reference.qpos[:] = data.qpos
-                reference.qpos[track.qadr] = y_m[k]
-                mujoco.mj_forward(model, reference)
-                _add_ghost(model, reference, option, renderer.scene, track.bodies)
-            frame = renderer.render()
-            if text is not None:
-                frame = text.draw(frame, time, x1[k], y_m[k])
-            if strip is not None:
-                frame = np.concatenate([frame, strip.frame(time, k)], axis=0)
-            bar.update()
-            yield frame
+        renderer.update_scene(data, camera=self._camera, scene_option=self._option)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self._reflection
+        if self._ghost:
+            self._reference.qpos[:] = data.qpos
+            self._reference.qpos[track.qadr] = self._y_m[k]
+            mujoco.mj_forward(model, self._reference)
+            _add_ghost(model, self._reference, self._option, renderer.scene, track.bodies)
+        frame = renderer.render()
+        if self._text is not None:
+            frame = self._text.draw(frame, time, self._x1[k], self._y_m[k])
+        if self._strip is not None:
+            frame = np.concatenate([frame, self._strip.frame(time, k)], axis=0)
+        return frame
+
+
+# ------------------------------------------------------------------ frames on all cores
+
+MIN_FRAMES_PER_WORKER = 24
+"""A video is split over at most ``frames // MIN_FRAMES_PER_WORKER`` processes (so a video
+of fewer than twice this renders in-process): a worker's start (spawn, imports, OpenGL
+context, plot) costs about as much as rendering this many 640 x 480 frames."""
+
+BLOCK_FRAMES = 8
+"""Frames per task sent to a worker: contiguous blocks, handed out in order, a few in flight
+per worker, so the parent encodes while the workers render and memory stays bounded."""
+
+START_METHOD = "spawn"
+"""Worker start method: a fork would copy this process's OpenGL/EGL state."""
+
+_WORKER: dict = {}  # in a worker process: the video it renders, opened at its first block
+
+
+def _worker_init(video: _Video) -> None:
+    # Only stores the video: an initializer that raises leaves a broken pool and no message,
+    # so the OpenGL setup waits for the first block (whose error then comes back).
+    _WORKER["video"] = video
+    # One software-rasteriser thread per process: the pool already has one process per
+    # core, and llvmpipe's own threads would only contend with the other workers.
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+
+
+def _worker_block(start: int, stop: int) -> np.ndarray:
+    video = _WORKER["video"]
+    if video._renderer is None:
+        video.__enter__()  # kept open: the process's exit releases the OpenGL context
+    return np.stack([video.frame(k) for k in range(start, stop)])
+
+
+def _worker_count(workers: int | None, frames: int) -> int:
+    """Processes to use for ``frames`` frames: ``workers`` (None = every CPU), fewer for a
+    short video, and 1 inside a daemonic process (which cannot start children)."""
+    import multiprocessing
+
+    if workers is None:
+        workers = os.cpu_count() or 1
+    elif isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1:
+        raise ConfigError(f"workers must be an integer >= 1 or None (every CPU), "
+                          f"got {workers!r}")
+    if multiprocessing.current_process().daemon:
+        return 1
+    return max(1, min(int(workers), frames // MIN_FRAMES_PER_WORKER))
+
+
+def _terminate(pool: object) -> None:
+    """Stop a ProcessPoolExecutor now: cancel what has not started, kill its workers."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if terminate is not None:
+        terminate()
+    else:
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            if process.is_alive():
+                process.terminate()
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.join(5)
+
+
+def _pool_frames(video: _Video, workers: int, bar) -> Iterator[np.ndarray]:
+    """The frames of ``video`` rendered by ``workers`` spawned processes, yielded in order."""
+    import multiprocessing
+    from collections import deque
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    count = len(video)
+    blocks = iter([(start, min(start + BLOCK_FRAMES, count))
+                   for start in range(0, count, BLOCK_FRAMES)])
+    context = multiprocessing.get_context(START_METHOD)
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_init,
+                               initargs=(video,))
+    pending: deque = deque()
+    block = (0, 0)
+
+    def submit() -> None:
+        block = next(blocks, None)
+        if block is not None:
+            pending.append((block, pool.submit(_worker_block, *block)))
+
+    try:
+        for _ in range(3 * workers):
+            submit()
+        while pending:
+            block, future = pending.popleft()
+            try:
+                chunk = future.result()
+            except BrokenProcessPool:
+                raise
+            except Exception as error:
+                error.add_note(f"(raised in a render worker process, rendering frames "
+                               f"{block[0]}..{block[1] - 1}; workers=1 renders in this "
+                               "process)")
+                raise
+            submit()
+            bar.update(len(chunk))
+            yield from chunk
+    except BrokenProcessPool as error:
+        _terminate(pool)
+        raise RuntimeError(
+            f"a render worker process died while rendering frames {block[0]}..{block[1] - 1} "
+            "(a crash, or killed, e.g. out of memory; its stderr may say more); workers=1 "
+            "renders in this process") from error
+    except BaseException:  # an error, KeyboardInterrupt, or the consumer closing early
+        _terminate(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _iter_frames(traj: Trajectory, model: mujoco.MjModel, *, progress: bool,
+                 workers: int | None = 1, **options) -> Iterator[np.ndarray]:
+    """The video's frames in order; checks the arguments at the first ``next``. With more
+    than one worker (see :func:`_worker_count`) they come from a pool of processes, each
+    rendering contiguous blocks with its own renderer: the same pixels as in-process."""
+    video = _Video(traj, model, **options)
+    count = _worker_count(workers, len(video))
+    bar = progress_bar(total=len(video), desc="render", enabled=progress, unit="frame")
+    with bar:
+        if count > 1:
+            yield from _pool_frames(video, count, bar)
+            return
+        with video:
+            for index in range(len(video)):
+                frame = video.frame(index)
+                bar.update()
+                yield frame
 
 
 def render_frames(traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float = 30,
                   width: int = 640, height: int = 480, camera: str | int | None = None,
                   ghost: bool = True, overlay: bool = True, plot: bool = True,
-                  reflection: bool = False, progress: bool = False) -> np.ndarray:
+                  reflection: bool = False, progress: bool = False,
+                  workers: int | None = 1) -> np.ndarray:
     """Render the video's frames into memory: uint8 array (N, H, width, 3).
 
     ``H = height + plot_height(height)`` with ``plot``, else ``height``; N follows the
     frame-time rule of the module docstring (:func:`frame_samples`). Arguments as in
-    :func:`render_video`. Use it for short clips and tests; :func:`render_video` streams.
+    :func:`render_video` (but ``workers`` defaults to 1, this process). Use it for short
+    clips and tests; :func:`render_video` streams.
     """
     return np.stack(list(_iter_frames(
         traj, model, joint=joint, fps=fps, width=width, height=height, camera=camera,
-        ghost=ghost, overlay=overlay, plot=plot, reflection=reflection, progress=progress)))
+        ghost=ghost, overlay=overlay, plot=plot, reflection=reflection, progress=progress,
+        workers=workers)))
 
 
 def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
                  path: str | os.PathLike, fps: float = 30, width: int = 640, height: int = 480,
                  camera: str | int | None = None, ghost: bool = True, overlay: bool = True,
-                 plot: bool = True, reflection: bool = False, progress: bool = False) -> Path:
+                 plot: bool = True, reflection: bool = False, progress: bool = False,
+                 workers: int | None = None) -> Path:
     """Render ``traj`` on ``model`` to an H.264 MP4 at ``path``, written atomically.
 
     Args:
@@ -434,16 +622,24 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
         plot: add the strip plot of x_1 (and noisy y) and y_m with a time cursor below.
         reflection: draw floor reflections (about 1.5x slower with software EGL).
         progress: show a progress bar (on a terminal).
+        workers: processes rendering frames (None = every CPU, 1 = this process only).
+            Each renders contiguous blocks of frames with its own renderer ('spawn'ed:
+            a script calling this with workers != 1 needs an ``if __name__ ==
+            "__main__":`` guard); the frames are the same as in-process, encoded once
+            here. A short video (fewer than ``2 * MIN_FRAMES_PER_WORKER`` frames) renders
+            in this process. A worker's error is raised here, with a note saying so;
+            Ctrl-C stops the workers.
 
     Returns:
         ``path``.
 
     Raises:
-        ConfigError: odd or too small size, non-positive fps.
+        ConfigError: odd or too small size, non-positive fps, workers < 1.
         ModelError: unknown joint, or not a hinge/slide.
         ValueError: trajectory arrays of the wrong shape, or a size beyond the model's
             offscreen buffer (the message names the XML to add).
         RenderingUnavailableError: no OpenGL here (see :mod:`fuzzyctl.gl`).
+        RuntimeError: a worker process died (crashed or was killed).
     """
     import imageio_ffmpeg
     import mediapy
@@ -457,8 +653,8 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
     path = Path(path)
     frames = _iter_frames(traj, model, joint=joint, fps=fps, width=width, height=height,
                           camera=camera, ghost=ghost, overlay=overlay, plot=plot,
-                          reflection=reflection, progress=progress)
-    with contextlib.closing(frames):  # the renderer is released even if writing fails
+                          reflection=reflection, progress=progress, workers=workers)
+    with contextlib.closing(frames):  # renderer and workers released even if writing fails
         # The first frame before ffmpeg starts: bad input or no GL raises here, not inside
         # the writer (whose exit would report ffmpeg's complaint about an empty stream).
         first = next(frames)

@@ -51,3 +51,24 @@ class LawWrapper:
 
     def initial_adaptive_state(self) -> np.ndarray:
         return self.law.initial_adaptive_state()
+
+
+def check_inputs(law: ControlLaw, x: np.ndarray, adaptive: np.ndarray, ref: np.ndarray,
+                 *, ref_entries: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, adaptive and ref as contiguous float arrays of the shapes ``law`` needs.
+
+    Raises:
+        ValueError: a wrong shape, saying which was expected and which came.
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    adaptive = np.ascontiguousarray(adaptive, dtype=float)
+    ref = np.ascontiguousarray(ref, dtype=float)
+    if x.shape != (law.order,):
+        raise ValueError(f"x must have shape ({law.order},), got {x.shape}")
+    size = law.initial_adaptive_state().shape[0]
+    if adaptive.shape != (size,):
+        raise ValueError(f"adaptive state must have shape ({size},), got {adaptive.shape}")
+    if ref.ndim != 1 or ref.shape[0] < ref_entries:
+        raise ValueError(f"ref must be [y_m, y_m', ...] with >= {ref_entries} entries, got "
+                         f"shape {ref.shape}")
+    return x, adaptive, ref

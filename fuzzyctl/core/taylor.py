@@ -1,0 +1,412 @@
+"""Truncated multivariate Taylor arithmetic ("jets"), compiled with numba.
+
+The backstepping law needs d alpha_{i-1} / d x_l exactly (Eqs. 41, 51), and alpha_{i-1}
+itself contains |d alpha_{i-2} / d x| through phi_{i-1}: for an order-n plant the first
+virtual control must be differentiated n - 1 times. A jet of order K is the vector of
+Taylor coefficients c_a = (d^a f)(x0) / a! over the multi-indices |a| <= K; arithmetic and
+the few elementary functions the laws and plants use propagate them exactly (forward-mode
+automatic differentiation of any order).
+
+Two representations, one set of functions. A jet of order K >= 1 is a float64 array of
+:attr:`JetSpace.size` coefficients (constant first, then the gradient: ``jet[1 + l]`` =
+d/dx_l, then higher orders). A jet of order 0 is a plain float. Every function below works
+on both: numba compiles a law once per representation (``@overload`` picks the float or
+the array implementation from the argument's type, at compile time), so the same law
+source is scalar code where no derivative is needed (the paper's presets) and exact
+differentiation where one is. Under ``NUMBA_DISABLE_JIT=1`` the same functions run as
+plain Python.
+
+Binary operations take two jets of the same representation; a number and a jet combine
+through :func:`scale` (c a) and :func:`shift` (a + c).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from functools import cache
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, types
+from numba.extending import overload
+
+#: numba options of every compiled function in fuzzyctl: cached on disk, GIL released.
+JIT = {"cache": True, "nogil": True}
+#: ... and of the mid-sized kernels called in the inner loops (a plant's f_i, g_i, a law):
+#: inlined into their caller by numba, since a call that passes arrays costs ~0.3 us in
+#: reference counting, more than the arithmetic.
+INLINE = {**JIT, "inline": "always"}
+
+
+class JetSpace(NamedTuple):
+    """The monomials of total degree <= ``order`` in ``n_vars`` variables, as tables.
+
+    Attributes:
+        n_vars, order, size: variables, truncation order, number of coefficients.
+        mul_a, mul_b, mul_c: coefficient triples with monomial_a + monomial_b = monomial_c.
+        deriv_src, deriv_scale: (n_vars, size): d/dx_l sends c[src] * scale to each slot.
+        inv_factorial: 1 / k!, k = 0..order.
+        tanh_poly: (order + 1, order + 2): d^k tanh(s)/ds^k = sum_j tanh_poly[k, j] t^j,
+            t = tanh(s).
+    """
+
+    n_vars: int
+    order: int
+    size: int
+    mul_a: np.ndarray
+    mul_b: np.ndarray
+    mul_c: np.ndarray
+    deriv_src: np.ndarray
+    deriv_scale: np.ndarray
+    inv_factorial: np.ndarray
+    tanh_poly: np.ndarray
+
+
+def monomials(n_vars: int, order: int) -> list[tuple[int, ...]]:
+    """The multi-indices of a space in coefficient order (graded; e_1..e_n after 1)."""
+    found = [a for degree in range(order + 1)
+             for a in itertools.product(range(degree + 1), repeat=n_vars) if sum(a) == degree]
+    found.sort(key=lambda a: (sum(a), tuple(-ai for ai in a)))
+    return found
+
+
+@cache
+def jet_space(n_vars: int, order: int) -> JetSpace:
+    """The tables of the jets of order ``order`` in ``n_vars`` variables (built once)."""
+    if n_vars < 1 or order < 0:
+        raise ValueError(f"need n_vars >= 1 and order >= 0, got {n_vars}, {order}")
+    monos = monomials(n_vars, order)
+    index = {a: k for k, a in enumerate(monos)}
+    size = len(monos)
+    triples = [(i, j, index[c]) for i, a in enumerate(monos) for j, b in enumerate(monos)
+               if (c := tuple(x + y for x, y in zip(a, b, strict=True))) in index]
+    mul = np.array(triples, dtype=np.int64).reshape(-1, 3)
+    src = np.zeros((n_vars, size), dtype=np.int64)
+    scale_ = np.zeros((n_vars, size))
+    for var in range(n_vars):
+        for k, b in enumerate(monos):
+            up = tuple(bi + (i == var) for i, bi in enumerate(b))
+            if up in index:
+                src[var, k], scale_[var, k] = index[up], b[var] + 1
+    poly = np.zeros((order + 1, order + 2))
+    poly[0, 1] = 1.0  # P_0 = t;  P_{k+1} = P_k'(t) (1 - t^2)
+    for k in range(order):
+        nxt = np.polynomial.polynomial.polymul(np.polynomial.polynomial.polyder(poly[k]),
+                                               [1.0, 0.0, -1.0])
+        poly[k + 1, : len(nxt)] = nxt[: order + 2]
+    tables = [mul[:, 0].copy(), mul[:, 1].copy(), mul[:, 2].copy(), src, scale_,
+              np.array([1.0 / math.factorial(k) for k in range(order + 1)]), poly]
+    for table in tables:
+        table.flags.writeable = False
+    return JetSpace(n_vars, order, size, *tables)
+
+
+def variables(space: JetSpace, x0: np.ndarray) -> np.ndarray:
+    """Jets of the coordinates x_l = x0_l + h_l: a float array at order 0, else rows."""
+    x0 = np.asarray(x0, dtype=float)
+    if space.order == 0:
+        return x0.copy()
+    out = np.zeros((x0.shape[0], space.size))
+    out[:, 0] = x0
+    for var in range(min(x0.shape[0], space.n_vars)):
+        out[var, 1 + var] = 1.0
+    return out
+
+
+def _dispatch(scalar, array):
+    """One operation: ``scalar`` on floats (order 0), ``array`` on coefficient arrays.
+
+    Returns the plain-Python function (what runs under ``NUMBA_DISABLE_JIT``) and
+    registers the numba overload that chooses by the type of the first jet argument."""
+    array = getattr(array, "py_func", array)
+    names = scalar.__code__.co_varnames[: scalar.__code__.co_argcount]
+    first = names[1] if names[0] == "space" else names[0]
+    signature = ", ".join(names)
+    scope = {"np": np, "types": types, "scalar": scalar, "array": array}
+    exec(  # the Python function and its typer need the implementations' own signature
+        f"def python({signature}):\n"
+        f"    return (scalar if np.ndim({first}) == 0 else array)({signature})\n"
+        f"def typer({signature}):\n"
+        f"    return scalar if isinstance({first}, types.Number) else array\n", scope)
+    python = scope["python"]
+    python.__name__ = python.__qualname__ = scalar.__name__.removeprefix("_").removesuffix(
+        "_scalar")
+    python.__module__, python.__doc__ = __name__, scalar.__doc__
+    overload(python, jit_options=JIT, inline="always")(scope["typer"])
+    return python
+
+
+# ------------------------------------------------------------------ access and linear
+
+
+def _value_scalar(a):
+    """The jet's value (its constant coefficient)."""
+    return a
+
+
+def _value_array(a):
+    return a[0]
+
+
+value = _dispatch(_value_scalar, _value_array)
+
+
+def _const_like_scalar(a, c):
+    """The constant c in the representation of jet a."""
+    return c + 0.0 * a
+
+
+def _const_like_array(a, c):
+    out = np.zeros_like(a)
+    out[0] = c
+    return out
+
+
+const_like = _dispatch(_const_like_scalar, _const_like_array)
+
+
+def _shift_scalar(a, c):
+    """a + c for a number c."""
+    return a + c
+
+
+def _shift_array(a, c):
+    out = a.copy()
+    out[0] += c
+    return out
+
+
+shift = _dispatch(_shift_scalar, _shift_array)
+
+
+def _scale_scalar(a, c):
+    """c a for a number c."""
+    return a * c
+
+
+def _scale_array(a, c):
+    return a * c
+
+
+scale = _dispatch(_scale_scalar, _scale_array)
+
+
+def _add_scalar(a, b):
+    """a + b."""
+    return a + b
+
+
+def _add_array(a, b):
+    return a + b
+
+
+add = _dispatch(_add_scalar, _add_array)
+
+
+def _sub_scalar(a, b):
+    """a - b."""
+    return a - b
+
+
+def _sub_array(a, b):
+    return a - b
+
+
+sub = _dispatch(_sub_scalar, _sub_array)
+
+
+def _abs_scalar(a):
+    """|a|: exact wherever a != 0 (the subgradient 0 at a = 0)."""
+    return abs(a)
+
+
+def _abs_array(a):
+    sign = 1.0
+    if a[0] < 0.0:
+        sign = -1.0
+    elif a[0] == 0.0:
+        sign = 0.0
+    return a * sign
+
+
+abs_ = _dispatch(_abs_scalar, _abs_array)
+
+
+def _deriv_scalar(space, a, var):
+    """d a / d x_var: exact up to order ``order - 1`` (the top terms become 0); 0 at
+    order 0."""
+    return 0.0 * a
+
+
+def _deriv_array(space, a, var):
+    out = np.empty_like(a)
+    for k in range(a.shape[0]):
+        out[k] = a[space.deriv_src[var, k]] * space.deriv_scale[var, k]
+    return out
+
+
+deriv = _dispatch(_deriv_scalar, _deriv_array)
+
+
+# ------------------------------------------------------------------ products
+
+
+def _mul_scalar(space, a, b):
+    """a b."""
+    return a * b
+
+
+@njit(**JIT)
+def _mul_array(space, a, b):
+    out = np.zeros_like(a)
+    for t in range(space.mul_a.shape[0]):
+        out[space.mul_c[t]] += a[space.mul_a[t]] * b[space.mul_b[t]]
+    return out
+
+
+mul = _dispatch(_mul_scalar, _mul_array)
+
+
+@njit(**JIT)
+def _compose(space, a, d):
+    """f(a) from d[k] = f^(k)(a[0]), k = 0..order (Taylor composition)."""
+    h = a.copy()
+    h[0] = 0.0
+    out = np.zeros_like(a)
+    out[0] = d[0]
+    power = h.copy()
+    for k in range(1, space.order + 1):
+        if k > 1:
+            power = _mul_array(space, power, h)
+        out += power * (d[k] * space.inv_factorial[k])
+    return out
+
+
+def _exp_scalar(space, a):
+    """exp(a)."""
+    return math.exp(a)
+
+
+def _exp_array(space, a):
+    return _compose(space, a, np.full(space.order + 1, math.exp(a[0])))
+
+
+exp = _dispatch(_exp_scalar, _exp_array)
+
+
+def _tanh_scalar(space, a):
+    """tanh(a)."""
+    return math.tanh(a)
+
+
+def _tanh_array(space, a):
+    t = math.tanh(a[0])
+    d = np.empty(space.order + 1)
+    for k in range(space.order + 1):
+        v = 0.0
+        for j in range(space.order + 1, -1, -1):  # Horner on P_k(t)
+            v = v * t + space.tanh_poly[k, j]
+        d[k] = v
+    return _compose(space, a, d)
+
+
+tanh = _dispatch(_tanh_scalar, _tanh_array)
+
+
+@njit(**JIT)
+def _power_array(space, a, p):
+    d = np.empty(space.order + 1)
+    falling = 1.0
+    for k in range(space.order + 1):
+        d[k] = falling * a[0] ** (p - k)
+        falling *= p - k
+    return _compose(space, a, d)
+
+
+def _sqrt_scalar(space, a):
+    """sqrt(a), a > 0 where derivatives are taken."""
+    return math.sqrt(a)
+
+
+def _sqrt_array(space, a):
+    return _power_array(space, a, 0.5)
+
+
+sqrt = _dispatch(_sqrt_scalar, _sqrt_array)
+
+
+def _reciprocal_scalar(space, a):
+    """1 / a."""
+    return 1.0 / a
+
+
+def _reciprocal_array(space, a):
+    return _power_array(space, a, -1.0)
+
+
+reciprocal = _dispatch(_reciprocal_scalar, _reciprocal_array)
+
+
+@njit(**JIT)
+def _cycle(value, start, order):
+    """d^k/ds^k of sin (start 0) or cos (start 1) at value, k = 0..order."""
+    s, c = math.sin(value), math.cos(value)
+    d = np.empty(order + 1)
+    for k in range(order + 1):
+        r = (start + k) % 4
+        d[k] = s if r == 0 else (c if r == 1 else (-s if r == 2 else -c))
+    return d
+
+
+def _sin_scalar(space, a):
+    """sin(a)."""
+    return math.sin(a)
+
+
+def _sin_array(space, a):
+    return _compose(space, a, _cycle(a[0], 0, space.order))
+
+
+sin = _dispatch(_sin_scalar, _sin_array)
+
+
+def _cos_scalar(space, a):
+    """cos(a)."""
+    return math.cos(a)
+
+
+def _cos_array(space, a):
+    return _compose(space, a, _cycle(a[0], 1, space.order))
+
+
+cos = _dispatch(_cos_scalar, _cos_array)
+
+
+def variables_like(seed: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Jets of the coordinates at x in the representation of ``seed`` (what
+    :func:`variables` gives at x = 0): x itself at order 0 (no copy), else rows of jets."""
+    if seed.ndim == 1:
+        return x
+    out = np.zeros_like(seed)
+    for var in range(x.shape[0]):
+        out[var, 0] = x[var]
+        if var < seed.shape[1] - 1:
+            out[var, 1 + var] = 1.0
+    return out
+
+
+@overload(variables_like, jit_options=JIT, inline="always")
+def _variables_like(seed, x):
+    if seed.ndim == 1:
+        return lambda seed, x: x
+
+    def rows(seed, x):
+        out = np.zeros_like(seed)
+        for var in range(x.shape[0]):
+            out[var, 0] = x[var]
+            if var < seed.shape[1] - 1:
+                out[var, 1 + var] = 1.0
+        return out
+
+    return rows
