@@ -11,7 +11,8 @@ Sections (benchmarks/README.md says what each compares and why):
   (b) a 20 s analytic rollout (fuzzyctl.simulate) against python-control's
       ``input_output_response`` of the same closed loop;
   (c) the fuzzy basis against scikit-fuzzy's and simpful's evaluation of the same 25 rules;
-  (d) sweep throughput: N independent rollouts on one process against all cores.
+  (d) sweep throughput: N independent rollouts on one process against all cores;
+  (e) a 20 s video (fuzzyctl.render) rendered in one process against all cores.
 
 Every ratio is measured in one run, with the repeats of its two sides interleaved; (a)
 takes the ratio of the best times (and shows the median of the per-repeat ratios), (b)
@@ -577,6 +578,8 @@ def report(results: dict) -> None:
         if e:
             print(f"  fuzzyctl.sweep: {e['what']}; pool start, table and plots counted; "
                   f"same results: {e['same_results']}")
+    if "video" in results:
+        report_video(results["video"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -591,13 +594,13 @@ def main(argv: list[str] | None = None) -> int:
                              "(c) at most 5")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                         help="processes for the sweep (default: every CPU)")
-    parser.add_argument("--only", nargs="+", choices=("compile", "a", "b", "c", "d"),
+    parser.add_argument("--only", nargs="+", choices=("compile", "a", "b", "c", "d", "e"),
                         help="run only these sections")
     parser.add_argument("--out", type=Path, default=HERE / "latest.json",
                         help="where to write the JSON results")
     args = parser.parse_args(argv)
     repeats = args.repeats or (2 if args.quick else 9)
-    only = set(args.only or ("compile", "a", "b", "c", "d"))
+    only = set(args.only or ("compile", "a", "b", "c", "d", "e"))
     results: dict = {"machine": machine(), "quick": args.quick}
     if "compile" in only:
         results["compile"] = compile_times(args.quick)
@@ -611,6 +614,8 @@ def main(argv: list[str] | None = None) -> int:
         results["basis"] = basis_bench(args.quick, min(repeats, 5))
     if "d" in only:
         results["sweep"] = sweep(args.quick, args.workers)
+    if "e" in only:
+        results["video"] = bench_video(args.quick, args.workers)
     results["machine"]["load_average_at_end"] = list(os.getloadavg())
     results["metadata"] = run_metadata(packages=PACKAGES)
     report(results)
@@ -621,3 +626,98 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+# ------------------------------------------------------------------ (e) video
+
+# Run in a fresh interpreter (``python -c``): MUJOCO_GL=egl before mujoco loads, and the
+# render workers ('spawn') then re-import no benchmark script.
+_VIDEO_CHILD = r"""
+import json, os, sys, tempfile, time
+from pathlib import Path
+os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
+from fuzzyctl.render import render_video
+p = json.loads(sys.argv[1])
+try:  # a real 20 s cart-pole run (Ex. 1 on MuJoCo)
+    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.mujoco_plant import configured_model
+    from fuzzyctl.runner import rollout
+    cfg = load_experiment("ex1_pendulum")
+    traj = rollout(cfg, backend="mujoco", engine="reference")
+    model, joint, source = configured_model(cfg.mujoco), cfg.mujoco.joint, "ex1_pendulum"
+except Exception as error:  # the API moved: a synthetic swing of the same length
+    from fuzzyctl.models import load_model
+    from fuzzyctl.trajectory import Trajectory
+    t = np.arange(2001) * 0.01
+    x1 = 0.4 * np.exp(-t / 5) * np.cos(2 * t)
+    x = np.stack([x1, np.gradient(x1, 0.01)], axis=1)
+    traj = Trajectory(t=t, x=x, y=x1.copy(), y_m=np.zeros_like(t), u=np.zeros_like(t),
+                      z=x.copy(), adaptive=np.zeros((len(t), 1)), qpos=None)
+    model, joint = load_model("cartpole"), "pole_hinge"
+    source = f"synthetic ({type(error).__name__}: {error})"
+seconds = {str(w): [] for w in p["workers"]}
+same = True
+with tempfile.TemporaryDirectory() as folder:
+    for r in range(p["repeats"]):
+        for w in (p["workers"] if r % 2 == 0 else p["workers"][::-1]):
+            out = Path(folder) / f"w{w}.mp4"
+            start = time.perf_counter()
+            render_video(traj, model, joint=joint, path=out, fps=p["fps"], width=p["width"],
+                         height=p["height"], workers=w)
+            seconds[str(w)].append(time.perf_counter() - start)
+    files = [(Path(folder) / f"w{w}.mp4").read_bytes() for w in p["workers"]]
+    same = all(f == files[0] for f in files)
+print(json.dumps({"seconds": seconds, "same_mp4": same, "source": source,
+                  "duration": float(traj.t[-1] - traj.t[0])}))
+"""
+
+
+def bench_video(quick: bool = False, workers: int | None = None) -> dict:
+    """A 20 s video (fuzzyctl.render.render_video, default look) rendered in one process
+    (workers=1) and split over ``workers`` processes (default: every CPU), interleaved;
+    and, in its own process, with Mesa's llvmpipe held to one thread (LP_NUM_THREADS=1:
+    the renderer on one core). Ratios of the best times."""
+    workers = workers or os.cpu_count() or 1
+    width, height = (320, 240) if quick else (640, 480)
+    params = {"fps": 30, "width": width, "height": height, "repeats": 1 if quick else 2}
+
+    def child(env: dict, counts: list[int]) -> dict:
+        done = subprocess.run(
+            [sys.executable, "-c", _VIDEO_CHILD, json.dumps({**params, "workers": counts})],
+            env={**os.environ, "MUJOCO_GL": "egl", **env}, capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"video benchmark failed:\n{done.stderr}")
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    main_run = child({}, [1, workers])
+    one_core = child({"LP_NUM_THREADS": "1"}, [1])
+    best = {k: min(v) for k, v in main_run["seconds"].items()}
+    one_core_s = min(one_core["seconds"]["1"])
+    return {
+        "what": "fuzzyctl.render.render_video of a cart-pole run (ghost, overlay, plot), "
+                "H.264 encoded, wall time from call to file",
+        "trajectory": main_run["source"], "video_seconds": main_run["duration"],
+        **params, "frames_height": height + 2 * round(3 * height / 16), "workers": workers,
+        "seconds": main_run["seconds"], "best_s": best,
+        "one_process_llvmpipe_one_thread_s": one_core_s,
+        "speedup": best["1"] / best[str(workers)],
+        "speedup_over_one_thread": one_core_s / best[str(workers)],
+        "same_mp4": main_run["same_mp4"], "goal_speedup_2_cores": 1.8,
+        "note": "workers=1 is one process, but Mesa's llvmpipe rasterises on its own "
+                "threads too (it uses more than one core); the workers run one llvmpipe "
+                "thread each",
+    }
+
+
+def report_video(v: dict) -> None:
+    w = v["workers"]
+    rows = [["1 process", f"{v['best_s']['1']:.1f} s", ""],
+            ["1 process, llvmpipe 1 thread", f"{v['one_process_llvmpipe_one_thread_s']:.1f} s",
+             ""],
+            [f"{w} processes", f"{v['best_s'][str(w)]:.1f} s",
+             f"{v['speedup']:.2f}x ({v['speedup_over_one_thread']:.2f}x over 1 thread)"]]
+    table(f"(e) {v['video_seconds']:.0f} s video at {v['fps']} fps, {v['width']} x "
+          f"{v['frames_height']} ({v['trajectory'][:40]}): best of {v['repeats']}",
+          ["render_video", "wall time", "speedup"], rows)
+    print(f"  same MP4 bytes: {v['same_mp4']}")

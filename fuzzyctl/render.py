@@ -28,6 +28,11 @@ Speed (Mesa llvmpipe, 2 cores): about 14 frames/s at 640 x 480 with everything o
 there, floor reflections are off by default (they cost about 1.5x and mirror the robot into
 the floor; ``reflection=True`` turns them on) and the shadow map is capped at
 :data:`SHADOW_SIZE` (the models ask for 4096, which doubles the render time).
+:func:`render_video` also splits the frames over processes, one per CPU by default
+(``workers``): each renders contiguous blocks of frames with its own renderer and one
+llvmpipe thread; this process puts them back in order and encodes once. The pixels are the
+same as in-process. One process already keeps more than one core partly busy (llvmpipe's
+own threads, ffmpeg), so two cores give less than twice its speed.
 
 Sizes must fit the model's offscreen buffer (``<visual><global offwidth offheight>``; the
 packaged models allow 1280 x 720); MuJoCo's ``ValueError`` names the XML line otherwise.
@@ -502,15 +507,16 @@ def _worker_count(workers: int | None, frames: int) -> int:
 
 def _terminate(pool: object) -> None:
     """Stop a ProcessPoolExecutor now: cancel what has not started, kill its workers."""
-    pool.shutdown(wait=False, cancel_futures=True)
     terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
     if terminate is not None:
         terminate()
-    else:
-        for process in list((getattr(pool, "_processes", None) or {}).values()):
-            if process.is_alive():
-                process.terminate()
-    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        return
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
         process.join(5)
 
 
@@ -528,12 +534,12 @@ def _pool_frames(video: _Video, workers: int, bar) -> Iterator[np.ndarray]:
     pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_init,
                                initargs=(video,))
     pending: deque = deque()
-    block = (0, 0)
+    block = None
 
     def submit() -> None:
-        block = next(blocks, None)
-        if block is not None:
-            pending.append((block, pool.submit(_worker_block, *block)))
+        frames = next(blocks, None)
+        if frames is not None:
+            pending.append((frames, pool.submit(_worker_block, *frames)))
 
     try:
         for _ in range(3 * workers):
@@ -554,10 +560,10 @@ def _pool_frames(video: _Video, workers: int, bar) -> Iterator[np.ndarray]:
             yield from chunk
     except BrokenProcessPool as error:
         _terminate(pool)
+        where = "" if block is None else f" while rendering frames {block[0]}..{block[1] - 1}"
         raise RuntimeError(
-            f"a render worker process died while rendering frames {block[0]}..{block[1] - 1} "
-            "(a crash, or killed, e.g. out of memory; its stderr may say more); workers=1 "
-            "renders in this process") from error
+            f"a render worker process died{where} (a crash, or killed, e.g. out of memory; "
+            "its stderr may say more); workers=1 renders in this process") from error
     except BaseException:  # an error, KeyboardInterrupt, or the consumer closing early
         _terminate(pool)
         raise

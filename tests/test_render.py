@@ -7,6 +7,9 @@ What these protect:
   is the same), the reference ghost adds green pixels, the overlay and the plot are drawn,
   ``traj.qpos`` is used when present;
 * the errors: wrong shapes, odd video sizes, sizes beyond the model's offscreen buffer;
+* frames on several processes (``workers``): the same pixels (and MP4 bytes) as in-process,
+  short videos stay in-process, a worker's error or death is raised here, and closing or
+  interrupting the frames stops the workers;
 * fuzzyctl.gl: EGL is chosen before mujoco loads, and a too-late or invalid choice is
   explained.
 
@@ -21,7 +24,9 @@ from fuzzyctl.gl import check_rendering, ensure_gl_backend
 
 ensure_gl_backend()  # before anything imports mujoco (tests/conftest.py does it too)
 
+import multiprocessing  # noqa: E402
 import os  # noqa: E402
+import signal  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -30,6 +35,7 @@ import imageio_ffmpeg  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from fuzzyctl import render  # noqa: E402
 from fuzzyctl.errors import ConfigError, ModelError  # noqa: E402
 from fuzzyctl.models import load_model  # noqa: E402
 from fuzzyctl.render import (  # noqa: E402
@@ -245,6 +251,84 @@ def test_size_beyond_the_offscreen_buffer_names_the_xml(cartpole):
     with pytest.raises(ValueError, match="offwidth"):
         render_frames(swing(0.0, 0.1, samples=2), cartpole, joint="pole_hinge", width=1282,
                       height=H, **VIEW_ONLY)
+
+
+# Frames on several processes
+
+@pytest.fixture
+def tiny_blocks(monkeypatch):
+    """Split even an 11-frame video: a pool for any length, blocks of 3 frames (so blocks
+    start mid-video, on a fresh renderer)."""
+    monkeypatch.setattr(render, "MIN_FRAMES_PER_WORKER", 1)
+    monkeypatch.setattr(render, "BLOCK_FRAMES", 3)
+
+
+def full_frames(traj, model, **kw):
+    return render_frames(traj, model, joint="pole_hinge", fps=FPS, width=W, height=H, **kw)
+
+
+def no_children_left():
+    return all(not p.is_alive() for p in multiprocessing.active_children())
+
+
+def test_workers_render_the_same_frames(tiny_blocks, cartpole, pole_swing):
+    one = full_frames(pole_swing, cartpole, workers=1)  # ghost, overlay and plot on
+    two = full_frames(pole_swing, cartpole, workers=2)
+    assert two.shape == (N_FRAMES, H + plot_height(H), W, 3)
+    np.testing.assert_array_equal(one, two)
+    assert no_children_left()
+
+
+def test_video_on_workers_is_the_same_mp4(tiny_blocks, cartpole_video, cartpole, pole_swing,
+                                          tmp_path):
+    # cartpole_video: workers=None, but 11 frames are short, so it was rendered in-process
+    path = render_video(pole_swing, cartpole, joint="pole_hinge", path=tmp_path / "two.mp4",
+                        fps=FPS, width=W, height=H, workers=2)
+    assert path.read_bytes() == cartpole_video.read_bytes()
+
+
+def test_worker_count():
+    count = render._worker_count
+    assert count(None, 10_000) == os.cpu_count()
+    assert count(1, 10_000) == 1
+    assert count(4, 10_000) == 4
+    short = 2 * render.MIN_FRAMES_PER_WORKER - 1
+    assert count(None, short) == count(8, short) == 1  # too short to pay for a process
+    assert count(8, 3 * render.MIN_FRAMES_PER_WORKER) == 3
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ConfigError, match="workers must be an integer >= 1 or None"):
+            count(bad, 100)
+
+
+def test_worker_error_is_raised_here(tiny_blocks, cartpole, pole_swing):
+    # An unknown camera fails in the renderer, i.e. in the workers.
+    with pytest.raises(ValueError, match='camera "nope" does not exist') as info:
+        full_frames(pole_swing, cartpole, camera="nope", workers=2)
+    assert any("render worker process" in note for note in info.value.__notes__)
+    assert no_children_left()
+
+
+def test_dead_worker_and_interrupt_stop_the_pool(monkeypatch, cartpole, pole_swing):
+    monkeypatch.setattr(render, "MIN_FRAMES_PER_WORKER", 1)
+    monkeypatch.setattr(render, "BLOCK_FRAMES", 1)
+    options = dict(joint="pole_hinge", fps=FPS, width=W, height=H, camera=None,
+                   reflection=False, progress=False, workers=2, **VIEW_ONLY)
+    # A worker killed (as by the OOM killer): a clear error, the other worker stopped.
+    frames = render._iter_frames(pole_swing, cartpole, **options)
+    next(frames)
+    workers = multiprocessing.active_children()
+    assert workers
+    os.kill(workers[0].pid, signal.SIGKILL)
+    with pytest.raises(RuntimeError, match="render worker process died"):
+        list(frames)
+    assert no_children_left()
+    # Ctrl-C while frames are coming: the workers are terminated, the interrupt goes on.
+    frames = render._iter_frames(pole_swing, cartpole, **options)
+    next(frames)
+    assert multiprocessing.active_children()
+    with pytest.raises(KeyboardInterrupt):
+        frames.throw(KeyboardInterrupt)
+    assert no_children_left()
 
 
 # The OpenGL backend (fuzzyctl.gl)
