@@ -1,77 +1,103 @@
-"""The adaptive fuzzy backstepping law (Eqs. 27-29, 44-46, 52-54, 61-63)."""
+"""The adaptive fuzzy backstepping law (Eqs. 27-29, 44-46, 52-54, 61-63): structure,
+exact derivatives against finite differences, the printed variants and validation.
+
+Values against the numpy reference and by hand: tests/test_laws_reference.py.
+"""
 
 import math
 
 import numpy as np
 import pytest
+from reference.afbc import ReferenceAFBC
 
-from fuzzyctl.backstepping import AdaptiveFuzzyBackstepping, DisturbanceBound, StepDesign
+from fuzzyctl.core import taylor
+from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.fuzzy import GaussianMemberships
+from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, DisturbanceBound, StepDesign
 
 ONE = GaussianMemberships(centres=(0.0,), widths=(1.0,))  # a single rule: xi = 1
 
 
-def fuzzy_steps(n: int) -> list[StepDesign]:
-    """All steps fuzzy, varphi_i != 0 so phi_i contains |d alpha_{i-1}/d x_l| terms."""
+def fuzzy_steps(n: int, bounded: bool = True) -> list[StepDesign]:
+    """All steps fuzzy; with ``bounded`` varphi_i != 0, so phi_i contains
+    |d alpha_{i-1}/d x_l| terms."""
     return [
         StepDesign(
             k=2.0 + i, coupling=1.0 + 0.5 * i, rate_psi=10.0, rate_theta=5.0, lam=0.5,
             memberships=tuple(GaussianMemberships.evenly_spaced(1.0 + l, 3) for l in range(i + 1)),
-            bound=DisturbanceBound(constant=0.5, gain=0.7),
+            bound=DisturbanceBound(constant=0.5, gain=0.7) if bounded else DisturbanceBound(),
         )
         for i in range(n)
     ]
 
 
+def alphas_at(law, x, a, ref, order=None) -> np.ndarray:
+    if isinstance(law, ReferenceAFBC):
+        return np.stack([j.coef for j in law.virtual_controls(x, a, ref, order=order)[0]])
+    return np.asarray(law.virtual_controls(x, a, ref, order=order)[0], dtype=float)
+
+
+@pytest.mark.parametrize("impl", ["library", "reference"])
+@pytest.mark.parametrize("bounded", [False, True])
 @pytest.mark.parametrize("n", [1, 2, 3])
-def test_dalpha_dx_matches_finite_differences(n):
-    law = AdaptiveFuzzyBackstepping(fuzzy_steps(n), gamma_power=2)
-    assert law.derivative_order == n - 1
+def test_dalpha_dx_matches_finite_differences(n, bounded, impl):
+    steps = fuzzy_steps(n, bounded)
+    law = AdaptiveFuzzyBackstepping(steps) if impl == "library" else ReferenceAFBC(steps)
+    lib = AdaptiveFuzzyBackstepping(steps)
+    assert lib.derivative_order == (n - 1 if bounded else 0)
+    # alpha values are exact at the law's own jet order (0 without bounds: plain floats);
+    # the gradient needs one order more.
+    value_order, grad_order = lib.derivative_order, lib.derivative_order + 1
     rng = np.random.default_rng(n)
     ref = np.array([0.1, -0.2, 0.3, 0.05])
     eps = 1e-6
     for _ in range(5):
         x = rng.normal(scale=0.6, size=n)
         a = rng.uniform(0.1, 1.5, size=2 * n)
-        alphas, _, _ = law.virtual_controls(x, a, ref, order=n)
-        for i in range(n):
-            fd = np.empty(n)
-            for l in range(n):
-                e = np.zeros(n)
-                e[l] = eps
-                hi = law.virtual_controls(x + e, a, ref, order=n)[0][i].value
-                lo = law.virtual_controls(x - e, a, ref, order=n)[0][i].value
-                fd[l] = (hi - lo) / (2 * eps)
-            # central differences: error O(eps^2 f''') + round-off O(1e-16 |f| / eps)
-            np.testing.assert_allclose(alphas[i].gradient, fd, rtol=1e-6, atol=1e-6)
-            # alpha_i depends on x_1..x_i only (strict feedback)
-            assert np.all(alphas[i].gradient[i + 1 :] == 0.0)
+        grad = alphas_at(law, x, a, ref, order=grad_order)[:, 1 : 1 + n]
+        fd = np.empty((n, n))
+        for l in range(n):
+            e = np.zeros(n)
+            e[l] = eps
+            hi = alphas_at(law, x + e, a, ref, order=value_order)[:, 0]
+            lo = alphas_at(law, x - e, a, ref, order=value_order)[:, 0]
+            fd[:, l] = (hi - lo) / (2 * eps)
+        # central differences: error O(eps^2 f''') + round-off O(1e-16 |f| / eps) ~ 1e-9
+        np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-6)
+        # alpha_i depends on x_1..x_i only (strict feedback): exact zeros
+        assert np.all(np.triu(grad, 1) == 0.0)
 
 
-def test_default_order_gives_the_same_u_as_a_higher_order():
-    law = AdaptiveFuzzyBackstepping(fuzzy_steps(3))
+@pytest.mark.parametrize("bounded", [False, True])
+def test_virtual_controls_layout_and_order_independence(bounded):
+    """alphas is (n, size) in taylor.monomials order; values do not depend on the jet order
+    once it is >= derivative_order, and u is the last alpha's value."""
+    law = AdaptiveFuzzyBackstepping(fuzzy_steps(3, bounded))
     x, a, ref = np.array([0.2, -0.1, 0.4]), np.full(6, 0.7), np.array([0.0, 0.1, 0.0, 0.0])
     u = law(0.0, x, a, ref).u
-    alphas, _, _ = law.virtual_controls(x, a, ref, order=4)
-    assert u == pytest.approx(float(alphas[-1].value), rel=1e-13)
+    default = alphas_at(law, x, a, ref)
+    assert default.shape == (3, len(taylor.monomials(3, law.derivative_order)))
+    for order in range(law.derivative_order, 5):
+        alphas = alphas_at(law, x, a, ref, order=order)
+        assert alphas.shape == (3, len(taylor.monomials(3, order)))
+        np.testing.assert_allclose(alphas[:, 0], default[:, 0], rtol=1e-13)
+        assert u == pytest.approx(alphas[-1, 0], rel=1e-13)
+    if not bounded:
+        assert alphas_at(law, x, a, ref, order=0).shape == (3, 1)
+    z = np.asarray(law.virtual_controls(x, a, ref)[1], dtype=float)
+    np.testing.assert_allclose(z.reshape(3, -1)[:, 0], law(0.0, x, a, ref).z, rtol=1e-15)
 
 
-def test_one_step_law_by_hand():
-    step = StepDesign(k=2.0, gamma=0.8, lam=0.5, rate_psi=3.0, rate_theta=4.0,
-                      sigma_psi=0.1, sigma_theta=0.2, psi_nominal=0.3, theta_nominal=0.25,
-                      memberships=(ONE,), bound=DisturbanceBound(constant=0.5, gain=0.7))
-    law = AdaptiveFuzzyBackstepping([step], gamma_power=2)
-    x, psi, theta, ym = 0.3, 0.5, 0.4, 0.1
-    out = law(0.0, np.array([x]), np.array([psi, theta]), np.array([ym, 0.0]))
-    z = x - ym
-    phi = 1 + 1 + 0.5 + 0.7 * abs(x)  # 1 + ||xi|| + varphi(|x_1|), Eq. (24)
-    s = theta * phi
-    u = -2.0 * z - psi / (4 * 0.8**2) * 1.0 * z - s * math.tanh(s * z / 0.5)
-    assert out.u == pytest.approx(u, rel=1e-14)
-    assert out.adaptive_rate[0] == pytest.approx(3.0 * (z * z / (4 * 0.64) - 0.1 * (psi - 0.3)))
-    assert out.adaptive_rate[1] == pytest.approx(4.0 * (phi * abs(z) - 0.2 * (theta - 0.25)))
-    assert out.z[0] == pytest.approx(z)
+def test_derivative_order_counts_the_steps_that_need_d_alpha_dx():
+    # Ex. 1's shape: known first step with varphi_1 != 0: phi_2 needs d alpha_1/d x_1.
+    known = [StepDesign(k=8.0, fuzzy=False, bound=DisturbanceBound(constant=0.5)),
+             StepDesign(k=4.0, memberships=(ONE, ONE))]
+    assert AdaptiveFuzzyBackstepping(known).derivative_order == 1
+    # varphi_1 = 0: no derivative term in phi_2, plain numbers suffice
+    quiet = [StepDesign(k=8.0, fuzzy=False), StepDesign(k=4.0, memberships=(ONE, ONE),
+                                                        bound=DisturbanceBound(constant=1.0))]
+    assert AdaptiveFuzzyBackstepping(quiet).derivative_order == 0
+    assert AdaptiveFuzzyBackstepping(fuzzy_steps(3)).derivative_order == 2
 
 
 def test_two_step_law_by_hand_with_known_first_step_and_printed_variants():
@@ -93,6 +119,10 @@ def test_two_step_law_by_hand_with_known_first_step_and_printed_variants():
     assert out.u == pytest.approx(u, rel=1e-14)
     np.testing.assert_allclose(out.z, [z1, z2], rtol=1e-15)
     assert out.adaptive_rate[:2].tolist() == [0.0, 0.0]  # known step: nothing adapts
+    assert out.adaptive_rate[2] == pytest.approx(
+        75.0 * (z2 * z2 / (4 * 0.8**2) - 0.05 * (psi - 0.5)), rel=1e-14)
+    assert out.adaptive_rate[3] == pytest.approx(
+        5.0 * (phi * abs(z2) - 0.05 * (theta - 0.5)), rel=1e-14)
     assert law.n_adapted == 2
 
 
@@ -102,6 +132,15 @@ def test_feedforward_adds_ym_rate_to_alpha_1():
     plain = AdaptiveFuzzyBackstepping(base)(0.0, np.array([0.2]), np.zeros(2), ref).u
     ff = AdaptiveFuzzyBackstepping(base, feedforward=True)(0.0, np.array([0.2]), np.zeros(2), ref)
     assert ff.u - plain == pytest.approx(0.3)
+
+
+def test_initial_adaptive_state_and_counts():
+    steps = [StepDesign(k=8.0, fuzzy=False, psi_nominal=0.3),
+             StepDesign(k=4.0, memberships=(ONE, ONE), psi_nominal=0.2, theta_nominal=0.4,
+                        psi_init=1.5)]
+    law = AdaptiveFuzzyBackstepping(steps)
+    assert law.order == 2 and law.n_adapted == 2
+    np.testing.assert_array_equal(law.initial_adaptive_state(), [0.3, 0.0, 1.5, 0.4])
 
 
 @pytest.mark.parametrize(
