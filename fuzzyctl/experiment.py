@@ -20,19 +20,19 @@ from typing import Any, Literal
 
 import numpy as np
 
-from fuzzyctl.backstepping import AdaptiveFuzzyBackstepping, StepDesign
+from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
 from fuzzyctl.config import apply_overrides, from_data
-from fuzzyctl.control import ControlLaw
+from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.fuzzy import GaussianMemberships
-from fuzzyctl.iafc import IndirectAdaptiveFuzzy
-from fuzzyctl.ideal import IdealBackstepping
+from fuzzyctl.core.fuzzy import GaussianMemberships
+from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
+from fuzzyctl.laws.ideal import IdealBackstepping
 from fuzzyctl.models import PACKAGE_SCHEME, is_model_path
-from fuzzyctl.motor import DCMotor
-from fuzzyctl.plants import PLANTS, StrictFeedbackPlant
-from fuzzyctl.reference import SineSum
+from fuzzyctl.plants.motor import DCMotor
+from fuzzyctl.plants.analytic import PLANTS, StrictFeedbackPlant
+from fuzzyctl.core.reference import SineSum
 from fuzzyctl.resources import data_dir
-from fuzzyctl.simulate import SimulationSettings, whole_steps
+from fuzzyctl.sim.analytic import SimulationSettings, whole_steps
 from fuzzyctl.variants import ModelOverrides
 
 CONTROLLERS = ("afbc", "iafc", "ideal")

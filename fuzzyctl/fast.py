@@ -1,7 +1,7 @@
 """The closed loop compiled with numba: the AFBC law, its fuzzy basis and a MuJoCo rollout
 that runs without Python per physics step.
 
-:func:`fast_rollout_mujoco` is :func:`fuzzyctl.mujoco_rollout.rollout_mujoco` for the paper's
+:func:`fast_rollout_mujoco` is :func:`fuzzyctl.sim.mujoco.rollout_mujoco` for the paper's
 controller, with every step (read the state, add the noise, reference, law, Euler step of
 the adaptive state, motor step, write ``ctrl``, ``mj_step``, record, check) in one compiled
 loop that calls MuJoCo's C ``mj_step`` directly. It follows the reference path operation for
@@ -10,7 +10,7 @@ and the adaptive state with ``assert_array_equal`` on Ex. 1 and Ex. 3, noise on)
 takes:
 
 * the same floating-point operations in the same order as the jet-based law of
-  :class:`~fuzzyctl.backstepping.AdaptiveFuzzyBackstepping` (order 0: multiplications by
+  :class:`~fuzzyctl.laws.afbc.AdaptiveFuzzyBackstepping` (order 0: multiplications by
   1 / w and by 1 / sum, not divisions; the per-input max-shift of :meth:`FuzzyBasis.jet`),
   and NumPy's pairwise summation for every ``sum``;
 * NumPy's own loops for ``exp``, ``tanh`` and ``sin``, called through
@@ -28,7 +28,7 @@ path.
 
 Input disturbance without a motor (Ex. 1's 0.01 sin 5t on the cart force): the reference
 re-applies u + D(t) at every RK4 stage time from ``mjcb_control``. Here a numba ``cfunc``
-does the same: it is installed through :func:`fuzzyctl.callback.control_callback` for the
+does the same: it is installed through :func:`fuzzyctl.sim.callback.control_callback` for the
 run and finds its state (held u, step time, disturbance) in the run's own ``data.userdata``
 (a copy of the model is compiled with that many extra ``nuserdata``; the engine never
 touches userdata). It reads time and userdata and writes ``ctrl`` through MuJoCo's public
@@ -68,19 +68,19 @@ try:
 except ImportError as _error:  # pragma: no cover - depends on the environment
     raise ImportError(
         "fuzzyctl.fast needs numba (pip install numba==0.68.1); the reference paths "
-        "(fuzzyctl.simulate, fuzzyctl.mujoco_rollout) work without it"
+        "(fuzzyctl.sim.analytic, fuzzyctl.sim.mujoco) work without it"
     ) from _error
 
-from fuzzyctl.backstepping import AdaptiveFuzzyBackstepping
-from fuzzyctl.callback import control_callback
-from fuzzyctl.control import LawOutput, LawWrapper
+from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping
+from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.laws.protocol import LawOutput, LawWrapper
 from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
 from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.fuzzy import FuzzyBasis, GaussianMemberships
+from fuzzyctl.core.fuzzy import FuzzyBasis, GaussianMemberships
 from fuzzyctl.models import load_spec
 from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
-from fuzzyctl.mujoco_rollout import CallbackNotCalledError, plan_rollout, rollout_meta
-from fuzzyctl.reference import SineSum
+from fuzzyctl.sim.mujoco import CallbackNotCalledError, plan_rollout, rollout_meta
+from fuzzyctl.core.reference import SineSum
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.variants import apply_overrides, compile_spec
 
@@ -98,7 +98,7 @@ __all__ = [
 class FastPathUnavailableError(FuzzyctlError, RuntimeError):
     """The compiled path cannot run in this environment (no libmujoco found beside the
     mujoco package, or a NumPy without ``ufunc._get_strided_loop``); use the reference path
-    :func:`fuzzyctl.mujoco_rollout.rollout_mujoco`."""
+    :func:`fuzzyctl.sim.mujoco.rollout_mujoco`."""
 
 
 # ------------------------------------------------------------------ native entry points
@@ -127,7 +127,7 @@ def _mujoco_library() -> str:
     if not found:
         raise FastPathUnavailableError(
             f"no libmujoco shared library in {folder}; the compiled path links mj_step from "
-            "it: use fuzzyctl.mujoco_rollout.rollout_mujoco instead")
+            "it: use fuzzyctl.sim.mujoco.rollout_mujoco instead")
     return found[0]
 
 
@@ -534,7 +534,7 @@ def _refuse_jets(law: AdaptiveFuzzyBackstepping) -> None:
             f"the compiled AFBC law needs no derivatives (law.derivative_order == 0), but "
             f"phi_{i + 1} contains |d alpha_{i}/d x_l| varphi_l terms because the disturbance "
             f"bound of step(s) {nonzero} is nonzero: use the reference path "
-            "(fuzzyctl.mujoco_rollout.rollout_mujoco or fuzzyctl.simulate.simulate with "
+            "(fuzzyctl.sim.mujoco.rollout_mujoco or fuzzyctl.sim.analytic.simulate with "
             "AdaptiveFuzzyBackstepping), or set those bounds to zero")
 
 
@@ -564,7 +564,7 @@ def _pack(law: AdaptiveFuzzyBackstepping) -> _Packed:
     if not isinstance(law, AdaptiveFuzzyBackstepping):
         raise ConfigError(
             f"the compiled path runs the AFBC law (AdaptiveFuzzyBackstepping) only, got "
-            f"{type(law).__name__}: use fuzzyctl.mujoco_rollout.rollout_mujoco for it")
+            f"{type(law).__name__}: use fuzzyctl.sim.mujoco.rollout_mujoco for it")
     _refuse_jets(law)
     n = law.order
     fp = np.zeros((n, _N_FLOAT))
@@ -608,10 +608,10 @@ def _pack(law: AdaptiveFuzzyBackstepping) -> _Packed:
 
 
 class CompiledAFBC(LawWrapper):
-    """The AFBC law compiled: the same :class:`~fuzzyctl.control.ControlLaw` as ``law``, bit
+    """The AFBC law compiled: the same :class:`~fuzzyctl.laws.protocol.ControlLaw` as ``law``, bit
     for bit, for laws with ``derivative_order == 0``.
 
-    Usable wherever a law is (e.g. :func:`fuzzyctl.simulate.simulate`); :meth:`batch`
+    Usable wherever a law is (e.g. :func:`fuzzyctl.sim.analytic.simulate`); :meth:`batch`
     evaluates many states in one compiled call.
 
     Raises:
@@ -769,7 +769,7 @@ def fast_rollout_mujoco(
     seed: int | None = None,
     model: mujoco.MjModel | None = None,
 ) -> Trajectory:
-    """:func:`~fuzzyctl.mujoco_rollout.rollout_mujoco` for the AFBC law, compiled.
+    """:func:`~fuzzyctl.sim.mujoco.rollout_mujoco` for the AFBC law, compiled.
 
     Same arguments (without ``progress`` and ``on_step``: nothing runs in Python during
     the loop), the same Trajectory bit for bit (meta also says ``"engine": "numba"``), the
@@ -858,7 +858,7 @@ def fast_rollout_mujoco(
     if status == _NOT_CALLED:
         raise CallbackNotCalledError(
             f"MuJoCo did not call the rollout's control callback at step {k}: mjcb_control "
-            "was replaced during the run (use fuzzyctl.callback.control_callback, which "
+            "was replaced during the run (use fuzzyctl.sim.callback.control_callback, which "
             "restores it)")
     if status == _BAD_CONTROL:
         u = logs[4][k]

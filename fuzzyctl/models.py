@@ -122,7 +122,7 @@ def package_path(url: str) -> Path:
 def load_spec(name_or_path: str | os.PathLike[str]) -> mujoco.MjSpec:
     """Parse a packaged model (by name) or an MJCF file into an editable ``mujoco.MjSpec``.
 
-    Use this to make variants (e.g. :func:`fuzzyctl.motor.add_dcmotor`), then ``compile()``.
+    Use this to make variants (e.g. :func:`fuzzyctl.plants.motor.add_dcmotor`), then ``compile()``.
     Note that compiling raises while a Python ``mjcb_control`` callback is installed.
     """
     path = model_path(name_or_path)

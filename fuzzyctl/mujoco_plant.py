@@ -16,7 +16,7 @@ x_3    --                                motor torque tau (N m), kept by the cal
 u      ``ctrl`` of ``actuator``           armature voltage (V); ``ctrl`` = tau
 =====  ================================  =========================================
 
-With a motor, the torque x_3 is a Python state (:class:`fuzzyctl.motor.DCMotor`), not a
+With a motor, the torque x_3 is a Python state (:class:`fuzzyctl.plants.motor.DCMotor`), not a
 MuJoCo one: the caller keeps it, advances it with :meth:`MujocoPlant.motor_step` once per
 physics step and writes it to the actuator with :meth:`MujocoPlant.apply`. The actuator
 then has to be a plain force actuator (no activation dynamics), or the motor would be
@@ -31,11 +31,11 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from fuzzyctl.callback import control_callback
+from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import MujocoConfig
 from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
-from fuzzyctl.motor import DCMotor
+from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.variants import ModelOverrides, apply_overrides, compile_spec
 
 INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {
@@ -209,6 +209,11 @@ class MujocoPlant:
         return 2 if self.motor is None else 3
 
     @property
+    def indices(self) -> tuple[int, int, int]:
+        """(qpos address, qvel address, ctrl index) of the joint and the actuator."""
+        return self._qpos, self._qvel, self._ctrl
+
+    @property
     def timestep(self) -> float:
         """The model's physics step h (s)."""
         return float(self.model.opt.timestep)
@@ -269,7 +274,7 @@ class MujocoPlant:
         velocity held at their values now; :meth:`DCMotor.step`).
 
         MuJoCo's own dcmotor is ``actearly``: the torque to apply during the step is this
-        end-of-step value (see :mod:`fuzzyctl.motor`).
+        end-of-step value (see :mod:`fuzzyctl.plants.motor`).
 
         Raises:
             ConfigError: the plant has no motor.

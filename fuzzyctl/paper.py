@@ -41,7 +41,7 @@ import numpy as np
 from fuzzyctl.config import apply_overrides, from_data, to_data
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import ExperimentConfig, read_experiment_data
-from fuzzyctl.iafc import IndirectAdaptiveFuzzy
+from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.plots import (
@@ -53,7 +53,7 @@ from fuzzyctl.plots import (
 )
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
-from fuzzyctl.simulate import SimulationSettings, simulate
+from fuzzyctl.sim.analytic import SimulationSettings, simulate
 from fuzzyctl.tables import fmt, md_cell
 from fuzzyctl.trajectory import Trajectory
 

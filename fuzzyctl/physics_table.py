@@ -4,7 +4,7 @@ Every variant is the packaged model changed programmatically by
 :mod:`fuzzyctl.variants` (no copied XML): dry friction and extra damping on the joints, the
 cart's rail end stops as real contacts, actuator force / torque limits, a voltage limit,
 pole and link mass and length +-30 %, and more sensor noise. Each (variant, controller)
-pair runs on MuJoCo (:func:`fuzzyctl.mujoco_rollout.rollout_mujoco`) and becomes one row:
+pair runs on MuJoCo (:func:`fuzzyctl.sim.mujoco.rollout_mujoco`) and becomes one row:
 bounded or not (and when it diverged), IAE, max |e| after the transient, max |u|, the
 largest force the actuator really applied, and whether any contact occurred
 (``data.ncon > 0`` after some physics step).
@@ -41,14 +41,14 @@ import mujoco
 import numpy as np
 
 from fuzzyctl.config import to_data
-from fuzzyctl.control import LawOutput, LawWrapper
+from fuzzyctl.laws.protocol import LawOutput, LawWrapper
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import CONTROLLERS, ExperimentConfig, load_experiment
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.models import actuator_id
 from fuzzyctl.mujoco_plant import build_variant_model, variant_config
-from fuzzyctl.mujoco_rollout import rollout_mujoco
+from fuzzyctl.sim.mujoco import rollout_mujoco
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
 from fuzzyctl.tables import fmt, md_cell

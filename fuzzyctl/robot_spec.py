@@ -67,8 +67,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from fuzzyctl.backstepping import StepDesign
-from fuzzyctl.callback import control_callback
+from fuzzyctl.laws.afbc import StepDesign
+from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.config import apply_overrides, from_data
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import (
@@ -81,8 +81,8 @@ from fuzzyctl.experiment import (
 )
 from fuzzyctl.models import joint_id, model_path
 from fuzzyctl.mujoco_plant import MujocoPlant
-from fuzzyctl.reference import SineSum
-from fuzzyctl.simulate import whole_steps
+from fuzzyctl.core.reference import SineSum
+from fuzzyctl.sim.analytic import whole_steps
 
 HINGE_RANGE = math.pi / 2
 """Half-range (rad) of x_1's memberships for an unlimited hinge."""

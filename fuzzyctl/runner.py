@@ -19,7 +19,7 @@ from fuzzyctl.io import write_json
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.provenance import run_metadata
 from fuzzyctl.results import new_run_dir
-from fuzzyctl.simulate import simulate
+from fuzzyctl.sim.analytic import simulate
 from fuzzyctl.trajectory import Trajectory
 
 Backend = Literal["analytic", "mujoco"]
@@ -58,7 +58,7 @@ def rollout(
             return simulate(config.build_plant(), law, config.reference, np.array(config.x0),
                             config.simulation, progress=progress, meta=meta)
         from fuzzyctl import fast
-        from fuzzyctl.mujoco_rollout import rollout_mujoco
+        from fuzzyctl.sim.mujoco import rollout_mujoco
 
         if engine == "fast" or (engine == "auto" and fast.supports(law)):
             traj = fast.fast_rollout_mujoco(config, law)

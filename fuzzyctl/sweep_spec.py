@@ -286,7 +286,7 @@ def check_config_key(key: str, plant: str) -> None:
     """Raise :class:`ConfigError` unless ``key`` (``afbc.steps.1.k``) names a config value
     of an :class:`ExperimentConfig` whose plant is ``plant``."""
     from fuzzyctl.experiment import ExperimentConfig
-    from fuzzyctl.plants import PLANTS
+    from fuzzyctl.plants.analytic import PLANTS
 
     parts = key.split(".")
     candidates: list[Any] = [ExperimentConfig]

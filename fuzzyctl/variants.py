@@ -73,7 +73,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from fuzzyctl.callback import control_callback
+from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.config import from_data, to_data
 from fuzzyctl.errors import ConfigError, ModelError
 

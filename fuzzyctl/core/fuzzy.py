@@ -30,9 +30,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from fuzzyctl.errors import ConfigError
 from fuzzyctl.core import taylor as tj
 from fuzzyctl.core.taylor import JIT
+from fuzzyctl.errors import ConfigError
 
 #: Default memberships per input: five Gaussians evenly spread over [-range, range].
 DEFAULT_MEMBERSHIPS = 5

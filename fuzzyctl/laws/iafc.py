@@ -14,17 +14,68 @@ fhat = theta_f . xi and ghat = theta_g . xi on a 25-rule grid (5 x 5): 50 adapte
 parameters, drawn uniformly in [-init_range, init_range] from ``seed``. Wang's projection
 (keep every theta_g entry >= epsilon, hence ghat >= epsilon) is optional: without it
 ghat can cross zero and u becomes singular, the weakness Ho, Wong & Rad remove.
+
+:func:`iafc` is the one implementation (numba); the class packs an :class:`IAFCKernel`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from fuzzyctl.control import LawOutput
+from fuzzyctl.core.fuzzy import FuzzyBasis, GaussianMemberships, MembershipTable, basis
+from fuzzyctl.core.taylor import INLINE, JIT
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.fuzzy import FuzzyBasis, GaussianMemberships
+from fuzzyctl.laws.protocol import LawOutput, check_inputs
+
+
+class IAFCKernel(NamedTuple):
+    """Wang's IAFC packed for :func:`iafc`."""
+
+    memberships: MembershipTable
+    rules: np.ndarray  # (R, 2) rule grid
+    gamma_f: float
+    gamma_g: float
+    k1: float
+    k2: float
+    pb1: float  # P b = (pb1, pb2), b = (0, 1)
+    pb2: float
+    projection: bool
+    epsilon: float
+    grades: np.ndarray  # work space (2, memberships per input)
+    xi: np.ndarray  # work space (R,)
+
+
+@njit(**INLINE)
+def iafc(p, x, adaptive, ref, rate, z):
+    """u of Wang's IAFC at (x, adaptive = (theta_f, theta_g), ref = [y_m, y_m', y_m'']);
+    writes the adaptive rates into rate and z = -e = (x_1 - y_m, x_2 - y_m')."""
+    rules = p.rules.shape[0]
+    xi = p.xi
+    basis(p.memberships, 0, p.rules, x, p.grades, xi)  # xi(x), Eq. (14)
+    e1, e2 = ref[0] - x[0], ref[1] - x[1]  # e = y_m - x_1, e'
+    fhat, ghat = 0.0, 0.0
+    for r in range(rules):
+        fhat += adaptive[r] * xi[r]
+        ghat += adaptive[rules + r] * xi[r]
+    u = (-fhat + ref[2] + p.k2 * e1 + p.k1 * e2) / ghat  # k_2 e + k_1 e'
+    s = e1 * p.pb1 + e2 * p.pb2  # E^T P b
+    for r in range(rules):
+        rate[r] = -p.gamma_f * s * xi[r]  # theta_f' = -gamma_1 E^T P b xi
+        rate_g = -p.gamma_g * s * u * xi[r]  # theta_g' = -gamma_2 E^T P b xi u
+        if p.projection and adaptive[rules + r] <= p.epsilon and rate_g < 0.0:
+            rate_g = 0.0
+        rate[rules + r] = rate_g
+    z[0], z[1] = -e1, -e2
+    return u
+
+
+@njit(**JIT)
+def _iafc_call(p, x, adaptive, ref, rate, z):
+    return iafc(p, x, adaptive, ref, rate, z)
 
 
 class IndirectAdaptiveFuzzy:
@@ -75,21 +126,18 @@ class IndirectAdaptiveFuzzy:
             theta[self.basis.n_rules :] = np.maximum(theta[self.basis.n_rules :], self.epsilon)
         return theta
 
+    def kernel(self) -> IAFCKernel:
+        """The law packed for :func:`iafc` (with its own work space: one per rollout)."""
+        b = self.basis
+        return IAFCKernel(
+            b.table, b.rule_index, self.gamma_f, self.gamma_g, float(self.k[0]),
+            float(self.k[1]), float(self.pb[0]), float(self.pb[1]), bool(self.projection),
+            self.epsilon, np.empty((2, int(b.table.count.max()))), np.empty(b.n_rules))
+
     def __call__(
         self, t: float, x: np.ndarray, adaptive: np.ndarray, ref: np.ndarray
     ) -> LawOutput:
-        m = self.basis.n_rules
-        adaptive = np.asarray(adaptive, dtype=float)
-        if adaptive.shape != (2 * m,):
-            raise ValueError(f"adaptive state must have shape ({2 * m},), got {adaptive.shape}")
-        xi = self.basis(np.asarray(x, dtype=float))
-        theta_f, theta_g = adaptive[:m], adaptive[m:]
-        e = np.array([ref[0] - x[0], ref[1] - x[1]])
-        ghat = float(theta_g @ xi)
-        u = (-float(theta_f @ xi) + ref[2] + float(self.k[::-1] @ e)) / ghat  # k_2 e + k_1 e'
-        s = float(e @ self.pb)
-        rate_g = -self.gamma_g * s * u * xi
-        if self.projection:
-            rate_g = np.where((theta_g <= self.epsilon) & (rate_g < 0), 0.0, rate_g)
-        rate = np.concatenate([-self.gamma_f * s * xi, rate_g])
-        return LawOutput(u, rate, -e)
+        x, adaptive, ref = check_inputs(self, x, adaptive, ref, ref_entries=3)
+        rate, z = np.empty(self.n_adapted), np.empty(2)
+        u = _iafc_call(self.kernel(), x, adaptive, ref, rate, z)
+        return LawOutput(float(u), rate, z)

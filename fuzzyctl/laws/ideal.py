@@ -7,18 +7,75 @@ With z_1 = x_1 - y_m, z_i = x_i - alpha_{i-1} (Krstic, Kanellakopoulos & Kokotov
 where alpha_{i-1}' = sum_l d alpha_{i-1}/d x_l (f_l + g_l x_{l+1}) + sum_k d alpha_{i-1}/d
 y_m^(k) y_m^(k+1) is computed exactly with jets over (x, y_m, ..., y_m^(n-1)). Then
 V = sum z_i^2 / 2 has V' = -sum k_i z_i^2 without disturbances. It does not know D(t, x).
+
+:func:`ideal` is the one implementation (numba, on the plant's own compiled f_i, g_i:
+:func:`fuzzyctl.plants.analytic.plant_fg`); the class packs an :class:`IdealKernel`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from fuzzyctl.control import LawOutput
+from fuzzyctl.core import taylor as tj
+from fuzzyctl.core.taylor import INLINE, JIT, JetSpace
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.jet import JetSpace
-from fuzzyctl.plants import StrictFeedbackPlant
+from fuzzyctl.laws.protocol import LawOutput, check_inputs
+from fuzzyctl.plants.analytic import PlantKernel, StrictFeedbackPlant, plant_fg
+
+
+class IdealKernel(NamedTuple):
+    """Exact-model backstepping packed for :func:`ideal`: jets over (x, y_m..y_m^(n-1))."""
+
+    space: JetSpace
+    seed: np.ndarray
+    gains: np.ndarray
+    plant: PlantKernel
+
+
+@njit(**INLINE)
+def ideal(p, x, ref, z):
+    """u = alpha_n of exact-model backstepping at x, ref = [y_m, ..., y_m^(n)]; writes
+    z_1..z_n into z."""
+    n = x.shape[0]
+    space = p.space
+    point = np.empty(2 * n)
+    point[:n] = x
+    point[n:] = ref[:n]
+    v = tj.variables_like(p.seed, point)  # x_1..x_n, then y_m..y_m^(n-1)
+    alpha_prev = tj.const_like(v[0], 0.0)
+    z_prev = tj.const_like(v[0], 0.0)
+    for i in range(n):
+        if i == 0:
+            zi = tj.sub(v[0], v[n])
+            rate = v[n + 1] if n > 1 else tj.const_like(v[0], ref[1])  # y_m'
+        else:
+            zi = tj.sub(v[i], alpha_prev)
+            rate = tj.const_like(v[0], 0.0)  # alpha_{i-1}' along the exact model
+            for l in range(i):
+                f, g = plant_fg(space, p.plant, l, v)
+                drift = tj.add(f, tj.mul(space, g, v[l + 1]))
+                rate = tj.add(rate, tj.mul(space, tj.deriv(space, alpha_prev, l), drift))
+            for k in range(i + 1):  # alpha_{i-1} depends on y_m..y_m^(i)
+                nxt = v[n + k + 1] if k + 1 < n else tj.const_like(v[0], ref[k + 1])
+                rate = tj.add(rate, tj.mul(space, tj.deriv(space, alpha_prev, n + k), nxt))
+        f, g = plant_fg(space, p.plant, i, v)
+        rhs = tj.add(tj.sub(tj.scale(zi, -p.gains[i]), f), rate)
+        if i > 0:
+            _, g_prev = plant_fg(space, p.plant, i - 1, v)
+            rhs = tj.sub(rhs, tj.mul(space, g_prev, z_prev))
+        alpha_prev = tj.mul(space, rhs, tj.reciprocal(space, g))
+        z[i] = tj.value(zi)
+        z_prev = zi
+    return tj.value(alpha_prev)
+
+
+@njit(**JIT)
+def _ideal_call(p, x, ref, z):
+    return ideal(p, x, ref, z)
 
 
 class IdealBackstepping:
@@ -32,7 +89,9 @@ class IdealBackstepping:
         self.plant = plant
         self.gains = tuple(float(k) for k in gains)
         n = plant.order
-        self._space = JetSpace(2 * n, max(n - 1, 0))
+        space = tj.jet_space(2 * n, max(n - 1, 0))
+        self._kernel = IdealKernel(space, tj.variables(space, np.zeros(2 * n)),
+                                   np.array(self.gains), plant.kernel())
 
     @property
     def order(self) -> int:
@@ -45,35 +104,13 @@ class IdealBackstepping:
     def initial_adaptive_state(self) -> np.ndarray:
         return np.zeros(0)
 
+    def kernel(self) -> IdealKernel:
+        return self._kernel
+
     def __call__(
         self, t: float, x: np.ndarray, adaptive: np.ndarray, ref: np.ndarray
     ) -> LawOutput:
-        n = self.order
-        ref = np.asarray(ref, dtype=float)
-        if ref.shape[0] < n + 1:
-            raise ValueError(f"ref must hold y_m..y_m^({n}), got {ref.shape[0]} entries")
-        v = self._space.variables(np.concatenate([np.asarray(x, dtype=float), ref[:n]]))
-        xs, rs = v[:n], v[n:]
-        plant = self.plant
-        alphas, zs = [], []
-        for i in range(n):
-            if i == 0:
-                z = xs[0] - rs[0]
-                prev_rate = rs[1] if n > 1 else ref[1]
-            else:
-                z = xs[i] - alphas[i - 1]
-                prev = alphas[i - 1]
-                prev_rate = 0.0
-                for l in range(i):
-                    drift = plant.f(l, xs) + plant.g(l, xs) * xs[l + 1]
-                    prev_rate = prev.deriv(l) * drift + prev_rate
-                for k in range(i + 1):  # alpha_{i-1} depends on y_m..y_m^(i)
-                    nxt = rs[k + 1] if k + 1 < n else ref[k + 1]
-                    prev_rate = prev.deriv(n + k) * nxt + prev_rate
-            rhs = z * (-self.gains[i]) - plant.f(i, xs) + prev_rate
-            if i > 0:
-                rhs = rhs - plant.g(i - 1, xs) * zs[i - 1]
-            alphas.append(rhs / plant.g(i, xs))
-            zs.append(z)
-        z = np.array([float(zj.value) for zj in zs])
-        return LawOutput(float(alphas[-1].value), np.zeros(0), z)
+        x, adaptive, ref = check_inputs(self, x, adaptive, ref, ref_entries=self.order + 1)
+        z = np.empty(self.order)
+        u = _ideal_call(self._kernel, x, ref, z)
+        return LawOutput(float(u), np.zeros(0), z)

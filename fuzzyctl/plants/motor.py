@@ -35,9 +35,25 @@ import math
 from dataclasses import dataclass
 
 import mujoco
+import numpy as np
+from numba import njit
 
+from fuzzyctl.core.taylor import INLINE, JIT
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.plants import OneLinkArm
+from fuzzyctl.plants.analytic import OneLinkArm
+
+
+@njit(**INLINE)
+def motor_step(params, torque, voltage, velocity):
+    """tau one physics step later, exact for u and q' held (module docstring);
+    params = [K_m, H, 1 - exp(-h H / M)] (:meth:`DCMotor.kernel`)."""
+    target = (voltage - params[0] * velocity) / params[1]
+    return torque + (target - torque) * params[2]
+
+
+@njit(**JIT)
+def _motor_step(params, torque, voltage, velocity):
+    return motor_step(params, torque, voltage, velocity)
 
 
 def _positive(name: str, value: float) -> None:
@@ -86,8 +102,13 @@ class DCMotor:
         """
         if not (math.isfinite(dt) and dt >= 0.0):
             raise ConfigError(f"dt must be a finite number >= 0 (seconds), got {dt!r}")
-        target = self.steady_torque(voltage=voltage, velocity=velocity)
-        return torque + (target - torque) * -math.expm1(-dt / self.time_constant)
+        return float(_motor_step(self.kernel(dt), float(torque), float(voltage),
+                                 float(velocity)))
+
+    def kernel(self, dt: float) -> np.ndarray:
+        """[K_m, H, 1 - exp(-dt H / M)]: the motor over steps of ``dt`` s, for
+        :func:`motor_step`."""
+        return np.array([self.back_emf, self.resistance, -math.expm1(-dt / self.time_constant)])
 
     def mujoco_parameters(self) -> dict[str, float]:
         """MuJoCo dcmotor parameters: K = K_m, R = H K_m, L = M K_m."""

@@ -1,4 +1,4 @@
-"""Analytic closed-loop simulation: fixed-step RK4 of plant plus adaptive states.
+"""Analytic closed-loop simulation, compiled: fixed-step RK4 of plant plus adaptive states.
 
 Two modes:
 
@@ -11,6 +11,11 @@ Two modes:
 Measurement noise (seeded, Gaussian) is added to x_1 in what the controller sees, one draw
 per control sample, held over the RK4 stages. A non-finite or out-of-bounds state stops the
 run with :class:`DivergenceError`, which carries the partial trajectory.
+
+The loop is compiled (:func:`_simulate`, numba) over the compiled plant
+(:func:`fuzzyctl.plants.analytic.dynamics`) and law (:func:`fuzzyctl.laws.kernel.evaluate`),
+and its sample step is the one the MuJoCo engines run (:mod:`fuzzyctl.sim.loop`). It runs
+in chunks of about a second of simulated time so that progress bars move.
 """
 
 from __future__ import annotations
@@ -19,12 +24,16 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numba import njit
 
-from fuzzyctl.control import ControlLaw
+from fuzzyctl.core.reference import SineSum, signal_derivatives
+from fuzzyctl.core.taylor import INLINE, JIT
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.plants import StrictFeedbackPlant
+from fuzzyctl.laws.kernel import alpha_buffer, evaluate, require_kernel
+from fuzzyctl.laws.protocol import ControlLaw
+from fuzzyctl.plants.analytic import StrictFeedbackPlant, dynamics
 from fuzzyctl.progress import progress_bar
-from fuzzyctl.reference import SineSum
+from fuzzyctl.sim import loop
 from fuzzyctl.trajectory import Trajectory
 
 
@@ -111,25 +120,78 @@ def describe_bad_state(x: np.ndarray, adaptive: np.ndarray, bound: np.ndarray,
     return "an adaptive state became non-finite"
 
 
-def _rk4(fun, t: float, s: np.ndarray, h: float, k1: np.ndarray | None = None) -> np.ndarray:
-    """One classical RK4 step; ``k1`` = fun(t, s) when the caller already has it."""
-    k1 = fun(t, s) if k1 is None else k1
-    k2 = fun(t + h / 2, s + h / 2 * k1)
-    k3 = fun(t + h / 2, s + h / 2 * k2)
-    k4 = fun(t + h, s + h * k3)
-    return s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-
-
-def measure(x: np.ndarray, noise: float) -> np.ndarray:
-    """What the controller sees: x with noise added to the output x_1."""
-    seen = np.array(x, dtype=float)
-    seen[0] += noise
-    return seen
-
-
 def reference_order(law: ControlLaw) -> int:
     """How many reference derivatives to pass: y_m..y_m^(max(n, 2))."""
     return max(law.order, 2)
+
+
+RK4, ZOH = 0, 1
+
+
+@njit(**INLINE)
+def _field(plant, law, t, x, adaptive, noise, st, dx, da):
+    """The closed loop's vector field at an RK4 stage (the law sees x_1 + noise)."""
+    for i in range(x.shape[0]):
+        st.seen[i] = x[i]
+    st.seen[0] += noise
+    u = evaluate(law, st.seen, adaptive, st.ref, da, st.z, st.alphas)
+    dynamics(plant, t, x, u, dx)
+
+
+@njit(**JIT)
+def _simulate(plant, law, plan, st, log, mode, x, k0, k1):
+    """Samples k0..k1 - 1 (or to the horizon). Returns (status, k): RUNNING at the end of
+    the chunk, OK at the horizon, else the failing sample (rows 0..k recorded)."""
+    n, p = x.shape[0], st.adaptive.shape[0]
+    h = plan.h
+    kx = np.empty((4, n))
+    ka = np.empty((4, p))
+    xs, as_ = np.empty(n), np.empty(p)
+    z_keep = np.empty(n)
+    for k in range(k0, min(k1, plan.steps + 1)):
+        status = loop.control_sample(k, x, law, plan, st, log)
+        if status != loop.OK:
+            return status, k
+        if k == plan.steps:
+            return loop.OK, k
+        t = k * h
+        if mode == RK4:
+            # the law at (t_k, x_k) was just evaluated for the log: RK4's first stage
+            dynamics(plant, t, x, st.held[loop.U], kx[0])
+            ka[0, :] = st.rate
+            z_keep[:] = st.z
+            noise = st.held[loop.NOISE]
+            for stage in range(1, 4):
+                c = 0.5 if stage < 3 else 1.0
+                for i in range(n):
+                    xs[i] = x[i] + c * h * kx[stage - 1, i]
+                for j in range(p):
+                    as_[j] = st.adaptive[j] + c * h * ka[stage - 1, j]
+                tau = t + c * h
+                signal_derivatives(plan.reference, tau, st.ref)
+                _field(plant, law, tau, xs, as_, noise, st, kx[stage], ka[stage])
+            st.z[:] = z_keep
+            for i in range(n):
+                x[i] = x[i] + h / 6 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
+            for j in range(p):
+                st.adaptive_next[j] = st.adaptive[j] + h / 6 * (
+                    ka[0, j] + 2 * ka[1, j] + 2 * ka[2, j] + ka[3, j])
+        else:  # zoh: u held, the plant by RK4; the adaptive state stepped by end_sample
+            u = st.held[loop.U]
+            dynamics(plant, t, x, u, kx[0])
+            for stage in range(1, 4):
+                c = 0.5 if stage < 3 else 1.0
+                for i in range(n):
+                    xs[i] = x[i] + c * h * kx[stage - 1, i]
+                dynamics(plant, t + c * h, xs, u, kx[stage])
+            for i in range(n):
+                x[i] = x[i] + h / 6 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
+        for i in range(n):
+            if not (np.isfinite(x[i]) and abs(x[i]) <= plan.state_bound[i]):
+                return loop.BAD_STATE, k
+        if not loop.adaptive_finite(st):
+            return loop.BAD_STATE, k
+    return loop.RUNNING, min(k1, plan.steps + 1) - 1
 
 
 def simulate(
@@ -143,80 +205,67 @@ def simulate(
     progress: bool = False,
     meta: dict | None = None,
 ) -> Trajectory:
-    """Simulate ``law`` on ``plant`` tracking ``reference`` from ``x0``."""
+    """Simulate ``law`` (a built-in, compiled law) on ``plant`` tracking ``reference``
+    from ``x0``.
+
+    Raises:
+        ConfigError: x0 or the law of the wrong order, or a law written in Python.
+        DivergenceError: the run left its bounds; carries the partial trajectory.
+    """
     n = plant.order
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (n,):
         raise ConfigError(f"x0 must have {n} entries for this plant, got shape {x0.shape}")
     if law.order != n:
         raise ConfigError(f"the law is designed for order {law.order}, the plant has order {n}")
+    kernel = require_kernel(law, "the analytic simulator")
     a0 = law.initial_adaptive_state() if adaptive0 is None else np.asarray(adaptive0, float)
-    p = a0.shape[0]
-    h, m, steps = settings.step, settings.substeps, settings.n_steps
-    order = reference_order(law)
-    rng = np.random.default_rng(settings.seed)
-    noise_std = float(np.sqrt(settings.noise_variance))
-
-    t_log = np.empty(steps + 1)
-    x_log = np.empty((steps + 1, n))
-    y_log = np.empty(steps + 1)
-    ym_log = np.empty(steps + 1)
-    u_log = np.full(steps + 1, np.nan)
-    z_log = np.full((steps + 1, n), np.nan)
-    a_log = np.empty((steps + 1, p))
-
-    def partial(k: int, message: str) -> Trajectory:
-        return Trajectory(
-            t=t_log[:k], x=x_log[:k], y=y_log[:k], y_m=ym_log[:k], u=u_log[:k], z=z_log[:k],
-            adaptive=a_log[:k], success=False, message=message, meta=dict(meta or {}),
-        )
-
-    bound = np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (n,))
-    x, a, t = x0.copy(), a0.copy(), 0.0
-    noise = 0.0
-    held = None  # zoh: (u, adaptive rate) of the current control period
+    h, steps = settings.step, settings.n_steps
+    substeps = settings.substeps if settings.mode == "zoh" else 1
+    noise_steps = settings.noise_steps
+    bound = np.ascontiguousarray(
+        np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (n,)))
+    plan = loop.LoopPlan(
+        h=float(h), steps=steps, substeps=substeps, noise_steps=noise_steps,
+        noise=loop.noise_samples(settings.seed, settings.noise_variance,
+                                 steps // noise_steps + 1),
+        control_bound=float(settings.control_bound), state_bound=bound,
+        reference=reference.kernel(), disturbance=SineSum().kernel(), motor=np.zeros(0))
+    st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(kernel))
+    log = loop.new_log(steps, n, a0.shape[0])
+    x = x0.copy()
+    mode = RK4 if settings.mode == "rk4" else ZOH
+    chunk = max(1, int(round(1.0 / h)))
     bar = progress_bar(total=steps, desc="simulate", enabled=progress)
-    for k in range(steps + 1):
-        t = k * h
-        if k % settings.noise_steps == 0:
-            noise = rng.normal(0.0, noise_std) if noise_std > 0 else 0.0
-        seen = measure(x, noise)
-        ref = reference.derivatives(t, order)
-        if settings.mode == "rk4" or k % m == 0:
-            out = law(t, seen, a, ref)
-        t_log[k], x_log[k], y_log[k] = t, x, seen[0]
-        ym_log[k], u_log[k], z_log[k], a_log[k] = ref[0], out.u, out.z, a
-        if not (np.isfinite(out.u) and abs(out.u) <= settings.control_bound):
-            bar.close()
-            raise DivergenceError(f"control u = {out.u:.3g} at t = {t:.3f} s", partial(k + 1, (
-                f"control became singular or unbounded (u = {out.u:.3g}) at t = {t:.3f} s")))
-        if k == steps:
-            break
-        if settings.mode == "rk4":
+    plant_kernel = plant.kernel()
+    try:
+        k = 0
+        while True:
+            status, last = _simulate(plant_kernel, kernel, plan, st, log, mode, x, k,
+                                     k + chunk)
+            bar.update(min(last + 1, steps) - min(k, steps))
+            if status != loop.RUNNING:
+                break
+            k = last + 1
+    finally:
+        bar.close()
+    meta = dict(meta or {})
 
-            def field(tau: float, s: np.ndarray, noise: float = noise) -> np.ndarray:
-                xs, as_ = s[:n], s[n:]
-                o = law(tau, measure(xs, noise), as_, reference.derivatives(tau, order))
-                return np.concatenate([plant.dynamics(tau, xs, o.u), o.adaptive_rate])
+    def trajectory(count: int, success: bool, message: str) -> Trajectory:
+        return Trajectory(t=log.t[:count].copy(), x=log.x[:count].copy(),
+                          y=log.y[:count].copy(), y_m=log.y_m[:count].copy(),
+                          u=log.u[:count].copy(), z=log.z[:count].copy(),
+                          adaptive=log.adaptive[:count].copy(), success=success,
+                          message=message, meta=meta)
 
-            # the law at (t_k, x_k) was just evaluated for the log: it is RK4's first stage
-            k1 = np.concatenate([plant.dynamics(t, x, out.u), out.adaptive_rate])
-            s = _rk4(field, t, np.concatenate([x, a]), h, k1)
-            x, a = s[:n], s[n:]
-        else:
-            if k % m == 0:
-                held = (out.u, out.adaptive_rate)
-            x = _rk4(lambda tau, xs, u=held[0]: plant.dynamics(tau, xs, u), t, x, h)
-            if (k + 1) % m == 0:
-                a = a + (m * h) * held[1]
-        bar.update(1)
-        if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= bound)
-                and np.all(np.isfinite(a))):
-            bar.close()
-            message = f"{describe_bad_state(x, a, bound, plant.state_names)} at t = {t + h:.3f} s"
-            raise DivergenceError(message, partial(k + 1, message))
-    bar.close()
-    return Trajectory(
-        t=t_log, x=x_log, y=y_log, y_m=ym_log, u=u_log, z=z_log, adaptive=a_log,
-        success=True, message="completed", meta=dict(meta or {}),
-    )
+    if status == loop.OK:
+        return trajectory(steps + 1, True, "completed")
+    t = last * h
+    if status == loop.BAD_CONTROL:
+        u = log.u[last]
+        message = f"control became singular or unbounded (u = {u:.3g}) at t = {t:.3f} s"
+        raise DivergenceError(f"control u = {u:.3g} at t = {t:.3f} s",
+                              trajectory(last + 1, False, message))
+    message = (f"{describe_bad_state(x, st.adaptive_next, bound, plant.state_names)} at "
+               f"t = {t + h:.3f} s")
+    raise DivergenceError(message, trajectory(last + 1, False, message))

@@ -1,7 +1,15 @@
-"""Closed-loop rollouts on MuJoCo, with the control law running inside ``mjcb_control``.
+"""Closed-loop rollouts on MuJoCo: two engines, one compiled sample step.
 
-The same pure law as the analytic simulator (:mod:`fuzzyctl.simulate`), evaluated by
-MuJoCo's control callback (installed through :func:`fuzzyctl.callback.control_callback`).
+Both engines run the same compiled step (:mod:`fuzzyctl.sim.loop`: measurement, law,
+adaptive update, motor, actuation) at every physics step, so their trajectories are equal
+bit for bit (tests/test_mujoco_engines.py):
+
+* ``engine="compiled"`` (the default): a numba loop that calls MuJoCo's C ``mj_step``
+  directly (linked from the ``libmujoco`` beside the Python bindings): no Python per
+  physics step; it releases the GIL.
+* ``engine="callback"``: the Python loop below, with the controller inside
+  ``mjcb_control`` (installed through :func:`fuzzyctl.sim.callback.control_callback`), the
+  testbed's reference design; it also runs laws written in Python.
 
 How one physics step k (t_k = k h) runs. MuJoCo may call the callback several times per
 ``mj_step`` (4 with RK4) and once more in every ``mj_forward``, so the callback cannot count
@@ -30,7 +38,7 @@ law once per control period) under Euler, RK4, implicit and implicitfast alike.
 Calls of the callback for another MjModel / MjData (a different model stepped inside the
 run) are handed to the callback that was installed before the rollout, if any.
 
-Equivalence with :func:`fuzzyctl.simulate.simulate` in mode "zoh" with the same step: with
+Equivalence with :func:`fuzzyctl.sim.analytic.simulate` in mode "zoh" with the same step: with
 ctrl held, MuJoCo's RK4 integrates the same ODE as the analytic RK4, so plants without a
 motor agree to round-off (tests/test_mujoco_rollout.py measures it). The motor layer is
 exact for q' held over a step where the analytic simulator integrates tau with q' free:
@@ -45,21 +53,30 @@ raised by the law propagates out as it is; the previous callback is restored eit
 
 from __future__ import annotations
 
+import glob
+import os
 from collections.abc import Callable
 from typing import NamedTuple
 
+import llvmlite.binding as llvm
 import mujoco
 import numpy as np
+from numba import cfunc, njit, types
 
-from fuzzyctl.callback import control_callback
-from fuzzyctl.control import ControlLaw, LawOutput
+from fuzzyctl.core.reference import Signal, signal_value
+from fuzzyctl.core.taylor import INLINE, JIT
 from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
 from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.mujoco_plant import MujocoPlant
+from fuzzyctl.laws.kernel import alpha_buffer, compiled_kernel, require_kernel
+from fuzzyctl.laws.protocol import ControlLaw
+from fuzzyctl.models import load_spec
+from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
 from fuzzyctl.progress import progress_bar
-from fuzzyctl.reference import SineSum
-from fuzzyctl.simulate import measure, reference_order, whole_steps
+from fuzzyctl.sim import loop
+from fuzzyctl.sim.analytic import reference_order, whole_steps
+from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.variants import apply_overrides, compile_spec
 
 StepObserver = Callable[[mujoco.MjModel, mujoco.MjData, int], None]
 
@@ -71,58 +88,27 @@ class _ControlDiverged(Exception):
 
 class CallbackNotCalledError(FuzzyctlError, RuntimeError):
     """mj_step ran without calling the rollout's control callback: something replaced
-    ``mjcb_control`` during the run (only :func:`fuzzyctl.callback.control_callback` may)."""
+    ``mjcb_control`` during the run (only :func:`fuzzyctl.sim.callback.control_callback` may)."""
 
 
 class _ClosedLoop:
-    """Controller, adaptive state, motor state and the log, driven by the callback."""
+    """The callback engine: controller, adaptive and motor state, driven by mjcb_control.
 
-    def __init__(
-        self,
-        plant: MujocoPlant,
-        data: mujoco.MjData,
-        law: ControlLaw,
-        reference: SineSum,
-        disturbance: SineSum,
-        *,
-        steps: int,
-        substeps: int,
-        noise_steps: int,
-        noise_std: float,
-        seed: int,
-        control_bound: float,
-        x0: np.ndarray,
-    ) -> None:
+    The compiled sample step does the work (:func:`_sample`); a law written in Python runs
+    between :func:`fuzzyctl.sim.loop.begin_sample` and ``end_sample``."""
+
+    def __init__(self, plant: MujocoPlant, data: mujoco.MjData, law: ControlLaw,
+                 plan: loop.LoopPlan, st: loop.LoopState, log: loop.Log, kernel) -> None:
         self.plant, self.model, self.data = plant, plant.model, data
-        self.law, self.reference, self.disturbance = law, reference, disturbance
+        self.law, self.plan, self.st, self.log, self.kernel = law, plan, st, log, kernel
+        self.jq, self.jv, self.ic = plant.indices
         self.h = plant.timestep
-        self.steps, self.m, self.noise_steps = steps, substeps, noise_steps
-        self.noise_std, self.rng = noise_std, np.random.default_rng(seed)
-        self.control_bound = control_bound
-        self.order = reference_order(law)
         self.previous: Callable | None = None  # the callback installed before ours
-
-        n = plant.order
-        self.adaptive = np.array(law.initial_adaptive_state(), dtype=float)
-        self.adaptive_next = self.adaptive
-        self.torque = self.torque_next = float(x0[2]) if plant.motor is not None else 0.0
-        self.noise = 0.0
-        self.out: LawOutput | None = None
         self.armed: int | None = None
         self.step_t = self.step_time = 0.0  # t_k and data.time at the step's first call
         self.applied = False
-
-        count, p = steps + 1, self.adaptive.shape[0]
-        self.t = np.empty(count)
-        self.x = np.empty((count, n))
-        self.y = np.empty(count)
-        self.y_m = np.empty(count)
-        self.u = np.full(count, np.nan)
-        self.z = np.full((count, n), np.nan)
-        self.a = np.empty((count, p))
-        self.qpos = np.empty((count, plant.model.nq))  # every joint, for rendering
-
-    # ------------------------------------------------------------------ the callback
+        self.staged = plan.motor.shape[0] == 0 and plan.disturbance.amplitudes.shape[0] > 0
+        self.qpos = np.empty((plan.steps + 1, plant.model.nq))  # every joint, for videos
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if model is not self.model or data is not self.data:
@@ -130,64 +116,84 @@ class _ClosedLoop:
                 self.previous(model, data)
             return
         if self.armed is None:
-            self._reapply(data)
+            if self.applied and self.staged:  # u + D(t) at this stage's time
+                t = self.step_t + (data.time - self.step_time)
+                data.ctrl[self.ic] = staged_command(self.st.held, self.plan.disturbance, t)
             return
         k, self.armed = self.armed, None
-        self._start_step(k, data)
-
-    def _reapply(self, data: mujoco.MjData) -> None:
-        if not self.applied:
-            return
-        if self.plant.motor is not None:
-            self.plant.apply(data, self.torque_next)
-        else:
-            t = self.step_t + (data.time - self.step_time)
-            self.plant.apply(data, self.out.u + float(self.disturbance(t)))
-
-    def _start_step(self, k: int, data: mujoco.MjData) -> None:
-        t = k * self.h
-        self.step_t, self.step_time = t, data.time
-        self.torque = self.torque_next  # the motor advanced once, in the previous step
-        if k % self.noise_steps == 0:
-            self.noise = self.rng.normal(0.0, self.noise_std) if self.noise_std > 0 else 0.0
-        x = self.plant.state(data, self.torque)
-        seen = measure(x, self.noise)
-        ref = self.reference.derivatives(t, self.order)
-        if k % self.m == 0:
-            self.adaptive = self.adaptive_next
-            self.out = self.law(t, seen, self.adaptive, ref)
-            rate = np.asarray(self.out.adaptive_rate, dtype=float)
-            self.adaptive_next = self.adaptive + (self.m * self.h) * rate
-        u = float(self.out.u)
-        self.t[k], self.x[k], self.y[k] = t, x, seen[0]
-        self.y_m[k] = ref[0]
-        self.u[k], self.z[k], self.a[k] = u, self.out.z, self.adaptive
+        self.step_t, self.step_time = k * self.h, data.time
         self.qpos[k] = data.qpos
-        if not (np.isfinite(u) and abs(u) <= self.control_bound):
-            raise _ControlDiverged(
-                f"control became singular or unbounded (u = {u:.3g}, bound "
-                f"{self.control_bound:g}) at t = {t:.3f} s"
-            )
-        if k == self.steps:
+        if self.kernel is not None:
+            status = _sample(k, data.qpos, data.qvel, self.jq, self.jv, self.kernel,
+                             self.plan, self.st, self.log)
+        else:
+            status = self._python_sample(k, data)
+        if status != loop.OK:
+            raise _ControlDiverged(status)
+        if k == self.plan.steps:
             return  # the last sample: recorded, nothing more to actuate
-        if self.plant.motor is not None:
-            voltage = u + float(self.disturbance(t))
-            self.torque_next = self.plant.motor_step(data, torque=self.torque, voltage=voltage)
+        data.ctrl[self.ic] = _actuation(k, data.qvel[self.jv], self.plan, self.st)
         self.applied = True
-        self._reapply(data)
 
-    # ------------------------------------------------------------------ results
+    def _python_sample(self, k: int, data: mujoco.MjData) -> int:
+        x = np.array([data.qpos[self.jq], data.qvel[self.jv], self.st.held[loop.TORQUE]][
+            : self.plant.order])
+        due = _begin(k, x, self.plan, self.st)
+        u = self.st.held[loop.U]
+        if due:
+            st = self.st
+            out = self.law(k * self.h, st.seen.copy(), st.adaptive.copy(), st.ref.copy())
+            st.rate[:] = np.asarray(out.adaptive_rate, dtype=float)
+            st.z[:] = np.asarray(out.z, dtype=float)
+            u = float(out.u)
+        return _end(k, due, u, x, self.plan, self.st, self.log)
 
-    def state_after_step(self) -> np.ndarray:
-        return self.plant.state(self.data, self.torque_next)
 
-    def trajectory(self, count: int, *, success: bool, message: str, meta: dict) -> Trajectory:
-        return Trajectory(
-            t=self.t[:count].copy(), x=self.x[:count].copy(), y=self.y[:count].copy(),
-            y_m=self.y_m[:count].copy(), u=self.u[:count].copy(), z=self.z[:count].copy(),
-            adaptive=self.a[:count].copy(), success=success, message=message, meta=dict(meta),
-            qpos=self.qpos[:count].copy(),
-        )
+@njit(**JIT)
+def _state(qpos, qvel, jq, jv, st, n):
+    x = np.empty(n)
+    x[0], x[1] = qpos[jq], qvel[jv]
+    if n > 2:
+        x[2] = st.held[loop.TORQUE]
+    return x
+
+
+@njit(**JIT)
+def _sample(k, qpos, qvel, jq, jv, law, plan, st, log):
+    """The start of physics step k: the torque advanced in the previous step becomes the
+    state; then :func:`fuzzyctl.sim.loop.control_sample`."""
+    st.held[loop.TORQUE] = st.held[loop.TORQUE_NEXT]
+    return loop.control_sample(k, _state(qpos, qvel, jq, jv, st, log.x.shape[1]), law,
+                               plan, st, log)
+
+
+@njit(**JIT)
+def _begin(k, x, plan, st):
+    st.held[loop.TORQUE] = st.held[loop.TORQUE_NEXT]
+    if x.shape[0] > 2:
+        x[2] = st.held[loop.TORQUE]
+    return loop.begin_sample(k, x, plan, st)
+
+
+@njit(**JIT)
+def _end(k, due, u, x, plan, st, log):
+    return loop.end_sample(k, due, u, x, plan, st, log)
+
+
+@njit(**JIT)
+def _actuation(k, velocity, plan, st):
+    return loop.actuation(k, velocity, plan, st)
+
+
+@njit(**INLINE)
+def staged_command_kernel(held, disturbance, t):
+    return held[loop.U] + signal_value(disturbance, t)
+
+
+@njit(**JIT)
+def staged_command(held, disturbance, t):
+    """The held u plus the input disturbance at an RK4 stage's time t."""
+    return staged_command_kernel(held, disturbance, t)
 
 
 def _warning_counts(data: mujoco.MjData) -> list[int]:
@@ -257,6 +263,174 @@ def rollout_meta(config: ExperimentConfig, law: ControlLaw, h: float, steps: int
     }
 
 
+
+
+# ------------------------------------------------------------------ the compiled engine
+
+_MJ_STATE_TIME = 1 << 0  # mjtState bits (mjtype.h); checked against the bindings
+_MJ_STATE_CTRL = 1 << 6
+_MJ_STATE_USERDATA = 1 << 12
+_mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
+_mj_state_size = types.ExternalFunction("mj_stateSize", types.intc(types.intp, types.intc))
+_mj_get_state = types.ExternalFunction(
+    "mj_getState", types.void(types.intp, types.intp, types.intp, types.intc))
+_mj_set_state = types.ExternalFunction(
+    "mj_setState", types.void(types.intp, types.intp, types.intp, types.intc))
+_native: dict = {}
+
+# userdata slots of the staged-disturbance callback, counted from the END of userdata
+_UD_MAGIC, _UD_DATA, _UD_ARMED, _UD_APPLIED, _UD_U, _UD_STEP_T, _UD_STEP_TIME = 1, 2, 3, 4, 5, 6, 7
+_UD_CTRL, _UD_TERMS, _UD_OFFSET = 8, 9, 10
+_UD_HEADER = 10
+_MAGIC = 6.02214076e23 * 1.380649e-23  # an unlikely userdata value
+
+
+class CompiledEngineUnavailableError(FuzzyctlError, RuntimeError):
+    """The compiled engine cannot run here (no libmujoco beside the mujoco package, or a
+    MuJoCo whose mjtState bits changed); use ``engine="callback"``."""
+
+
+def _mujoco_library() -> str:
+    folder = os.path.dirname(mujoco.__file__)
+    exact = os.path.join(folder, f"libmujoco.so.{mujoco.__version__}")
+    found = [exact] if os.path.exists(exact) else sorted(
+        glob.glob(os.path.join(folder, "libmujoco*.so*"))
+        + glob.glob(os.path.join(folder, "libmujoco*.dylib")))
+    if not found:
+        raise CompiledEngineUnavailableError(
+            f"no libmujoco shared library in {folder}; the compiled engine links mj_step "
+            "from it: use engine='callback'")
+    return found[0]
+
+
+def _ensure_native() -> dict:
+    """Link libmujoco for the compiled code (once per process); the staged callback."""
+    if not _native:
+        for name, bit in (("mjSTATE_TIME", _MJ_STATE_TIME), ("mjSTATE_CTRL", _MJ_STATE_CTRL),
+                          ("mjSTATE_USERDATA", _MJ_STATE_USERDATA)):
+            if int(getattr(mujoco.mjtState, name)) != bit:
+                raise CompiledEngineUnavailableError(
+                    f"MuJoCo {mujoco.__version__} changed {name}; use engine='callback'")
+        llvm.load_library_permanently(_mujoco_library())
+        _native["callback"] = cfunc(types.void(types.intp, types.intp), cache=True,
+                                    nogil=True)(_staged_callback)
+    return _native
+
+
+def _staged_callback(m, d):
+    """mjcb_control of the compiled engine when an input disturbance without a motor is
+    re-applied at every RK4 stage: u + D(t) at each call's time, as the callback engine
+    does (:func:`staged_command`). Its state (held u, step time, disturbance) is in the
+    run's own ``data.userdata``; calls for any other MjData are ignored."""
+    size = _mj_state_size(m, _MJ_STATE_USERDATA)
+    if size < _UD_HEADER:
+        return
+    nu = _mj_state_size(m, _MJ_STATE_CTRL)
+    buf = np.empty(1 + nu + size)
+    _mj_get_state(m, d, buf.ctypes.data, _MJ_STATE_TIME | _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
+    bits = buf.view(np.int64)
+    end = 1 + nu + size
+    if buf[end - _UD_MAGIC] != _MAGIC or bits[end - _UD_DATA] != d:
+        return  # another model or data: not ours
+    now = buf[0]
+    if buf[end - _UD_ARMED] != 0.0:  # the step's first call, at its start state
+        buf[end - _UD_ARMED] = 0.0
+        buf[end - _UD_STEP_TIME] = now
+    if buf[end - _UD_APPLIED] != 0.0:
+        count = int(buf[end - _UD_TERMS])
+        lo = end - _UD_HEADER - 3 * count
+        t = buf[end - _UD_STEP_T] + (now - buf[end - _UD_STEP_TIME])
+        sig = Signal(buf[lo:lo + count], buf[lo + count:lo + 2 * count],
+                     buf[lo + 2 * count:lo + 3 * count], buf[end - _UD_OFFSET])
+        held = buf[end - _UD_U:end - _UD_U + 1]
+        buf[1 + int(buf[end - _UD_CTRL])] = staged_command_kernel(held, sig, t)
+    _mj_set_state(m, d, buf[1:].ctypes.data, _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
+
+
+def userdata_needed(config: ExperimentConfig) -> int:
+    """userdata slots the compiled engine needs (0 unless a staged disturbance)."""
+    mj = config.mujoco
+    if mj.motor is not None or not mj.input_disturbance.amplitudes:
+        return 0
+    return _UD_HEADER + 3 * len(mj.input_disturbance.amplitudes)
+
+
+def _write_context(data: mujoco.MjData, plant: MujocoPlant, disturbance: Signal) -> None:
+    ud = data.userdata
+    bits = ud.view(np.int64)
+    end, count = ud.shape[0], disturbance.amplitudes.shape[0]
+    ud[:] = 0.0
+    ud[end - _UD_MAGIC] = _MAGIC
+    bits[end - _UD_DATA] = data._address
+    ud[end - _UD_CTRL] = plant.indices[2]
+    ud[end - _UD_TERMS] = count
+    ud[end - _UD_OFFSET] = disturbance.offset
+    lo = end - _UD_HEADER - 3 * count
+    ud[lo:lo + count] = disturbance.amplitudes
+    ud[lo + count:lo + 2 * count] = disturbance.frequencies
+    ud[lo + 2 * count:lo + 3 * count] = disturbance.phases
+
+
+@njit(**JIT)
+def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, staged,
+              law, plan, st, log, qpos_log, k0, k1):
+    """Physics steps k0..k1 - 1 of the compiled engine. Returns (status, k): RUNNING at
+    the end of the chunk, OK at the horizon, else the failing step."""
+    warned = warnings.copy()
+    end = userdata.shape[0]
+    n = log.x.shape[1]
+    for k in range(k0, min(k1, plan.steps + 1)):
+        qpos_log[k, :] = qpos
+        status = _sample(k, qpos, qvel, jq, jv, law, plan, st, log)
+        if status != loop.OK:
+            return status, k
+        if k == plan.steps:
+            return loop.OK, k
+        command = _actuation(k, qvel[jv], plan, st)
+        if staged:
+            userdata[end - _UD_U] = st.held[loop.U]
+            userdata[end - _UD_STEP_T] = k * plan.h
+            userdata[end - _UD_APPLIED] = 1.0
+            userdata[end - _UD_ARMED] = 1.0
+        ctrl[ic] = command
+        _mj_step(mptr, dptr)
+        if staged and userdata[end - _UD_ARMED] != 0.0:
+            return loop.NOT_CALLED, k
+        for w in range(warnings.shape[0]):
+            if warnings[w] > warned[w]:
+                return loop.WARNED, k
+        x = _state(qpos, qvel, jq, jv, st, n)
+        if n > 2:
+            x[2] = st.held[loop.TORQUE_NEXT]
+        for i in range(n):
+            if not (np.isfinite(x[i]) and abs(x[i]) <= plan.state_bound[i]):
+                return loop.BAD_STATE, k
+        if not loop.adaptive_finite(st):
+            return loop.BAD_ADAPTIVE, k
+    return loop.RUNNING, min(k1, plan.steps + 1) - 1
+
+
+ENGINES = ("compiled", "callback")
+
+
+def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
+    """The experiment's MjModel with the config's step and integrator and the userdata the
+    compiled engine needs: compile it once, pass it as ``model=`` to many rollouts."""
+    mj = _mujoco_table(config)
+    with control_callback(None):
+        spec = apply_overrides(load_spec(mj.model), mj.overrides)
+        spec.nuserdata = spec.nuserdata + userdata_needed(config)
+        return configured_model(mj, compile_spec(spec))
+
+
+def _mujoco_table(config: ExperimentConfig):
+    if config.mujoco is None:
+        raise ConfigError(
+            f"experiment {config.name!r} has no [mujoco] table (model, joint, actuator); add "
+            "one to run it on MuJoCo")
+    return config.mujoco
+
+
 def rollout_mujoco(
     config: ExperimentConfig,
     law: ControlLaw,
@@ -266,6 +440,7 @@ def rollout_mujoco(
     progress: bool = False,
     model: mujoco.MjModel | None = None,
     on_step: StepObserver | None = None,
+    engine: str = "compiled",
 ) -> Trajectory:
     """Run ``law`` on the experiment's MuJoCo model (``config.mujoco``) from ``config.x0``.
 
@@ -275,96 +450,175 @@ def rollout_mujoco(
             ``[simulation]`` table the noise (variance, period, seed) and control bound.
             ``mujoco.input_disturbance`` adds to u: to the actuator's force without a
             motor, to the armature voltage with one (the torque is the motor's state).
-        law: a pure control law (:class:`fuzzyctl.control.ControlLaw`) of the plant's order.
+        law: a control law of the plant's order: a built-in one (compiled), or one
+            written in Python (``engine="callback"`` only).
         duration: horizon (s); default ``config.simulation.duration``.
         seed: noise seed; default ``config.simulation.seed``.
         progress: show a progress bar on a terminal.
-        model: a compiled MjModel to use instead of loading ``config.mujoco.model`` (e.g. a
-            variant built with :func:`fuzzyctl.models.load_spec`); it is copied, and the copy
-            gets the config's step and integrator.
-        on_step: called as ``on_step(model, data, k)`` after each physics step k -> k + 1,
-            with the control callback still installed: ``mj_forward`` there is fine (it
-            re-applies the held command); compile models only inside
-            ``control_callback(None)``.
+        model: a compiled MjModel to use instead of loading ``config.mujoco.model`` (e.g.
+            :func:`compiled_model`, or a variant); used as it is when it already has the
+            config's step and integrator (and the userdata the compiled engine needs),
+            else copied and configured. Never changed.
+        on_step: ``on_step(model, data, k)`` after each physics step (callback engine).
+        engine: "compiled" (default) or "callback" (module docstring): the same numbers.
 
     Returns:
-        One sample per physics step, t_k = k h for k = 0..round(duration / h); ``u`` is the
-        law's (held) output, without the input disturbance; meta["backend"] = "mujoco".
+        One sample per physics step, t_k = k h for k = 0..round(duration / h); ``u`` is
+        the law's (held) output, without the input disturbance; meta["backend"] =
+        "mujoco", meta["engine"] the engine that ran; ``qpos`` every joint, for videos.
 
     Raises:
         ConfigError: no ``[mujoco]`` table, a period that is not a whole number of physics
-            steps, an x0 or law of the wrong order.
+            steps, an x0 or law of the wrong order, an unknown engine, a Python law on the
+            compiled engine.
         ModelError: unknown model, joint or actuator, or ones that do not fit together.
-        DivergenceError: the run left its bounds (see the module docstring); carries the
-            partial trajectory.
+        DivergenceError: the run left its bounds; carries the partial trajectory.
         CallbackNotCalledError: something replaced the control callback during the run.
     """
-    mj = config.mujoco
-    if mj is None:
+    mj = _mujoco_table(config)
+    if engine not in ENGINES:
+        raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
+    kernel = compiled_kernel(law)
+    if engine == "compiled":
+        if kernel is None:
+            require_kernel(law, "the compiled MuJoCo engine")
+        if on_step is not None:
+            raise ConfigError("on_step runs Python after every physics step: use "
+                              "engine='callback' with it")
+        _ensure_native()
+    staged = engine == "compiled" and userdata_needed(config) > 0
+    if model is None:
+        model = compiled_model(config) if staged else None
+    elif staged and model.nuserdata < userdata_needed(config):
         raise ConfigError(
-            f"experiment {config.name!r} has no [mujoco] table (model, joint, actuator); add "
-            "one to run it on MuJoCo"
-        )
-    plant = MujocoPlant.from_config(mj, model)  # compiles here, before any callback of ours
+            f"with an input disturbance and no motor the compiled engine keeps its callback "
+            f"state in data.userdata: the model needs nuserdata >= {userdata_needed(config)}, "
+            f"it has {model.nuserdata}; build it with fuzzyctl.sim.mujoco.compiled_model")
+    plant = _plant(mj, model)
     h, steps, substeps, noise_steps, seed, x0, bound = plan_rollout(
         config, plant, law, duration=duration, seed=seed)
     sim = config.simulation
-
+    plan = loop.LoopPlan(
+        h=h, steps=steps, substeps=substeps, noise_steps=noise_steps,
+        noise=loop.noise_samples(seed, sim.noise_variance, steps // noise_steps + 1),
+        control_bound=float(sim.control_bound), state_bound=np.ascontiguousarray(bound),
+        reference=config.reference.kernel(), disturbance=mj.input_disturbance.kernel(),
+        motor=plant.motor.kernel(h) if plant.motor is not None else np.zeros(0))
+    alphas = np.zeros(1) if kernel is None else alpha_buffer(kernel)
+    torque0 = float(x0[2]) if plant.motor is not None else 0.0
+    st = loop.loop_state(law.initial_adaptive_state(), plant.order,
+                         reference_order(law) + 1, alphas, torque0)
+    log = loop.new_log(steps, plant.order, st.adaptive.shape[0])
     data = mujoco.MjData(plant.model)
     plant.set_state(data, x0)  # its mj_forward runs with no callback installed
-    loop = _ClosedLoop(
-        plant, data, law, config.reference, mj.input_disturbance,
-        steps=steps, substeps=substeps, noise_steps=noise_steps,
-        noise_std=float(np.sqrt(sim.noise_variance)), seed=seed,
-        control_bound=sim.control_bound, x0=x0,
-    )
-    meta = rollout_meta(config, law, h, steps, substeps, noise_steps, seed)
-
-    def diverged(count: int, message: str) -> DivergenceError:
-        return DivergenceError(
-            message, loop.trajectory(count, success=False, message=message, meta=meta)
-        )
-
+    meta = rollout_meta(config, law, h, steps, substeps, noise_steps, seed) | {
+        "engine": engine}
     bar = progress_bar(total=steps, desc="mujoco", enabled=progress)
     try:
-        with control_callback(loop) as previous:
-            loop.previous = previous
-            for k in range(steps + 1):
-                warnings = _warning_counts(data)
-                loop.armed = k
-                try:
-                    if k < steps:
-                        mujoco.mj_step(plant.model, data)
-                    else:
-                        mujoco.mj_forward(plant.model, data)  # records the last sample
-                except _ControlDiverged as error:
-                    raise diverged(k + 1, str(error)) from None
-                if loop.armed is not None:
-                    loop.armed = None
-                    raise CallbackNotCalledError(
-                        f"MuJoCo did not call the rollout's control callback at step {k}: "
-                        "mjcb_control was replaced during the run (use "
-                        "fuzzyctl.callback.control_callback, which restores it)"
-                    )
-                if k == steps:
-                    break
-                t_next = (k + 1) * h
-                new = _new_warnings(warnings, data)
-                if new:
-                    raise diverged(k + 1, (
-                        f"MuJoCo warned {', '.join(new)} during the step to t = {t_next:.3f} s "
-                        "(the simulation is unstable; MuJoCo resets the state after a bad "
-                        "qacc)"))
-                x = loop.state_after_step()
-                if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= bound)):
-                    raise diverged(k + 1, (
-                        f"state {np.array2string(x, precision=3)} left |x| <= {bound} at "
-                        f"t = {t_next:.3f} s"))
-                if not np.all(np.isfinite(loop.adaptive_next)):
-                    raise diverged(k + 1, f"adaptive state became non-finite at t = {t_next:.3f} s")
-                if on_step is not None:
-                    on_step(plant.model, data, k)
-                bar.update(1)
+        if engine == "compiled":
+            status, last, qpos, before = _run_compiled(plant, data, kernel, plan, st, log,
+                                                       staged, bar)
+        else:
+            status, last, qpos, before = _run_callback(plant, data, law, kernel, plan, st, log,
+                                               on_step, bar)
     finally:
         bar.close()
-    return loop.trajectory(steps + 1, success=True, message="completed", meta=meta)
+
+    def trajectory(count: int, *, success: bool, message: str) -> Trajectory:
+        return Trajectory(t=log.t[:count].copy(), x=log.x[:count].copy(),
+                          y=log.y[:count].copy(), y_m=log.y_m[:count].copy(),
+                          u=log.u[:count].copy(), z=log.z[:count].copy(),
+                          adaptive=log.adaptive[:count].copy(), success=success,
+                          message=message, meta=dict(meta), qpos=qpos[:count].copy())
+
+    if status == loop.OK:
+        return trajectory(steps + 1, success=True, message="completed")
+    k, t_next = last, (last + 1) * h
+    if status == loop.NOT_CALLED:
+        raise CallbackNotCalledError(
+            f"MuJoCo did not call the rollout's control callback at step {k}: mjcb_control "
+            "was replaced during the run (use fuzzyctl.sim.callback.control_callback, which "
+            "restores it)")
+    if status == loop.BAD_CONTROL:
+        message = (f"control became singular or unbounded (u = {log.u[k]:.3g}, bound "
+                   f"{sim.control_bound:g}) at t = {k * h:.3f} s")
+    elif status == loop.WARNED:
+        new = _new_warnings(before, data)
+        message = (f"MuJoCo warned {', '.join(new)} during the step to t = {t_next:.3f} s "
+                   "(the simulation is unstable; MuJoCo resets the state after a bad qacc)")
+    elif status == loop.BAD_STATE:
+        x = plant.state(data, st.held[loop.TORQUE_NEXT])
+        message = (f"state {np.array2string(x, precision=3)} left |x| <= {bound} at "
+                   f"t = {t_next:.3f} s")
+    else:
+        message = f"adaptive state became non-finite at t = {t_next:.3f} s"
+    raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
+
+
+def _plant(mj, model: mujoco.MjModel | None) -> MujocoPlant:
+    """The plant on ``model`` as it is when it already has the config's step and
+    integrator (the rollout only reads the model), else on a configured copy."""
+    if (model is not None and mj.integrator in INTEGRATORS
+            and model.opt.timestep == mj.physics_step
+            and model.opt.integrator == INTEGRATORS[mj.integrator]):
+        return MujocoPlant(model, joint=mj.joint, actuator=mj.actuator, motor=mj.motor)
+    return MujocoPlant.from_config(mj, model)  # compiles here, before any callback of ours
+
+
+def _chunk(plan: loop.LoopPlan) -> int:
+    return max(1, int(round(1.0 / plan.h)))
+
+
+def _run_compiled(plant, data, kernel, plan, st, log, staged, bar):
+    qpos = np.empty((plan.steps + 1, plant.model.nq))
+    warnings = data.warning.number
+    before = _warning_counts(data)
+    jq, jv, ic = plant.indices
+    if staged:
+        _write_context(data, plant, plan.disturbance)
+
+    def run(k0: int, k1: int):
+        return _compiled(plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
+                         data.userdata, warnings, jq, jv, ic, staged, kernel, plan, st, log,
+                         qpos, k0, k1)
+
+    k, chunk = 0, _chunk(plan)
+    with control_callback(_native["callback"].ctypes if staged else None):
+        while True:
+            status, last = run(k, k + chunk)
+            bar.update(min(last + 1, plan.steps) - min(k, plan.steps))
+            if status != loop.RUNNING:
+                return status, last, qpos, before
+            k = last + 1
+
+
+def _run_callback(plant, data, law, kernel, plan, st, log, on_step, bar):
+    closed = _ClosedLoop(plant, data, law, plan, st, log, kernel)
+    with control_callback(closed) as previous:
+        closed.previous = previous
+        for k in range(plan.steps + 1):
+            warnings = _warning_counts(data)
+            closed.armed = k
+            try:
+                if k < plan.steps:
+                    mujoco.mj_step(plant.model, data)
+                else:
+                    mujoco.mj_forward(plant.model, data)  # records the last sample
+            except _ControlDiverged as error:
+                return error.args[0], k, closed.qpos, warnings
+            if closed.armed is not None:
+                closed.armed = None
+                return loop.NOT_CALLED, k, closed.qpos, warnings
+            if k == plan.steps:
+                return loop.OK, k, closed.qpos, warnings
+            if _new_warnings(warnings, data):
+                return loop.WARNED, k, closed.qpos, warnings
+            x = plant.state(data, st.held[loop.TORQUE_NEXT])
+            if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= plan.state_bound)):
+                return loop.BAD_STATE, k, closed.qpos, warnings
+            if not np.all(np.isfinite(st.adaptive_next)):
+                return loop.BAD_ADAPTIVE, k, closed.qpos, warnings
+            if on_step is not None:
+                on_step(plant.model, data, k)
+            bar.update(1)
+    return loop.OK, plan.steps, closed.qpos, _warning_counts(data)

@@ -1,0 +1,174 @@
+"""One closed-loop step, compiled: what the analytic simulator, the MuJoCo callback and
+the compiled MuJoCo rollout all run at sample k (t_k = k h).
+
+:func:`begin_sample` draws the measurement (noise on x_1, held for ``noise_steps``
+samples), the reference and its derivatives, and at the start of a control period commits
+the adaptive state; the law then runs (:func:`fuzzyctl.laws.kernel.evaluate`, or a law in
+Python on the callback engine); :func:`end_sample` takes one forward-Euler step of the
+adaptive state over the period (committed when the next period starts), holds u, records
+the sample and checks u. :func:`control_sample` is the three in one.
+:func:`actuation` turns the held u into the actuator command of a MuJoCo step: with the
+motor, the torque one step later (:func:`fuzzyctl.plants.motor.motor_step`); without, the
+force u + input disturbance.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from fuzzyctl.core.reference import Signal, signal_derivatives, signal_value
+from fuzzyctl.core.taylor import INLINE
+from fuzzyctl.laws.kernel import evaluate
+from fuzzyctl.plants.motor import motor_step
+
+# Status codes of the compiled loops.
+OK, BAD_CONTROL, BAD_STATE, BAD_ADAPTIVE, WARNED, NOT_CALLED = 0, 1, 2, 3, 4, 5
+RUNNING = -1  # a chunk ended before the horizon
+
+# Slots of LoopState.held.
+U, TORQUE, TORQUE_NEXT, NOISE = 0, 1, 2, 3
+
+
+class LoopPlan(NamedTuple):
+    """What a closed loop runs for (fixed over the run).
+
+    Attributes:
+        h: step (s); steps: samples 0..steps; substeps: steps per control period;
+        noise_steps: steps per noise sample; noise: the samples (see :func:`noise_samples`);
+        control_bound: |u| above this is divergence; state_bound: per-state bound;
+        reference: y_m; disturbance: the MuJoCo input disturbance (volts with a motor,
+        else force); motor: [K_m, H, 1 - exp(-h H / M)] or empty.
+    """
+
+    h: float
+    steps: int
+    substeps: int
+    noise_steps: int
+    noise: np.ndarray
+    control_bound: float
+    state_bound: np.ndarray
+    reference: Signal
+    disturbance: Signal
+    motor: np.ndarray
+
+
+class LoopState(NamedTuple):
+    """What the loop carries from sample to sample (arrays, changed in place)."""
+
+    adaptive: np.ndarray
+    adaptive_next: np.ndarray
+    rate: np.ndarray
+    z: np.ndarray
+    seen: np.ndarray
+    ref: np.ndarray
+    alphas: np.ndarray
+    held: np.ndarray  # U, TORQUE, TORQUE_NEXT, NOISE
+
+
+class Log(NamedTuple):
+    """One row per sample; the Trajectory's arrays."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    y_m: np.ndarray
+    u: np.ndarray
+    z: np.ndarray
+    adaptive: np.ndarray
+
+
+def noise_samples(seed: int, variance: float, count: int) -> np.ndarray:
+    """The measurement noise: ``count`` draws of N(0, variance) from ``seed`` (zeros when
+    the variance is 0). The one place noise is drawn."""
+    std = float(np.sqrt(variance))
+    if std > 0:
+        return np.random.default_rng(seed).normal(0.0, std, size=count)
+    return np.zeros(count)
+
+
+def loop_state(adaptive0: np.ndarray, order: int, n_ref: int, alphas: np.ndarray,
+               torque0: float = 0.0) -> LoopState:
+    a = np.array(adaptive0, dtype=float)
+    return LoopState(a, a.copy(), np.zeros(a.shape[0]), np.full(order, np.nan),
+                     np.zeros(order), np.zeros(n_ref), alphas,
+                     np.array([np.nan, torque0, torque0, 0.0]))
+
+
+def new_log(steps: int, order: int, n_adapted: int) -> Log:
+    count = steps + 1
+    return Log(np.empty(count), np.empty((count, order)), np.empty(count), np.empty(count),
+               np.full(count, np.nan), np.full((count, order), np.nan),
+               np.empty((count, n_adapted)))
+
+
+@njit(**INLINE)
+def begin_sample(k, x, plan, st):
+    """Measurement and reference at sample k; commits the adaptive state at the start of
+    a control period. Returns whether the law runs at this sample."""
+    t = k * plan.h
+    if k % plan.noise_steps == 0:
+        st.held[NOISE] = plan.noise[k // plan.noise_steps]
+    for i in range(x.shape[0]):
+        st.seen[i] = x[i]
+    st.seen[0] += st.held[NOISE]
+    signal_derivatives(plan.reference, t, st.ref)
+    due = k % plan.substeps == 0
+    if due:
+        st.adaptive[:] = st.adaptive_next
+    return due
+
+
+@njit(**INLINE)
+def end_sample(k, due, u, x, plan, st, log):
+    """After the law: the Euler step of the adaptive state over the control period, the
+    held u, the record of sample k; returns BAD_CONTROL for a singular or unbounded u."""
+    if due:
+        period = plan.substeps * plan.h
+        for p in range(st.adaptive.shape[0]):
+            st.adaptive_next[p] = st.adaptive[p] + period * st.rate[p]
+        st.held[U] = u
+    u = st.held[U]
+    log.t[k] = k * plan.h
+    log.x[k, :] = x
+    log.y[k] = st.seen[0]
+    log.y_m[k] = st.ref[0]
+    log.u[k] = u
+    log.z[k, :] = st.z
+    log.adaptive[k, :] = st.adaptive
+    if not (np.isfinite(u) and abs(u) <= plan.control_bound):
+        return BAD_CONTROL
+    return OK
+
+
+@njit(**INLINE)
+def control_sample(k, x, law, plan, st, log):
+    """Sample k of a compiled law: :func:`begin_sample`, the law, :func:`end_sample`."""
+    due = begin_sample(k, x, plan, st)
+    u = st.held[U]
+    if due:
+        u = evaluate(law, st.seen, st.adaptive, st.ref, st.rate, st.z, st.alphas)
+    return end_sample(k, due, u, x, plan, st, log)
+
+
+@njit(**INLINE)
+def actuation(k, velocity, plan, st):
+    """The actuator command for the MuJoCo step from sample k: the motor torque at the
+    end of the step (the actuator is ``actearly`` like MuJoCo's dcmotor), or the force
+    u + input disturbance at t_k."""
+    t = k * plan.h
+    drive = st.held[U] + signal_value(plan.disturbance, t)
+    if plan.motor.shape[0] == 0:
+        return drive
+    st.held[TORQUE_NEXT] = motor_step(plan.motor, st.held[TORQUE], drive, velocity)
+    return st.held[TORQUE_NEXT]
+
+
+@njit(**INLINE)
+def adaptive_finite(st):
+    for p in range(st.adaptive_next.shape[0]):  # noqa: SIM110 (numba)
+        if not np.isfinite(st.adaptive_next[p]):
+            return False
+    return True
