@@ -263,7 +263,7 @@ def test_example_1_preset_is_the_printed_law():
     law = load_experiment("ex1_pendulum").build_controller("afbc")
     x, ym = np.array([0.05, -0.3]), 0.02
     a = np.array([0.0, 0.0, 0.4, 0.6])
-    out = law(0.0, x, a, np.array([ym, math.cos(0.0) * math.pi / 30, 0.0]))
+    out = law(0.0, x, a, np.array([ym, math.pi / 30, 0.0]))  # y_m' unused (no feedforward)
     h = math.pi / 6
     sq = float(np.sum(ref_basis([five_gaussians(h)] * 2, x) ** 2))
     z1 = x[0] - ym
