@@ -92,8 +92,9 @@ class ReferenceAFBC:
         return alphas, zs, xi_sq, phis
 
     def rate_jets(self, x, adaptive, ref, *, order: int | None = None) -> list[Jet | None]:
-        """The adaptation rates as jets in x (None for a step that adapts nothing): their
-        gradients say how much the rates amplify an error in x (or in a z_i)."""
+        """psi_i' and thetahat_i' (Eqs. 28-29) as jets in x, None for a step that adapts
+        nothing. __call__ returns their values; the tests also use their gradients (how
+        much a rate amplifies a round-off error in z_i)."""
         adaptive = np.asarray(adaptive, dtype=float)
         _, zs, xi_sq, phis = self.virtual_controls(x, adaptive, ref, order=order)
         rates: list[Jet | None] = []
@@ -109,18 +110,8 @@ class ReferenceAFBC:
         return rates
 
     def __call__(self, t, x, adaptive, ref) -> Output:
-        adaptive = np.asarray(adaptive, dtype=float)
-        alphas, zs, xi_sq, phis = self.virtual_controls(x, adaptive, ref)
+        alphas, zs, _, _ = self.virtual_controls(x, adaptive, ref)
+        rates = self.rate_jets(x, adaptive, ref)
+        rate = np.array([0.0 if r is None else float(r.value) for r in rates])
         z = np.array([float(zj.value) for zj in zs])
-        rate = np.zeros(2 * self.order)
-        for i, step in enumerate(self.steps):
-            if not step.fuzzy:
-                continue
-            psi, theta = adaptive[2 * i], adaptive[2 * i + 1]
-            sq, phi = float(xi_sq[i].value), float(phis[i].value)
-            rate[2 * i] = step.rate_psi * (
-                sq * z[i] ** 2 / (4.0 * step.gamma ** 2)
-                - step.sigma_psi * (psi - step.psi_nominal))
-            rate[2 * i + 1] = step.rate_theta * (
-                phi * abs(z[i]) - step.sigma_theta * (theta - step.theta_nominal))
         return Output(float(alphas[-1].value), rate, z)
