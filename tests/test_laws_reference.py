@@ -86,9 +86,10 @@ def steps_for(case: str, n: int) -> list[StepDesign]:
     return steps
 
 
+DESIGNS = ("no_bounds", "bounded", "gain_only", "bound_on_x1", "known_first")
 CASES = [(case, n, gp, ff)
          for n in (1, 2, 3)
-         for case in ("no_bounds", "bounded", "gain_only", "bound_on_x1", "known_first")
+         for case in DESIGNS
          for gp, ff in ((2, False), (1, True))
          if not (n == 1 and case in ("bound_on_x1", "known_first"))]
 
@@ -118,7 +119,7 @@ def test_afbc_matches_the_numpy_reference(case, n, gamma_power, feedforward):
     ref_law = ReferenceAFBC(steps, gamma_power=gamma_power, feedforward=feedforward)
     assert law.order == n and law.n_adapted == 2 * sum(s.fuzzy for s in steps)
     np.testing.assert_array_equal(law.initial_adaptive_state(), ref_law.initial_adaptive_state())
-    rng = np.random.default_rng([n, gamma_power, len(case)])
+    rng = np.random.default_rng([n, gamma_power, DESIGNS.index(case)])
     for _ in range(10):
         x, a, r = random_inputs(rng, n)
         got, want = law(0.0, x, a, r), ref_law(0.0, x, a, r)
