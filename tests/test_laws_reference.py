@@ -378,6 +378,26 @@ def test_iafc_projection_by_hand(impl, ym_acc):
     np.testing.assert_allclose(out.adaptive_rate[:4], -50.0 * s * xi, rtol=1e-13)
 
 
+def test_example_1_iafc_preset_is_the_printed_comparison():
+    """Ex. 1's IAFC: gamma_1 = 50, gamma_2 = 1, k = (2, 1), P = [[15, 5], [5, 5]], 25 + 25
+    parameters drawn uniformly in [-2, 2], no projection (5 x 5 memberships not printed:
+    the preset's 5 Gaussians on +-pi/6)."""
+    law = load_experiment("ex1_pendulum").build_controller("iafc")
+    printed = ReferenceIAFC((five_gaussians(math.pi / 6),) * 2, gamma_f=50.0, gamma_g=1.0,
+                            k=(2.0, 1.0), p_matrix=((15.0, 5.0), (5.0, 5.0)),
+                            projection=False, init_range=2.0, seed=0)
+    assert law.n_adapted == 50
+    theta0 = law.initial_adaptive_state()
+    assert theta0.shape == (50,) and np.all(np.abs(theta0) <= 2.0)
+    np.testing.assert_array_equal(theta0, printed.initial_adaptive_state())  # same draw
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        x, r = rng.normal(scale=0.3, size=2), rng.normal(size=3)
+        got, want = law(0.0, x, theta0, r), printed(0.0, x, theta0, r)
+        assert got.u == pytest.approx(want.u, rel=RTOL, abs=ATOL)
+        np.testing.assert_allclose(got.adaptive_rate, want.adaptive_rate, rtol=RTOL, atol=ATOL)
+
+
 @pytest.mark.parametrize("projection", [False, True])
 def test_iafc_matches_the_reference_on_the_paper_grid(projection):
     ms = (GaussianMemberships.evenly_spaced(math.pi / 6, 5),) * 2
