@@ -20,17 +20,17 @@ from typing import Any, Literal
 
 import numpy as np
 
-from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
 from fuzzyctl.config import apply_overrides, from_data
-from fuzzyctl.laws.protocol import ControlLaw
-from fuzzyctl.errors import ConfigError
 from fuzzyctl.core.fuzzy import GaussianMemberships
+from fuzzyctl.core.reference import SineSum
+from fuzzyctl.errors import ConfigError
+from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
 from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.laws.ideal import IdealBackstepping
+from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.models import PACKAGE_SCHEME, is_model_path
-from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.plants.analytic import PLANTS, StrictFeedbackPlant
-from fuzzyctl.core.reference import SineSum
+from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.resources import data_dir
 from fuzzyctl.sim.analytic import SimulationSettings, whole_steps
 from fuzzyctl.variants import ModelOverrides

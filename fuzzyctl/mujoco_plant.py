@@ -31,11 +31,11 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import MujocoConfig
 from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
 from fuzzyctl.plants.motor import DCMotor
+from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.variants import ModelOverrides, apply_overrides, compile_spec
 
 INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {

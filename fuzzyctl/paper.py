@@ -41,8 +41,8 @@ import numpy as np
 from fuzzyctl.config import apply_overrides, from_data, to_data
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import ExperimentConfig, read_experiment_data
-from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.io import write_json, write_text
+from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.plots import (
     AdaptivePanel,

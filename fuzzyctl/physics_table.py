@@ -41,16 +41,15 @@ import mujoco
 import numpy as np
 
 from fuzzyctl.config import to_data
-from fuzzyctl.laws.protocol import LawOutput, LawWrapper
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import CONTROLLERS, ExperimentConfig, load_experiment
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.models import actuator_id
 from fuzzyctl.mujoco_plant import build_variant_model, variant_config
-from fuzzyctl.sim.mujoco import rollout_mujoco
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
+from fuzzyctl.sim.mujoco import rollout_mujoco
 from fuzzyctl.tables import fmt, md_cell
 from fuzzyctl.variants import ModelOverrides, parse_overrides
 
@@ -74,7 +73,7 @@ class Variant:
         overrides: the model changes (:class:`fuzzyctl.variants.ModelOverrides`).
         settings: experiment overrides ``"section.key=value"`` (e.g. the noise variance).
         voltage_limit: armature voltage limit (V): the law's output is clipped to +-this
-            (:class:`SaturatedLaw`) because the rollout has no voltage-saturation hook.
+            (``rollout_mujoco(control_limit=...)``).
         quick: part of the quick subset.
     """
 
@@ -205,27 +204,6 @@ VARIANTS: tuple[Variant, ...] = (
 )
 
 
-class SaturatedLaw(LawWrapper):
-    """``law`` with its control clipped to [-limit, limit]: an amplifier's voltage limit.
-
-    Pure, like the law it wraps: the adaptive rates and z are the law's, computed from the
-    state as before (no anti-windup), and ``u`` is the clipped value, so a trajectory's u
-    is the voltage actually applied. For Ex. 3 (no input disturbance) this is exactly a
-    saturation of the motor's armature voltage.
-    """
-
-    def __init__(self, law, limit: float):
-        if not (math.isfinite(limit) and limit > 0):
-            raise ConfigError(f"the control limit must be finite and > 0, got {limit}")
-        self.law, self.limit = law, float(limit)
-
-    def __call__(self, t: float, x: np.ndarray, adaptive: np.ndarray,
-                 ref: np.ndarray) -> LawOutput:
-        out = self.law(t, x, adaptive, ref)
-        return LawOutput(float(np.clip(out.u, -self.limit, self.limit)), out.adaptive_rate,
-                         out.z)
-
-
 # --------------------------------------------------------------------------- one run
 
 
@@ -270,8 +248,6 @@ def run_variant(variant: Variant, controller: str, *, horizon: float | None = No
         row["seed"] = cfg.simulation.seed
         model = build_variant_model(cfg.mujoco, variant.overrides)
         law = cfg.build_controller(controller)
-        if variant.voltage_limit is not None:
-            law = SaturatedLaw(law, variant.voltage_limit)
         act = actuator_id(model, cfg.mujoco.actuator)
         qpos = None  # the actuated joint's qpos slot (MujocoPlant requires a joint actuator)
         if mujoco.mjtTrn(int(model.actuator_trntype[act])) in (
@@ -291,7 +267,8 @@ def run_variant(variant: Variant, controller: str, *, horizon: float | None = No
                 seen["travel"] = max(seen["travel"], abs(float(data.qpos[qpos])))
 
         try:
-            traj = rollout_mujoco(cfg, law, model=model, on_step=observe)
+            traj = rollout_mujoco(cfg, law, model=model, on_step=observe, engine="callback",
+                                  control_limit=variant.voltage_limit)
         except DivergenceError as exc:
             traj = exc.trajectory
         transient = TRANSIENT if cfg.simulation.duration > TRANSIENT else (
@@ -389,7 +366,7 @@ def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str
         "* Limits: force_limit uses the cart actuator's forcerange and torque_limit the arm "
         "actuator's ctrlrange (MuJoCo clamps ctrl = motor torque; the motor state x_3 the "
         "law sees is not clamped). voltage_limit clips the law's output (SaturatedLaw), "
-        "because rollout_mujoco has no voltage-saturation hook in its motor path.",
+        "applied through rollout_mujoco's control_limit.",
         "* Noise: seeded (simulation.seed), added to the measured x_1 the law sees; the "
         "IAE uses the true x_1.",
     ]

@@ -460,9 +460,10 @@ class _Video:
 # ------------------------------------------------------------------ frames on all cores
 
 MIN_FRAMES_PER_WORKER = 24
-"""A video is split over at most ``frames // MIN_FRAMES_PER_WORKER`` processes (so a video
-of fewer than twice this renders in-process): a worker's start (spawn, imports, OpenGL
-context, plot) costs about as much as rendering this many 640 x 480 frames."""
+"""A video is split over at most ``frames // MIN_FRAMES_PER_WORKER`` processes, so one of
+fewer than twice this (1.6 s at 30 fps) renders in-process: starting a pool (spawn, imports,
+each worker's OpenGL context and shader compiles, about 1 to 2 s) costs what two workers
+save on some 20 to 30 frames (llvmpipe, 2 cores; per-frame cost barely depends on size)."""
 
 BLOCK_FRAMES = 8
 """Frames per task sent to a worker: contiguous blocks, handed out in order, a few in flight

@@ -67,9 +67,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from fuzzyctl.laws.afbc import StepDesign
-from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.config import apply_overrides, from_data
+from fuzzyctl.core.reference import SineSum
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import (
     AFBCConfig,
@@ -79,10 +78,11 @@ from fuzzyctl.experiment import (
     load_experiment,
     read_experiment_data,
 )
+from fuzzyctl.laws.afbc import StepDesign
 from fuzzyctl.models import joint_id, model_path
 from fuzzyctl.mujoco_plant import MujocoPlant
-from fuzzyctl.core.reference import SineSum
 from fuzzyctl.sim.analytic import whole_steps
+from fuzzyctl.sim.callback import control_callback
 
 HINGE_RANGE = math.pi / 2
 """Half-range (rad) of x_1's memberships for an unlimited hinge."""

@@ -24,10 +24,9 @@ from fuzzyctl.trajectory import Trajectory
 
 Backend = Literal["analytic", "mujoco"]
 BACKENDS = ("analytic", "mujoco")
-#: MuJoCo engines: the law in Python inside mjcb_control ("reference"), the compiled loop
-#: of :mod:`fuzzyctl.fast` ("fast": the same trajectory bit for bit, ~30-50x faster), or
-#: "auto": fast when the law allows it (the AFBC with derivative-free phi_i), else reference.
-ENGINES = ("reference", "fast", "auto")
+#: MuJoCo engines (:mod:`fuzzyctl.sim.mujoco`): the compiled loop ("compiled", the
+#: default), or the controller inside mjcb_control ("callback"): the same numbers.
+ENGINES = ("compiled", "callback")
 
 
 @dataclass
@@ -42,7 +41,7 @@ class RunRecord:
 
 def rollout(
     config: ExperimentConfig, *, backend: Backend, controller: str | None = None,
-    progress: bool = False, engine: str = "reference",
+    progress: bool = False, engine: str = "compiled",
 ) -> Trajectory:
     """Simulate ``config`` on ``backend``; returns the trajectory (partial if it diverged,
     with ``success = False``) instead of raising. ``engine``: see :data:`ENGINES` (MuJoCo
@@ -57,13 +56,9 @@ def rollout(
         if backend == "analytic":
             return simulate(config.build_plant(), law, config.reference, np.array(config.x0),
                             config.simulation, progress=progress, meta=meta)
-        from fuzzyctl import fast
         from fuzzyctl.sim.mujoco import rollout_mujoco
 
-        if engine == "fast" or (engine == "auto" and fast.supports(law)):
-            traj = fast.fast_rollout_mujoco(config, law)
-        else:
-            traj = rollout_mujoco(config, law, progress=progress)
+        traj = rollout_mujoco(config, law, progress=progress, engine=engine)
         traj.meta = {**traj.meta, **meta}
         return traj
     except DivergenceError as exc:
@@ -83,7 +78,7 @@ def check_backend(config: ExperimentConfig, backend: str) -> None:
 def run_experiment(
     config: ExperimentConfig, *, backend: Backend = "analytic", controller: str | None = None,
     out: str | os.PathLike = "results", video: bool = True, progress: bool = False,
-    argv: list[str] | None = None, engine: str = "reference",
+    argv: list[str] | None = None, engine: str = "compiled",
 ) -> RunRecord:
     """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run."""
     controller = controller or config.controller

@@ -73,9 +73,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.config import from_data, to_data
 from fuzzyctl.errors import ConfigError, ModelError
+from fuzzyctl.sim.callback import control_callback
 
 _UNSCALABLE_GEOMS = {
     mujoco.mjtGeom.mjGEOM_MESH: "mesh",

@@ -21,21 +21,19 @@ import mujoco
 import numpy as np
 import pytest
 
-from fuzzyctl.control import LawOutput
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import load_experiment
 from fuzzyctl.models import load_spec
 from fuzzyctl.mujoco_plant import build_variant_model, configured_model, variant_config
-from fuzzyctl.mujoco_rollout import rollout_mujoco
 from fuzzyctl.physics_table import (
     QUICK_HORIZON,
     VARIANTS,
-    SaturatedLaw,
     Variant,
     quick_variants,
     run_variant,
     write_physics_table,
 )
+from fuzzyctl.sim.mujoco import rollout_mujoco
 from fuzzyctl.variants import ModelOverrides, apply_overrides, parse_overrides
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -270,25 +268,6 @@ def test_a_force_limit_caps_the_applied_force_while_the_law_asks_for_more():
     over = asked > limit + 0.05  # the disturbance is 0.01 N
     assert np.count_nonzero(over) > 0, "the law never asked for more than the limit"
     np.testing.assert_allclose(applied[over], limit, rtol=1e-12)
-
-
-def test_saturated_law_clips_u_and_keeps_the_adaptive_rates():
-    class Loud:
-        order, n_adapted = 2, 1
-
-        def initial_adaptive_state(self):
-            return np.zeros(1)
-
-        def __call__(self, t, x, adaptive, ref):
-            return LawOutput(100.0 * x[0], np.array([x[0]]), np.array([x[0], x[1]]))
-
-    law = SaturatedLaw(Loud(), 12.0)
-    out = law(0.0, np.array([1.0, 0.0]), np.zeros(1), np.zeros(3))
-    assert out.u == 12.0 and out.adaptive_rate[0] == 1.0
-    assert law(0.0, np.array([-1.0, 0.0]), np.zeros(1), np.zeros(3)).u == -12.0
-    assert law(0.0, np.array([0.05, 0.0]), np.zeros(1), np.zeros(3)).u == pytest.approx(5.0)
-    with pytest.raises(ConfigError, match="limit must be finite and > 0"):
-        SaturatedLaw(Loud(), 0.0)
 
 
 def test_every_shipped_variant_compiles_and_names_are_unique():

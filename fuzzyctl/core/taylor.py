@@ -37,6 +37,21 @@ JIT = {"cache": True, "nogil": True}
 #: inlined into their caller by numba, since a call that passes arrays costs ~0.3 us in
 #: reference counting, more than the arithmetic.
 INLINE = {**JIT, "inline": "always"}
+#: ... and of the closed loops when the law runs on floats (no jet arrays): without
+#: numba's reference counting, which costs ~30 ns per array touched per step, 3-7x the
+#: law itself. Such a loop must allocate nothing (its work arrays come from the caller).
+NO_REFCOUNT = {**JIT, "_nrt": False}
+
+
+def compile_twice(fn):
+    """(fast, general): ``fn`` compiled without reference counting (for laws on floats,
+    :data:`NO_REFCOUNT`) and with it (laws on jet arrays allocate). One source; the
+    second copy is renamed so that numba's on-disk cache keeps the two apart."""
+    name = fn.__name__ + "_jets"
+    general = type(fn)(fn.__code__.replace(co_name=name, co_qualname=name), fn.__globals__,
+                       name, fn.__defaults__, fn.__closure__)
+    general.__qualname__, general.__doc__ = name, fn.__doc__
+    return njit(**NO_REFCOUNT)(fn), njit(**JIT)(general)
 
 
 class JetSpace(NamedTuple):
@@ -118,7 +133,9 @@ def _dispatch(scalar, array):
     """One operation: ``scalar`` on floats (order 0), ``array`` on coefficient arrays.
 
     Returns the plain-Python function (what runs under ``NUMBA_DISABLE_JIT``) and
-    registers the numba overload that chooses by the type of the first jet argument."""
+    registers the numba overload that chooses by the type of the first jet argument (each
+    implementation is compiled once per signature, not inlined: inlining every call site
+    made the closed loops take minutes to compile)."""
     array = getattr(array, "py_func", array)
     names = scalar.__code__.co_varnames[: scalar.__code__.co_argcount]
     first = names[1] if names[0] == "space" else names[0]
@@ -133,7 +150,7 @@ def _dispatch(scalar, array):
     python.__name__ = python.__qualname__ = scalar.__name__.removeprefix("_").removesuffix(
         "_scalar")
     python.__module__, python.__doc__ = __name__, scalar.__doc__
-    overload(python, jit_options=JIT, inline="always")(scope["typer"])
+    overload(python, jit_options=JIT)(scope["typer"])
     return python
 
 

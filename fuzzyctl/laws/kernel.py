@@ -60,3 +60,12 @@ def require_kernel(law, where: str):
 def alpha_buffer(kernel) -> np.ndarray:
     """Work space for the AFBC's virtual controls (a dummy for the other laws)."""
     return kernel.seed.copy() if isinstance(kernel, AFBCKernel) else np.zeros(1)
+
+
+def uses_jet_arrays(kernel) -> bool:
+    """Does the law allocate (jets of order >= 1)? Then its loops need numba's reference
+    counting (:func:`fuzzyctl.core.taylor.compile_twice`)."""
+    if isinstance(kernel, IdealKernel):
+        return True  # its jets span (x, y_m, ..) and it allocates at any order
+    seed = getattr(kernel, "seed", None)
+    return seed is not None and seed.ndim > 1

@@ -21,15 +21,14 @@ in chunks of about a second of simulated time so that progress bars move.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
-from numba import njit
 
 from fuzzyctl.core.reference import SineSum, signal_derivatives
-from fuzzyctl.core.taylor import INLINE, JIT
+from fuzzyctl.core.taylor import compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.laws.kernel import alpha_buffer, evaluate, require_kernel
+from fuzzyctl.laws.kernel import alpha_buffer, evaluate, require_kernel, uses_jet_arrays
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.plants.analytic import StrictFeedbackPlant, dynamics
 from fuzzyctl.progress import progress_bar
@@ -128,70 +127,72 @@ def reference_order(law: ControlLaw) -> int:
 RK4, ZOH = 0, 1
 
 
-@njit(**INLINE)
-def _field(plant, law, t, x, adaptive, noise, st, dx, da):
-    """The closed loop's vector field at an RK4 stage (the law sees x_1 + noise)."""
-    for i in range(x.shape[0]):
-        st.seen[i] = x[i]
-    st.seen[0] += noise
-    u = evaluate(law, st.seen, adaptive, st.ref, da, st.z, st.alphas)
-    dynamics(plant, t, x, u, dx)
+class RK4Work(NamedTuple):
+    """Work space of :func:`_simulate`: the stages of the state and the adaptive state."""
+
+    kx: np.ndarray
+    ka: np.ndarray
+    xs: np.ndarray
+    as_: np.ndarray
 
 
-@njit(**JIT)
-def _simulate(plant, law, plan, st, log, mode, x, k0, k1):
+_STAGE = (0.0, 0.5, 0.5, 1.0)
+
+
+def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
     """Samples k0..k1 - 1 (or to the horizon). Returns (status, k): RUNNING at the end of
-    the chunk, OK at the horizon, else the failing sample (rows 0..k recorded)."""
+    the chunk, OK at the horizon, else the failing sample (rows 0..k recorded).
+
+    One classical RK4 step per sample over the four stages. In "rk4" mode the law runs
+    at every stage on the stage's state (its first stage is the logged sample); in "zoh"
+    mode it runs at the first stage of a control period and u is held. The law and the
+    plant are each called at one place (numba inlines them: one copy each)."""
     n, p = x.shape[0], st.adaptive.shape[0]
     h = plan.h
-    kx = np.empty((4, n))
-    ka = np.empty((4, p))
-    xs, as_ = np.empty(n), np.empty(p)
-    z_keep = np.empty(n)
+    kx, ka, xs, as_ = work.kx, work.ka, work.xs, work.as_
     for k in range(k0, min(k1, plan.steps + 1)):
-        status = loop.control_sample(k, x, law, plan, st, log)
-        if status != loop.OK:
-            return status, k
-        if k == plan.steps:
-            return loop.OK, k
         t = k * h
-        if mode == RK4:
-            # the law at (t_k, x_k) was just evaluated for the log: RK4's first stage
-            dynamics(plant, t, x, st.held[loop.U], kx[0])
-            ka[0, :] = st.rate
-            z_keep[:] = st.z
-            noise = st.held[loop.NOISE]
-            for stage in range(1, 4):
-                c = 0.5 if stage < 3 else 1.0
-                for i in range(n):
-                    xs[i] = x[i] + c * h * kx[stage - 1, i]
-                for j in range(p):
-                    as_[j] = st.adaptive[j] + c * h * ka[stage - 1, j]
-                tau = t + c * h
-                signal_derivatives(plan.reference, tau, st.ref)
-                _field(plant, law, tau, xs, as_, noise, st, kx[stage], ka[stage])
-            st.z[:] = z_keep
+        due = loop.begin_sample(k, x, plan, st)
+        noise = st.held[loop.NOISE]
+        for stage in range(4):
+            c = _STAGE[stage]
             for i in range(n):
-                x[i] = x[i] + h / 6 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
+                xs[i] = x[i] + c * h * kx[stage - 1, i] if stage > 0 else x[i]
+            for j in range(p):
+                as_[j] = st.adaptive[j] + c * h * ka[stage - 1, j] if stage > 0 else (
+                    st.adaptive[j])
+            u = st.held[loop.U]
+            run_law = due if stage == 0 else mode == RK4
+            if run_law:
+                for i in range(n):
+                    st.seen[i] = xs[i]
+                st.seen[0] += noise
+                signal_derivatives(plan.reference, t + c * h, st.ref)
+                u = evaluate(law, st.seen, as_, st.ref, st.rate, st.z, st.alphas)
+                loop.copy_into(ka[stage], st.rate)
+            if stage == 0:
+                status = loop.end_sample(k, due, u, x, plan, st, log)
+                if status != loop.OK:
+                    return status, k
+                if k == plan.steps:
+                    return loop.OK, k
+                u = st.held[loop.U]
+            dynamics(plant, t + c * h, xs, u, kx[stage])
+        for i in range(n):
+            x[i] = x[i] + h / 6 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
+        if mode == RK4:
             for j in range(p):
                 st.adaptive_next[j] = st.adaptive[j] + h / 6 * (
                     ka[0, j] + 2 * ka[1, j] + 2 * ka[2, j] + ka[3, j])
-        else:  # zoh: u held, the plant by RK4; the adaptive state stepped by end_sample
-            u = st.held[loop.U]
-            dynamics(plant, t, x, u, kx[0])
-            for stage in range(1, 4):
-                c = 0.5 if stage < 3 else 1.0
-                for i in range(n):
-                    xs[i] = x[i] + c * h * kx[stage - 1, i]
-                dynamics(plant, t + c * h, xs, u, kx[stage])
-            for i in range(n):
-                x[i] = x[i] + h / 6 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
         for i in range(n):
             if not (np.isfinite(x[i]) and abs(x[i]) <= plan.state_bound[i]):
                 return loop.BAD_STATE, k
         if not loop.adaptive_finite(st):
             return loop.BAD_STATE, k
     return loop.RUNNING, min(k1, plan.steps + 1) - 1
+
+
+_SIMULATE = compile_twice(_simulate)  # (laws on floats, laws on jets)
 
 
 def simulate(
@@ -238,11 +239,13 @@ def simulate(
     chunk = max(1, int(round(1.0 / h)))
     bar = progress_bar(total=steps, desc="simulate", enabled=progress)
     plant_kernel = plant.kernel()
+    p = a0.shape[0]
+    work = RK4Work(np.zeros((4, n)), np.zeros((4, p)), np.zeros(n), np.zeros(p))
+    run = _SIMULATE[uses_jet_arrays(kernel)]
     try:
         k = 0
         while True:
-            status, last = _simulate(plant_kernel, kernel, plan, st, log, mode, x, k,
-                                     k + chunk)
+            status, last = run(plant_kernel, kernel, plan, st, log, mode, x, k, k + chunk, work)
             bar.update(min(last + 1, steps) - min(k, steps))
             if status != loop.RUNNING:
                 break

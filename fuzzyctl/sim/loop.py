@@ -40,7 +40,9 @@ class LoopPlan(NamedTuple):
         noise_steps: steps per noise sample; noise: the samples (see :func:`noise_samples`);
         control_bound: |u| above this is divergence; state_bound: per-state bound;
         reference: y_m; disturbance: the MuJoCo input disturbance (volts with a motor,
-        else force); motor: [K_m, H, 1 - exp(-h H / M)] or empty.
+        else force); motor: [K_m, H, 1 - exp(-h H / M)] or empty; control_limit: the
+        law's u is clipped to +-control_limit (an amplifier's limit; inf for none), and
+        the clipped u is what is applied and recorded.
     """
 
     h: float
@@ -53,6 +55,7 @@ class LoopPlan(NamedTuple):
     reference: Signal
     disturbance: Signal
     motor: np.ndarray
+    control_limit: float = np.inf
 
 
 class LoopState(NamedTuple):
@@ -66,6 +69,8 @@ class LoopState(NamedTuple):
     ref: np.ndarray
     alphas: np.ndarray
     held: np.ndarray  # U, TORQUE, TORQUE_NEXT, NOISE
+    x: np.ndarray  # the true state at the sample (work space of the MuJoCo engines)
+    warned: np.ndarray  # MuJoCo warning counts before a step (work space)
 
 
 class Log(NamedTuple):
@@ -90,11 +95,12 @@ def noise_samples(seed: int, variance: float, count: int) -> np.ndarray:
 
 
 def loop_state(adaptive0: np.ndarray, order: int, n_ref: int, alphas: np.ndarray,
-               torque0: float = 0.0) -> LoopState:
+               torque0: float = 0.0, n_warnings: int = 0) -> LoopState:
     a = np.array(adaptive0, dtype=float)
     return LoopState(a, a.copy(), np.zeros(a.shape[0]), np.full(order, np.nan),
                      np.zeros(order), np.zeros(n_ref), alphas,
-                     np.array([np.nan, torque0, torque0, 0.0]))
+                     np.array([np.nan, torque0, torque0, 0.0]), np.zeros(order),
+                     np.zeros(n_warnings, dtype=np.int32))
 
 
 def new_log(steps: int, order: int, n_adapted: int) -> Log:
@@ -102,6 +108,14 @@ def new_log(steps: int, order: int, n_adapted: int) -> Log:
     return Log(np.empty(count), np.empty((count, order)), np.empty(count), np.empty(count),
                np.full(count, np.nan), np.full((count, order), np.nan),
                np.empty((count, n_adapted)))
+
+
+@njit(**INLINE)
+def copy_into(dst, src):
+    """dst[:] = src, element by element (a slice assignment may allocate a temporary,
+    which the loops compiled without reference counting cannot)."""
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
 
 
 @njit(**INLINE)
@@ -117,7 +131,7 @@ def begin_sample(k, x, plan, st):
     signal_derivatives(plan.reference, t, st.ref)
     due = k % plan.substeps == 0
     if due:
-        st.adaptive[:] = st.adaptive_next
+        copy_into(st.adaptive, st.adaptive_next)
     return due
 
 
@@ -129,15 +143,16 @@ def end_sample(k, due, u, x, plan, st, log):
         period = plan.substeps * plan.h
         for p in range(st.adaptive.shape[0]):
             st.adaptive_next[p] = st.adaptive[p] + period * st.rate[p]
-        st.held[U] = u
+        st.held[U] = min(max(u, -plan.control_limit), plan.control_limit) if np.isfinite(
+            u) else u
     u = st.held[U]
     log.t[k] = k * plan.h
-    log.x[k, :] = x
+    copy_into(log.x[k], x)
     log.y[k] = st.seen[0]
     log.y_m[k] = st.ref[0]
     log.u[k] = u
-    log.z[k, :] = st.z
-    log.adaptive[k, :] = st.adaptive
+    copy_into(log.z[k], st.z)
+    copy_into(log.adaptive[k], st.adaptive)
     if not (np.isfinite(u) and abs(u) <= plan.control_bound):
         return BAD_CONTROL
     return OK

@@ -64,10 +64,10 @@ import numpy as np
 from numba import cfunc, njit, types
 
 from fuzzyctl.core.reference import Signal, signal_value
-from fuzzyctl.core.taylor import INLINE, JIT
+from fuzzyctl.core.taylor import INLINE, JIT, compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
 from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.laws.kernel import alpha_buffer, compiled_kernel, require_kernel
+from fuzzyctl.laws.kernel import alpha_buffer, compiled_kernel, require_kernel, uses_jet_arrays
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.models import load_spec
 from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
@@ -109,6 +109,7 @@ class _ClosedLoop:
         self.applied = False
         self.staged = plan.motor.shape[0] == 0 and plan.disturbance.amplitudes.shape[0] > 0
         self.qpos = np.empty((plan.steps + 1, plant.model.nq))  # every joint, for videos
+        self.sample = _SAMPLE[uses_jet_arrays(kernel)] if kernel is not None else None
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if model is not self.model or data is not self.data:
@@ -124,8 +125,8 @@ class _ClosedLoop:
         self.step_t, self.step_time = k * self.h, data.time
         self.qpos[k] = data.qpos
         if self.kernel is not None:
-            status = _sample(k, data.qpos, data.qvel, self.jq, self.jv, self.kernel,
-                             self.plan, self.st, self.log)
+            status = self.sample(k, data.qpos, data.qvel, self.jq, self.jv, self.kernel,
+                                 self.plan, self.st, self.log)
         else:
             status = self._python_sample(k, data)
         if status != loop.OK:
@@ -149,22 +150,29 @@ class _ClosedLoop:
         return _end(k, due, u, x, self.plan, self.st, self.log)
 
 
-@njit(**JIT)
-def _state(qpos, qvel, jq, jv, st, n):
-    x = np.empty(n)
-    x[0], x[1] = qpos[jq], qvel[jv]
-    if n > 2:
-        x[2] = st.held[loop.TORQUE]
-    return x
+@njit(**INLINE)
+def _state(qpos, qvel, jq, jv, st, torque):
+    """x = (q, q') or (q, q', torque) into st.x."""
+    st.x[0], st.x[1] = qpos[jq], qvel[jv]
+    if st.x.shape[0] > 2:
+        st.x[2] = torque
+    return st.x
 
 
-@njit(**JIT)
-def _sample(k, qpos, qvel, jq, jv, law, plan, st, log):
+@njit(**INLINE)
+def _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log):
     """The start of physics step k: the torque advanced in the previous step becomes the
     state; then :func:`fuzzyctl.sim.loop.control_sample`."""
     st.held[loop.TORQUE] = st.held[loop.TORQUE_NEXT]
-    return loop.control_sample(k, _state(qpos, qvel, jq, jv, st, log.x.shape[1]), law,
-                               plan, st, log)
+    x = _state(qpos, qvel, jq, jv, st, st.held[loop.TORQUE])
+    return loop.control_sample(k, x, law, plan, st, log)
+
+
+def _sample(k, qpos, qvel, jq, jv, law, plan, st, log):
+    return _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log)
+
+
+_SAMPLE = compile_twice(_sample)  # (laws on floats, laws on jets)
 
 
 @njit(**JIT)
@@ -371,17 +379,17 @@ def _write_context(data: mujoco.MjData, plant: MujocoPlant, disturbance: Signal)
     ud[lo + 2 * count:lo + 3 * count] = disturbance.phases
 
 
-@njit(**JIT)
 def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, staged,
               law, plan, st, log, qpos_log, k0, k1):
     """Physics steps k0..k1 - 1 of the compiled engine. Returns (status, k): RUNNING at
     the end of the chunk, OK at the horizon, else the failing step."""
-    warned = warnings.copy()
+    warned = st.warned
+    loop.copy_into(warned, warnings)
     end = userdata.shape[0]
     n = log.x.shape[1]
     for k in range(k0, min(k1, plan.steps + 1)):
-        qpos_log[k, :] = qpos
-        status = _sample(k, qpos, qvel, jq, jv, law, plan, st, log)
+        loop.copy_into(qpos_log[k], qpos)
+        status = _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log)
         if status != loop.OK:
             return status, k
         if k == plan.steps:
@@ -399,9 +407,7 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, stag
         for w in range(warnings.shape[0]):
             if warnings[w] > warned[w]:
                 return loop.WARNED, k
-        x = _state(qpos, qvel, jq, jv, st, n)
-        if n > 2:
-            x[2] = st.held[loop.TORQUE_NEXT]
+        x = _state(qpos, qvel, jq, jv, st, st.held[loop.TORQUE_NEXT])
         for i in range(n):
             if not (np.isfinite(x[i]) and abs(x[i]) <= plan.state_bound[i]):
                 return loop.BAD_STATE, k
@@ -410,6 +416,7 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, stag
     return loop.RUNNING, min(k1, plan.steps + 1) - 1
 
 
+_COMPILED = compile_twice(_compiled)  # (laws on floats, laws on jets)
 ENGINES = ("compiled", "callback")
 
 
@@ -441,6 +448,7 @@ def rollout_mujoco(
     model: mujoco.MjModel | None = None,
     on_step: StepObserver | None = None,
     engine: str = "compiled",
+    control_limit: float | None = None,
 ) -> Trajectory:
     """Run ``law`` on the experiment's MuJoCo model (``config.mujoco``) from ``config.x0``.
 
@@ -461,6 +469,8 @@ def rollout_mujoco(
             else copied and configured. Never changed.
         on_step: ``on_step(model, data, k)`` after each physics step (callback engine).
         engine: "compiled" (default) or "callback" (module docstring): the same numbers.
+        control_limit: clip the law's u to +-control_limit (an amplifier's voltage or
+            force limit); the trajectory's u is the clipped, applied value.
 
     Returns:
         One sample per physics step, t_k = k h for k = 0..round(duration / h); ``u`` is
@@ -503,13 +513,14 @@ def rollout_mujoco(
         noise=loop.noise_samples(seed, sim.noise_variance, steps // noise_steps + 1),
         control_bound=float(sim.control_bound), state_bound=np.ascontiguousarray(bound),
         reference=config.reference.kernel(), disturbance=mj.input_disturbance.kernel(),
-        motor=plant.motor.kernel(h) if plant.motor is not None else np.zeros(0))
+        motor=plant.motor.kernel(h) if plant.motor is not None else np.zeros(0),
+        control_limit=_limit(control_limit))
     alphas = np.zeros(1) if kernel is None else alpha_buffer(kernel)
     torque0 = float(x0[2]) if plant.motor is not None else 0.0
-    st = loop.loop_state(law.initial_adaptive_state(), plant.order,
-                         reference_order(law) + 1, alphas, torque0)
-    log = loop.new_log(steps, plant.order, st.adaptive.shape[0])
     data = mujoco.MjData(plant.model)
+    st = loop.loop_state(law.initial_adaptive_state(), plant.order,
+                         reference_order(law) + 1, alphas, torque0, len(data.warning))
+    log = loop.new_log(steps, plant.order, st.adaptive.shape[0])
     plant.set_state(data, x0)  # its mj_forward runs with no callback installed
     meta = rollout_meta(config, law, h, steps, substeps, noise_steps, seed) | {
         "engine": engine}
@@ -555,6 +566,14 @@ def rollout_mujoco(
     raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
 
 
+def _limit(value: float | None) -> float:
+    if value is None:
+        return float("inf")
+    if not (np.isfinite(value) and value > 0):
+        raise ConfigError(f"the control limit must be finite and > 0, got {value}")
+    return float(value)
+
+
 def _plant(mj, model: mujoco.MjModel | None) -> MujocoPlant:
     """The plant on ``model`` as it is when it already has the config's step and
     integrator (the rollout only reads the model), else on a configured copy."""
@@ -577,8 +596,10 @@ def _run_compiled(plant, data, kernel, plan, st, log, staged, bar):
     if staged:
         _write_context(data, plant, plan.disturbance)
 
+    compiled = _COMPILED[uses_jet_arrays(kernel)]
+
     def run(k0: int, k1: int):
-        return _compiled(plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
+        return compiled(plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
                          data.userdata, warnings, jq, jv, ic, staged, kernel, plan, st, log,
                          qpos, k0, k1)
 
