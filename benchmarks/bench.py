@@ -644,7 +644,7 @@ try:  # a real 20 s cart-pole run (Ex. 1 on MuJoCo)
     from fuzzyctl.mujoco_plant import configured_model
     from fuzzyctl.runner import rollout
     cfg = load_experiment("ex1_pendulum")
-    traj = rollout(cfg, backend="mujoco", engine="reference")
+    traj = rollout(cfg, backend="mujoco")  # the default engine
     model, joint, source = configured_model(cfg.mujoco), cfg.mujoco.joint, "ex1_pendulum"
 except Exception as error:  # the API moved: a synthetic swing of the same length
     from fuzzyctl.models import load_model
