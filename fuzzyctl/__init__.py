@@ -1,15 +1,9 @@
 """fuzzyctl: adaptive fuzzy backstepping control (Ho, Wong & Rad 2008) with a MuJoCo testbed.
 
-Importing fuzzyctl selects MuJoCo's off-screen EGL backend (``MUJOCO_GL=egl``) unless the
-caller chose one, because MuJoCo reads that variable once, at its first import
-(:mod:`fuzzyctl.gl` is the only module that touches it).
+Importing fuzzyctl changes no environment variable. To render videos from your own
+script, select MuJoCo's off-screen backend before anything imports ``mujoco``
+(``MUJOCO_GL=egl`` in the environment, or :func:`fuzzyctl.gl.ensure_gl_backend` first);
+the ``fuzzyctl`` command and :mod:`fuzzyctl.render` do it themselves.
 """
-
-import contextlib
-
-from fuzzyctl.gl import RenderingUnavailableError, ensure_gl_backend
-
-with contextlib.suppress(RenderingUnavailableError):
-    ensure_gl_backend()
 
 __version__ = "0.1.0"

@@ -7,11 +7,18 @@ Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
 
 from fuzzyctl.errors import FuzzyctlError
+from fuzzyctl.gl import RenderingUnavailableError, ensure_gl_backend
+from fuzzyctl.laws import CONTROLLERS
+
+# The command renders videos: choose MuJoCo's off-screen backend before mujoco is imported.
+with contextlib.suppress(RenderingUnavailableError):
+    ensure_gl_backend()
 
 EPILOG = """examples:
   fuzzyctl list
@@ -59,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("analytic", "mujoco"), default=None,
                    help="analytic ODE plant or MuJoCo physics (default: analytic, or mujoco "
                    "for a plant spec without an analytic plant)")
-    p.add_argument("--controller", choices=("afbc", "iafc", "ideal"), default=None,
+    p.add_argument("--controller", choices=CONTROLLERS, default=None,
                    help="afbc = the paper's law, iafc = Wang's IAFC, ideal = exact-model "
                    "backstepping (default: the experiment's own)")
     p.add_argument("--seed", type=int, help="noise (and IAFC init) seed")

@@ -24,6 +24,7 @@ from fuzzyctl.config import apply_overrides, from_data
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.core.reference import SineSum
 from fuzzyctl.errors import ConfigError
+from fuzzyctl.laws import CONTROLLERS
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
 from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.laws.ideal import IdealBackstepping
@@ -34,8 +35,6 @@ from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.resources import data_dir
 from fuzzyctl.sim.analytic import SimulationSettings, whole_steps
 from fuzzyctl.variants import ModelOverrides
-
-CONTROLLERS = ("afbc", "iafc", "ideal")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,9 @@ import numpy as np
 
 from fuzzyctl.trajectory import Trajectory
 
+#: max |e| is taken after this time (s): the transient excluded (every study uses it).
+TRANSIENT = 5.0
+
 
 def _trapezoid(values: np.ndarray, t: np.ndarray) -> float:
     if len(t) < 2:
@@ -14,7 +17,7 @@ def _trapezoid(values: np.ndarray, t: np.ndarray) -> float:
 
 
 def compute_metrics(
-    traj: Trajectory, *, transient: float = 5.0, sample_period: float = 0.01
+    traj: Trajectory, *, transient: float = TRANSIENT, sample_period: float = 0.01
 ) -> dict[str, float | None]:
     """IAE two ways, and bounds of error and control.
 

@@ -43,7 +43,7 @@ from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import ExperimentConfig, read_experiment_data
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
-from fuzzyctl.metrics import compute_metrics
+from fuzzyctl.metrics import TRANSIENT, compute_metrics
 from fuzzyctl.plots import (
     AdaptivePanel,
     plot_comparison,
@@ -63,8 +63,6 @@ STEP_CANDIDATES = (0.01, 0.005, 0.002, 0.001)
 EXPERIMENTS = (
     "ex1_pendulum", "ex2_tracking", "ex2_regulation", "ex3_arm_tracking", "ex3_arm_regulation",
 )
-#: max |e| is taken after this time (s), the transient excluded.
-TRANSIENT = 5.0
 #: quick=True: horizon (s) and number of IAFC seeds (for tests).
 QUICK_HORIZON = 3.0
 QUICK_SEEDS = 4

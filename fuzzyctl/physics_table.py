@@ -42,9 +42,10 @@ import numpy as np
 
 from fuzzyctl.config import to_data
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.experiment import CONTROLLERS, ExperimentConfig, load_experiment
+from fuzzyctl.experiment import ExperimentConfig, load_experiment
 from fuzzyctl.io import write_json, write_text
-from fuzzyctl.metrics import compute_metrics
+from fuzzyctl.laws import CONTROLLERS
+from fuzzyctl.metrics import TRANSIENT, compute_metrics
 from fuzzyctl.models import actuator_id
 from fuzzyctl.mujoco_plant import build_variant_model, variant_config
 from fuzzyctl.progress import progress_bar
@@ -57,8 +58,7 @@ from fuzzyctl.variants import ModelOverrides, parse_overrides
 ROBOTS = {"cartpole": "ex1_pendulum", "arm": "ex3_arm_tracking"}
 #: Horizon (s) of quick runs (tests); the full table uses each experiment's own (20 s).
 QUICK_HORIZON = 2.0
-#: max |e| is taken for t >= this (s); quick runs use half their horizon.
-TRANSIENT = 5.0
+# max |e| is taken for t >= TRANSIENT (fuzzyctl.metrics); quick runs use half their horizon.
 CONTROLLER_NAMES = {"afbc": "AFBC (paper)", "iafc": "IAFC (Wang)", "ideal": "ideal (nominal)"}
 
 
@@ -471,7 +471,7 @@ def write_physics_table(
     *,
     quick: bool = False,
     progress: bool = True,
-    controllers: Sequence[str] = ("afbc", "iafc", "ideal"),
+    controllers: Sequence[str] = CONTROLLERS,
     variants: Sequence[Variant] | None = None,
     workers: int = 1,
 ) -> dict:

@@ -225,7 +225,7 @@ class SweepSpec:
     transient: float = 5.0
 
     def __post_init__(self) -> None:
-        from fuzzyctl.experiment import CONTROLLERS
+        from fuzzyctl.laws import CONTROLLERS
 
         for c in self.controllers:
             if c not in CONTROLLERS:
@@ -388,7 +388,7 @@ class Sweep:
 
 
 def _applies(key: str, controller: str) -> bool:
-    from fuzzyctl.experiment import CONTROLLERS
+    from fuzzyctl.laws import CONTROLLERS
 
     head = key.split(".", 1)[0]
     return head not in CONTROLLERS or head == controller

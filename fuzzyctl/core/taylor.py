@@ -400,11 +400,7 @@ def _cos_array(space, a):
 cos = _dispatch(_cos_scalar, _cos_array)
 
 
-def variables_like(seed: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Jets of the coordinates at x in the representation of ``seed`` (what
-    :func:`variables` gives at x = 0): x itself at order 0 (no copy), else rows of jets."""
-    if seed.ndim == 1:
-        return x
+def _variables_rows(seed, x):
     out = np.zeros_like(seed)
     for var in range(x.shape[0]):
         out[var, 0] = x[var]
@@ -413,17 +409,14 @@ def variables_like(seed: np.ndarray, x: np.ndarray) -> np.ndarray:
     return out
 
 
+def variables_like(seed: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Jets of the coordinates at x in the representation of ``seed`` (what
+    :func:`variables` gives at x = 0): x itself at order 0 (no copy), else rows of jets."""
+    return x if seed.ndim == 1 else _variables_rows(seed, x)
+
+
 @overload(variables_like, jit_options=JIT, inline="always")
 def _variables_like(seed, x):
     if seed.ndim == 1:
         return lambda seed, x: x
-
-    def rows(seed, x):
-        out = np.zeros_like(seed)
-        for var in range(x.shape[0]):
-            out[var, 0] = x[var]
-            if var < seed.shape[1] - 1:
-                out[var, 1 + var] = 1.0
-        return out
-
-    return rows
+    return _variables_rows

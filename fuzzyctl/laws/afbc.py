@@ -310,6 +310,10 @@ class AdaptiveFuzzyBackstepping:
         ``order`` to get exact gradients of every alpha_i (tests do).
         """
         x, adaptive, ref = check_inputs(self, x, adaptive, ref)
+        if order is not None and order < self.derivative_order:
+            raise ValueError(
+                f"order {order} is below the law's derivative_order {self.derivative_order}: "
+                "phi_i would lose its |d alpha_{i-1}/d x_l| varphi_l terms")
         kernel = self.kernel(order)
         rate, z, alphas = np.empty(2 * self.order), np.empty(self.order), kernel.seed.copy()
         _afbc_call(kernel, x, adaptive, ref, rate, z, alphas)

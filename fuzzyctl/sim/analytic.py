@@ -184,11 +184,9 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
             for j in range(p):
                 st.adaptive_next[j] = st.adaptive[j] + h / 6 * (
                     ka[0, j] + 2 * ka[1, j] + 2 * ka[2, j] + ka[3, j])
-        for i in range(n):
-            if not (np.isfinite(x[i]) and abs(x[i]) <= plan.state_bound[i]):
-                return loop.BAD_STATE, k
-        if not loop.adaptive_finite(st):
-            return loop.BAD_STATE, k
+        status = loop.after_step(x, plan, st)
+        if status != loop.OK:
+            return status, k
     return loop.RUNNING, min(k1, plan.steps + 1) - 1
 
 
@@ -255,11 +253,7 @@ def simulate(
     meta = dict(meta or {})
 
     def trajectory(count: int, success: bool, message: str) -> Trajectory:
-        return Trajectory(t=log.t[:count].copy(), x=log.x[:count].copy(),
-                          y=log.y[:count].copy(), y_m=log.y_m[:count].copy(),
-                          u=log.u[:count].copy(), z=log.z[:count].copy(),
-                          adaptive=log.adaptive[:count].copy(), success=success,
-                          message=message, meta=meta)
+        return loop.trajectory(log, count, success=success, message=message, meta=meta)
 
     if status == loop.OK:
         return trajectory(steps + 1, True, "completed")

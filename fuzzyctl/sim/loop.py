@@ -23,6 +23,7 @@ from fuzzyctl.core.reference import Signal, signal_derivatives, signal_value
 from fuzzyctl.core.taylor import INLINE
 from fuzzyctl.laws.kernel import evaluate
 from fuzzyctl.plants.motor import motor_step
+from fuzzyctl.trajectory import Trajectory
 
 # Status codes of the compiled loops.
 OK, BAD_CONTROL, BAD_STATE, BAD_ADAPTIVE, WARNED, NOT_CALLED = 0, 1, 2, 3, 4, 5
@@ -182,8 +183,23 @@ def actuation(k, velocity, plan, st):
 
 
 @njit(**INLINE)
-def adaptive_finite(st):
-    for p in range(st.adaptive_next.shape[0]):  # noqa: SIM110 (numba)
+def after_step(x, plan, st):
+    """The state after a step inside its bounds (else BAD_STATE) and the adaptive state
+    finite (else BAD_ADAPTIVE)."""
+    for i in range(x.shape[0]):
+        if not (np.isfinite(x[i]) and abs(x[i]) <= plan.state_bound[i]):
+            return BAD_STATE
+    for p in range(st.adaptive_next.shape[0]):
         if not np.isfinite(st.adaptive_next[p]):
-            return False
-    return True
+            return BAD_ADAPTIVE
+    return OK
+
+
+def trajectory(log: Log, count: int, *, success: bool, message: str, meta: dict,
+               qpos: np.ndarray | None = None) -> Trajectory:
+    """The first ``count`` samples of a log as a Trajectory (copies)."""
+    return Trajectory(t=log.t[:count].copy(), x=log.x[:count].copy(), y=log.y[:count].copy(),
+                      y_m=log.y_m[:count].copy(), u=log.u[:count].copy(),
+                      z=log.z[:count].copy(), adaptive=log.adaptive[:count].copy(),
+                      success=success, message=message, meta=dict(meta),
+                      qpos=None if qpos is None else qpos[:count].copy())

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import glob
 import os
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -69,7 +70,7 @@ from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
 from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.kernel import alpha_buffer, compiled_kernel, require_kernel, uses_jet_arrays
 from fuzzyctl.laws.protocol import ControlLaw
-from fuzzyctl.models import load_spec
+from fuzzyctl.models import load_spec, model_path
 from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim import loop
@@ -386,7 +387,6 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, stag
     warned = st.warned
     loop.copy_into(warned, warnings)
     end = userdata.shape[0]
-    n = log.x.shape[1]
     for k in range(k0, min(k1, plan.steps + 1)):
         loop.copy_into(qpos_log[k], qpos)
         status = _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log)
@@ -407,12 +407,10 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, stag
         for w in range(warnings.shape[0]):
             if warnings[w] > warned[w]:
                 return loop.WARNED, k
-        x = _state(qpos, qvel, jq, jv, st, st.held[loop.TORQUE_NEXT])
-        for i in range(n):
-            if not (np.isfinite(x[i]) and abs(x[i]) <= plan.state_bound[i]):
-                return loop.BAD_STATE, k
-        if not loop.adaptive_finite(st):
-            return loop.BAD_ADAPTIVE, k
+        status = loop.after_step(_state(qpos, qvel, jq, jv, st, st.held[loop.TORQUE_NEXT]),
+                                 plan, st)
+        if status != loop.OK:
+            return status, k
     return loop.RUNNING, min(k1, plan.steps + 1) - 1
 
 
@@ -422,12 +420,37 @@ ENGINES = ("compiled", "callback")
 
 def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
     """The experiment's MjModel with the config's step and integrator and the userdata the
-    compiled engine needs: compile it once, pass it as ``model=`` to many rollouts."""
+    compiled engine needs: compile it once, pass it as ``model=`` to many rollouts.
+
+    A rollout without ``model=`` takes it from a per-process cache (:func:`cached_model`),
+    so sweeps and studies compile each model variant once per worker."""
     mj = _mujoco_table(config)
     with control_callback(None):
         spec = apply_overrides(load_spec(mj.model), mj.overrides)
         spec.nuserdata = spec.nuserdata + userdata_needed(config)
         return configured_model(mj, compile_spec(spec))
+
+
+_MODELS: OrderedDict[tuple, mujoco.MjModel] = OrderedDict()
+_MODELS_KEPT = 32
+
+
+def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
+    """:func:`compiled_model`, compiled once per process for each (model file and its
+    modification time, overrides, step, integrator, userdata); rollouts only read it."""
+    mj = _mujoco_table(config)
+    path = model_path(mj.model)
+    stamp = os.stat(path).st_mtime_ns if os.path.exists(path) else None
+    key = (str(path), stamp, repr(mj.overrides), mj.physics_step, mj.integrator,
+           userdata_needed(config))
+    model = _MODELS.get(key)
+    if model is None:
+        model = _MODELS[key] = compiled_model(config)
+        while len(_MODELS) > _MODELS_KEPT:
+            _MODELS.popitem(last=False)
+    else:
+        _MODELS.move_to_end(key)
+    return model
 
 
 def _mujoco_table(config: ExperimentConfig):
@@ -498,7 +521,7 @@ def rollout_mujoco(
         _ensure_native()
     staged = engine == "compiled" and userdata_needed(config) > 0
     if model is None:
-        model = compiled_model(config) if staged else None
+        model = cached_model(config)
     elif staged and model.nuserdata < userdata_needed(config):
         raise ConfigError(
             f"with an input disturbance and no motor the compiled engine keeps its callback "
@@ -536,11 +559,8 @@ def rollout_mujoco(
         bar.close()
 
     def trajectory(count: int, *, success: bool, message: str) -> Trajectory:
-        return Trajectory(t=log.t[:count].copy(), x=log.x[:count].copy(),
-                          y=log.y[:count].copy(), y_m=log.y_m[:count].copy(),
-                          u=log.u[:count].copy(), z=log.z[:count].copy(),
-                          adaptive=log.adaptive[:count].copy(), success=success,
-                          message=message, meta=dict(meta), qpos=qpos[:count].copy())
+        return loop.trajectory(log, count, success=success, message=message, meta=meta,
+                               qpos=qpos)
 
     if status == loop.OK:
         return trajectory(steps + 1, success=True, message="completed")
