@@ -20,7 +20,7 @@ from fuzzyctl.models import (
     load_spec,
     model_path,
 )
-from fuzzyctl.plants import CartPole, OneLinkArm
+from fuzzyctl.plants.analytic import CartPole, OneLinkArm
 
 RTOL = 1e-12
 ATOL = 1e-12

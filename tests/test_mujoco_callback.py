@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 
 import fuzzyctl.mujoco_plant
-from fuzzyctl.callback import control_callback
-from fuzzyctl.control import LawOutput, LawWrapper
+from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.laws.protocol import LawOutput, LawWrapper
 from fuzzyctl.errors import DivergenceError, ModelError
 from fuzzyctl.experiment import ExperimentConfig, load_experiment
 from fuzzyctl.models import load_model
-from fuzzyctl.motor import DCMotor
-from fuzzyctl.mujoco_rollout import CallbackNotCalledError, rollout_mujoco
+from fuzzyctl.plants.motor import DCMotor
+from fuzzyctl.sim.mujoco import CallbackNotCalledError, rollout_mujoco
 
 
 class Sentinel:

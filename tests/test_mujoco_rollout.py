@@ -25,15 +25,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from fuzzyctl.control import LawOutput
+from fuzzyctl.laws.protocol import LawOutput
 from fuzzyctl.errors import ConfigError, DivergenceError, ModelError
 from fuzzyctl.experiment import ExperimentConfig, load_experiment
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.models import load_model, load_spec
-from fuzzyctl.motor import DCMotor, add_dcmotor
+from fuzzyctl.plants.motor import DCMotor, add_dcmotor
 from fuzzyctl.mujoco_plant import MujocoPlant
-from fuzzyctl.mujoco_rollout import rollout_mujoco
-from fuzzyctl.simulate import simulate
+from fuzzyctl.sim.mujoco import rollout_mujoco
+from fuzzyctl.sim.analytic import simulate
 from fuzzyctl.trajectory import Trajectory
 
 DURATION = 3.0

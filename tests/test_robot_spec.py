@@ -22,9 +22,9 @@ from fuzzyctl.experiment import (
     read_experiment_data,
 )
 from fuzzyctl.models import load_model, model_path
-from fuzzyctl.motor import DCMotor
+from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.mujoco_plant import configured_model
-from fuzzyctl.mujoco_rollout import rollout_mujoco
+from fuzzyctl.sim.mujoco import rollout_mujoco
 from fuzzyctl.robot_spec import (
     EX1_STEPS,
     HINGE_RANGE,
