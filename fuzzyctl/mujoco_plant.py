@@ -27,16 +27,19 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.experiment import MujocoConfig
 from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.variants import ModelOverrides, apply_overrides, compile_spec
+
+if TYPE_CHECKING:  # the config module builds plants from this one: no import at run time
+    from fuzzyctl.experiment import MujocoConfig
 
 INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {
     "Euler": mujoco.mjtIntegrator.mjINT_EULER,

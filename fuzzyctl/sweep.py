@@ -74,7 +74,7 @@ from fuzzyctl.sweep_spec import (
 __all__ = [
     # running a sweep, and its CLI
     "START_METHOD", "STATUSES", "SweepResult", "add_sweep_parser", "cmd_sweep",
-    "execute_run", "main", "rows_to_csv", "run_sweep", "table_columns", "table_rows",
+    "execute_run", "rows_to_csv", "run_sweep", "table_columns", "table_rows",
     # re-exported from fuzzyctl.sweep_spec and fuzzyctl.sweep_plots
     "METRICS", "Grid", "GridAxis", "RandomAxis", "RandomSamples", "Run", "Sweep",
     "SweepSpec", "check_config_key", "expand", "load_sweep", "plot_heatmap",
@@ -476,14 +476,3 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"  table: {result.out / 'sweep.csv'}")
     return 1 if c["failed"] else 0
 
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m fuzzyctl.sweep FILE --out DIR ...``: the same as ``fuzzyctl sweep``
-    (it is that command, errors included: :func:`fuzzyctl.cli.main` reports them)."""
-    from fuzzyctl.cli import main as cli_main
-
-    return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -17,8 +17,8 @@ import pytest
 
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.models import actuator_id, joint_id, load_model, load_spec
-from fuzzyctl.plants.motor import DCMotor, add_dcmotor
 from fuzzyctl.plants.analytic import OneLinkArm
+from fuzzyctl.plants.motor import DCMotor, add_dcmotor
 
 X0 = (0.4, 0.2, -0.2)  # Example 3's x(0) = (q, q', tau)
 STEPS = 2000

@@ -11,19 +11,24 @@ is what the rollout puts back.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import mujoco
 import numpy as np
 import pytest
 
-import fuzzyctl.mujoco_plant
-from fuzzyctl.sim.callback import control_callback
-from fuzzyctl.laws.protocol import LawOutput, LawWrapper
+import fuzzyctl.sim.mujoco
 from fuzzyctl.errors import DivergenceError, ModelError
 from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.laws.protocol import LawOutput, LawWrapper
 from fuzzyctl.models import load_model
 from fuzzyctl.plants.motor import DCMotor
-from fuzzyctl.sim.mujoco import CallbackNotCalledError, rollout_mujoco
+from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.sim.mujoco import CallbackNotCalledError
+from fuzzyctl.sim.mujoco import rollout_mujoco as _rollout_mujoco
+
+# These tests protect the controller inside mjcb_control: the callback engine.
+rollout_mujoco = functools.partial(_rollout_mujoco, engine="callback")
 
 
 class Sentinel:
@@ -194,12 +199,12 @@ def _check_once_per_step(traj, law, motor, h):
         assert seen[0] == traj.y[k]  # x_1 plus the noise
         np.testing.assert_array_equal(seen[1:], traj.x[k, 1:])
         np.testing.assert_array_equal(traj.adaptive[k + 1], adaptive + h * out.adaptive_rate)
-    # one exact motor step per physics step, from (tau_k, u_k, q'_k)
-    assert len(motor.steps) == steps
+    # one exact motor step per physics step, from (tau_k, u_k, q'_k): a second step (or
+    # none) inside a physics step breaks this identity (the motor is compiled into the
+    # sample step, so its steps are counted through their result)
     reference = DCMotor(inductance=motor.inductance, resistance=motor.resistance,
                         back_emf=motor.back_emf)
     for k in range(steps):
-        assert motor.steps[k] == (traj.x[k, 2], traj.u[k], traj.x[k, 1], h)
         assert traj.x[k + 1, 2] == reference.step(
             torque=traj.x[k, 2], voltage=traj.u[k], velocity=traj.x[k, 1], dt=h)
 
@@ -237,14 +242,16 @@ def test_law_runs_once_per_control_period_with_rk4_stages():
 
 def test_our_code_compiles_only_with_no_callback_installed(monkeypatch):
     seen = []
-    real = fuzzyctl.mujoco_plant.compile_spec
+    real = fuzzyctl.sim.mujoco.compile_spec
 
     def spy(spec):
         seen.append(mujoco.get_mjcb_control())
         return real(spec)
 
-    monkeypatch.setattr(fuzzyctl.mujoco_plant, "compile_spec", spy)
+    monkeypatch.setattr(fuzzyctl.sim.mujoco, "compile_spec", spy)
+    fuzzyctl.sim.mujoco.clear_model_cache()  # a rollout compiles its model once per process
     with control_callback(Sentinel()):  # even inside somebody else's callback context
+        rollout_mujoco(_cartpole(), _cartpole().build_controller(), duration=0.1)
         rollout_mujoco(_cartpole(), _cartpole().build_controller(), duration=0.1)
     assert seen == [None]
     load_model("cartpole")  # and after a run, compiling just works

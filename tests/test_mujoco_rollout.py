@@ -25,15 +25,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from fuzzyctl.laws.protocol import LawOutput
 from fuzzyctl.errors import ConfigError, DivergenceError, ModelError
 from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.laws.protocol import LawOutput
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.models import load_model, load_spec
-from fuzzyctl.plants.motor import DCMotor, add_dcmotor
 from fuzzyctl.mujoco_plant import MujocoPlant
-from fuzzyctl.sim.mujoco import rollout_mujoco
+from fuzzyctl.plants.motor import DCMotor, add_dcmotor
 from fuzzyctl.sim.analytic import simulate
+from fuzzyctl.sim.mujoco import rollout_mujoco
 from fuzzyctl.trajectory import Trajectory
 
 DURATION = 3.0
@@ -138,7 +138,8 @@ def test_a_given_model_is_copied_and_gets_the_configs_step():
     before = (model.opt.timestep, model.opt.integrator)
     assert before == (0.001, mujoco.mjtIntegrator.mjINT_EULER)  # the XML's own settings
     cfg = _config("ex1_pendulum")  # h = 0.01, RK4
-    traj = rollout_mujoco(cfg, cfg.build_controller(), duration=0.1, model=model)
+    traj = rollout_mujoco(cfg, cfg.build_controller(), duration=0.1, model=model,
+                          engine="callback")  # the compiled engine needs compiled_model
     assert (model.opt.timestep, model.opt.integrator) == before
     assert len(traj) == 11 and traj.meta["timestep"] == 0.01
 
@@ -255,7 +256,7 @@ def _last_sample_is_finite(traj: Trajectory) -> None:
 def test_a_huge_control_stops_the_run_with_a_partial_trajectory():
     cfg = load_experiment("ex1_pendulum")
     with pytest.raises(DivergenceError, match="singular or unbounded") as info:
-        rollout_mujoco(cfg, ConstantLaw(1e12), duration=1.0)
+        rollout_mujoco(cfg, ConstantLaw(1e12), duration=1.0, engine="callback")
     traj = info.value.trajectory
     _last_sample_is_finite(traj)
     assert len(traj) == 1 and traj.u[-1] == 1e12 and traj.meta["backend"] == "mujoco"
@@ -265,14 +266,15 @@ def test_a_mujoco_warning_stops_the_run(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
     cfg = load_experiment("ex1_pendulum", ("simulation.control_bound=1e300",))
     with pytest.raises(DivergenceError, match="mjWARN_BADCTRL") as info:
-        rollout_mujoco(cfg, ConstantLaw(1e200), duration=1.0)
+        rollout_mujoco(cfg, ConstantLaw(1e200), duration=1.0, engine="callback")
     _last_sample_is_finite(info.value.trajectory)
 
 
 def test_leaving_the_state_bound_stops_the_run():
     cfg = _config("ex1_pendulum", state_bound=FALLEN)
     with pytest.raises(DivergenceError, match=r"left \|x\| <=") as info:
-        rollout_mujoco(cfg, ConstantLaw(-5.0), duration=3.0)  # pushes the pole over
+        # pushes the pole over
+        rollout_mujoco(cfg, ConstantLaw(-5.0), duration=3.0, engine="callback")
     traj = info.value.trajectory
     _last_sample_is_finite(traj)
     assert np.all(np.abs(traj.x[:, 0]) <= np.pi / 2) and 0.3 < traj.t[-1] < 3.0

@@ -22,9 +22,8 @@ from fuzzyctl.experiment import (
     read_experiment_data,
 )
 from fuzzyctl.models import load_model, model_path
-from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.mujoco_plant import configured_model
-from fuzzyctl.sim.mujoco import rollout_mujoco
+from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.robot_spec import (
     EX1_STEPS,
     HINGE_RANGE,
@@ -32,6 +31,7 @@ from fuzzyctl.robot_spec import (
     complete_experiment_data,
     default_afbc,
 )
+from fuzzyctl.sim.mujoco import rollout_mujoco
 from fuzzyctl.trajectory import Trajectory
 
 ROBOT_XML = """

@@ -13,9 +13,10 @@ import time
 
 import pytest
 
+from fuzzyctl.cli import main as cli_main
 from fuzzyctl.config import parse_override
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.sweep import _run_pool, execute_run, main, run_sweep
+from fuzzyctl.sweep import _run_pool, execute_run, run_sweep
 from fuzzyctl.sweep_spec import load_sweep, sweeps_dir, toml_value
 
 SEED_AXIS = {"keys": ["simulation.seed", "iafc.seed"], "values": [0, 1]}
@@ -212,7 +213,7 @@ def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path):
               records(out).items()}
     assert 2 <= len(before) < 8, "the sweep finished before it could be killed"
     assert not (out / "sweep.csv").exists()
-    assert main([str(spec_file), "--out", str(out), "--workers", "2"]) == 0
+    assert cli_main(["sweep", str(spec_file), "--out", str(out), "--workers", "2"]) == 0
     after = records(out)
     assert len(after) == 8 and len(read_table(out / "sweep.csv")) == 8
     for name, (mtime, content) in before.items():

@@ -43,12 +43,15 @@ INLINE = {**JIT, "inline": "always"}
 NO_REFCOUNT = {**JIT, "_nrt": False}
 
 
-def compile_twice(fn):
+def compile_twice(fn, **general_globals):
     """(fast, general): ``fn`` compiled without reference counting (for laws on floats,
     :data:`NO_REFCOUNT`) and with it (laws on jet arrays allocate). One source; the
-    second copy is renamed so that numba's on-disk cache keeps the two apart."""
+    second copy is renamed so that numba's on-disk cache keeps the two apart, and sees
+    ``general_globals`` in place of the module's names (the general versions of the
+    compiled functions it calls)."""
     name = fn.__name__ + "_jets"
-    general = type(fn)(fn.__code__.replace(co_name=name, co_qualname=name), fn.__globals__,
+    scope = {**fn.__globals__, **general_globals} if general_globals else fn.__globals__
+    general = type(fn)(fn.__code__.replace(co_name=name, co_qualname=name), scope,
                        name, fn.__defaults__, fn.__closure__)
     general.__qualname__, general.__doc__ = name, fn.__doc__
     return njit(**NO_REFCOUNT)(fn), njit(**JIT)(general)

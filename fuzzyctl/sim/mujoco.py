@@ -173,7 +173,8 @@ def _sample(k, qpos, qvel, jq, jv, law, plan, st, log):
     return _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log)
 
 
-_SAMPLE = compile_twice(_sample)  # (laws on floats, laws on jets)
+_SAMPLE = compile_twice(_sample)  # (laws on floats, laws on jets): both engines call it
+_sample_compiled = _SAMPLE[0]  # in _compiled's general copy: _SAMPLE[1]
 
 
 @njit(**JIT)
@@ -389,7 +390,7 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, stag
     end = userdata.shape[0]
     for k in range(k0, min(k1, plan.steps + 1)):
         loop.copy_into(qpos_log[k], qpos)
-        status = _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log)
+        status = _sample_compiled(k, qpos, qvel, jq, jv, law, plan, st, log)
         if status != loop.OK:
             return status, k
         if k == plan.steps:
@@ -414,7 +415,7 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, stag
     return loop.RUNNING, min(k1, plan.steps + 1) - 1
 
 
-_COMPILED = compile_twice(_compiled)  # (laws on floats, laws on jets)
+_COMPILED = compile_twice(_compiled, _sample_compiled=_SAMPLE[1])
 ENGINES = ("compiled", "callback")
 
 
@@ -433,6 +434,11 @@ def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
 
 _MODELS: OrderedDict[tuple, mujoco.MjModel] = OrderedDict()
 _MODELS_KEPT = 32
+
+
+def clear_model_cache() -> None:
+    """Forget the models :func:`cached_model` compiled."""
+    _MODELS.clear()
 
 
 def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
