@@ -78,10 +78,10 @@ def _parser() -> argparse.ArgumentParser:
                    "values are TOML: 1.5, true, \"rk4\", [1, 2])")
     p.add_argument("--out", default="results", help="results root (default: results)")
     p.add_argument("--no-video", action="store_true", help="skip the MuJoCo video")
-    p.add_argument("--engine", choices=("compiled", "callback"), default="compiled",
-                   help="MuJoCo only: the compiled loop (compiled, default) or a Python loop "
-                   "with the compiled controller inside MuJoCo's control callback (callback); "
-                   "the same numbers bit for bit, the callback engine ~5-10x slower")
+    p.add_argument("--engine", choices=("compiled", "callback"), default=None,
+                   help="MuJoCo only: the compiled loop (compiled, the default) or a Python "
+                   "loop with the compiled controller inside MuJoCo's control callback "
+                   "(callback); the same numbers bit for bit, the callback engine slower")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("reproduce", help="reproduce the paper: figures, IAE table, videos",

@@ -24,8 +24,9 @@ from fuzzyctl.trajectory import Trajectory
 
 Backend = Literal["analytic", "mujoco"]
 BACKENDS = ("analytic", "mujoco")
-#: MuJoCo engines (:mod:`fuzzyctl.sim.mujoco`): the compiled loop ("compiled", the
-#: default), or the controller inside mjcb_control ("callback"): the same numbers.
+#: MuJoCo engines (:mod:`fuzzyctl.sim.mujoco`): the compiled loop ("compiled"), or the
+#: controller inside mjcb_control ("callback"): the same numbers. None: compiled where it
+#: can run; the trajectory's meta["engine"] says which ran.
 ENGINES = ("compiled", "callback")
 
 
@@ -41,12 +42,12 @@ class RunRecord:
 
 def rollout(
     config: ExperimentConfig, *, backend: Backend, controller: str | None = None,
-    progress: bool = False, engine: str = "compiled",
+    progress: bool = False, engine: str | None = None,
 ) -> Trajectory:
     """Simulate ``config`` on ``backend``; returns the trajectory (partial if it diverged,
     with ``success = False``) instead of raising. ``engine``: see :data:`ENGINES` (MuJoCo
     only; the analytic backend ignores it)."""
-    if engine not in ENGINES:
+    if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     law = config.build_controller(controller)
     meta = {"experiment": config.name, "controller": controller or config.controller,
@@ -78,7 +79,7 @@ def check_backend(config: ExperimentConfig, backend: str) -> None:
 def run_experiment(
     config: ExperimentConfig, *, backend: Backend = "analytic", controller: str | None = None,
     out: str | os.PathLike = "results", video: bool = True, progress: bool = False,
-    argv: list[str] | None = None, engine: str = "compiled",
+    argv: list[str] | None = None, engine: str | None = None,
 ) -> RunRecord:
     """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run."""
     controller = controller or config.controller
@@ -88,7 +89,6 @@ def run_experiment(
     run_dir = new_run_dir(out, config.name, label)
     manifest = {
         "experiment": config.name, "backend": backend, "controller": controller,
-        "engine": engine,
         "seed": config.simulation.seed, "command": argv if argv is not None else sys.argv,
         "metadata": run_metadata(),
     }
@@ -97,6 +97,7 @@ def run_experiment(
     traj = rollout(config, backend=backend, controller=controller, progress=progress,
                    engine=engine)
     manifest["wall_time_s"] = round(time.perf_counter() - started, 3)
+    manifest["engine"] = traj.meta.get("engine", "compiled")  # the engine that ran
     manifest["success"], manifest["message"] = traj.success, traj.message
     files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
     traj.save(run_dir / "trajectory.npz")

@@ -114,7 +114,7 @@ def execute_run(payload: Mapping[str, Any]) -> dict:
             with lock:
                 traj = rollout(config, backend=payload["backend"],
                                controller=payload["controller"],
-                               engine=payload.get("engine", "compiled"))
+                               engine=payload.get("engine"))
             metrics = compute_metrics(traj, transient=payload["transient"])
         metrics = {k: (None if v is None or not math.isfinite(v) else v)
                    for k, v in metrics.items()}

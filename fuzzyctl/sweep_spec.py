@@ -203,7 +203,8 @@ class SweepSpec:
             (relative to the sweep file).
         name: the sweep's name (default: the file's stem).
         backend: "analytic" or "mujoco".
-        engine: MuJoCo runs: "compiled" or "callback" (see fuzzyctl.runner.ENGINES);
+        engine: MuJoCo runs: "compiled", "callback" or unset (compiled where it can run; see
+            fuzzyctl.runner.ENGINES);
             the same numbers either way, so it is not part of a run's id.
         controllers: the controllers to run (default: the experiment's own).
         overrides: ``section.key=value`` strings applied to every run, before the axes.
@@ -216,7 +217,7 @@ class SweepSpec:
     name: str = ""
     description: str = ""
     backend: Literal["analytic", "mujoco"] = "analytic"
-    engine: Literal["compiled", "callback"] = "compiled"
+    engine: Literal["compiled", "callback"] | None = None
     controllers: tuple[str, ...] = ()
     overrides: tuple[str, ...] = ()
     grid: Grid = field(default_factory=Grid)

@@ -93,7 +93,7 @@ def test_the_jets_case_really_uses_derivatives():
     assert _jets().build_controller().derivative_order == 1
 
 
-def test_a_python_law_runs_on_the_callback_engine_only():
+def test_a_python_law_runs_on_the_callback_engine_and_says_so():
     class Constant:
         order, n_adapted = 2, 0
 
@@ -105,9 +105,10 @@ def test_a_python_law_runs_on_the_callback_engine_only():
 
     cfg = load_experiment("ex1_pendulum")
     with pytest.raises(ConfigError, match="Python law.*engine='callback'"):
-        rollout_mujoco(cfg, Constant(), duration=0.1)
-    traj = rollout_mujoco(cfg, Constant(), duration=0.1, engine="callback")
-    assert np.all(traj.u == 0.5)
+        rollout_mujoco(cfg, Constant(), duration=0.1, engine="compiled")
+    traj = rollout_mujoco(cfg, Constant(), duration=0.1)  # the default falls back
+    assert np.all(traj.u == 0.5) and traj.meta["engine"] == "callback"
+    _same(traj, rollout_mujoco(cfg, Constant(), duration=0.1, engine="callback"))
 
 
 def test_config_errors():
@@ -121,14 +122,19 @@ def test_config_errors():
     with pytest.raises(ConfigError, match="designed for order 2, the MuJoCo plant has order 3"):
         rollout_mujoco(arm, law, duration=0.1)
     with pytest.raises(ConfigError, match="on_step"):
-        rollout_mujoco(cfg, law, duration=0.1, on_step=lambda m, d, k: None)
+        rollout_mujoco(cfg, law, duration=0.1, on_step=lambda m, d, k: None, engine="compiled")
+    steps = []
+    traj = rollout_mujoco(cfg, law, duration=0.1, on_step=lambda m, d, k: steps.append(k))
+    assert traj.meta["engine"] == "callback" and steps == list(range(10))
 
 
 def test_a_given_model_is_used_unchanged_and_needs_room_for_the_callback():
     cfg = load_experiment("ex1_pendulum")
     law = cfg.build_controller()
     with pytest.raises(ConfigError, match=r"nuserdata >= \d+, it has 0.*compiled_model"):
-        rollout_mujoco(cfg, law, duration=0.1, model=load_model("cartpole"))
+        rollout_mujoco(cfg, law, duration=0.1, model=load_model("cartpole"), engine="compiled")
+    plain = rollout_mujoco(cfg, law, duration=0.1, model=load_model("cartpole"))
+    assert plain.meta["engine"] == "callback"  # the default falls back, and says so
     model = compiled_model(cfg)
     assert model.opt.timestep == cfg.mujoco.timestep
     a = rollout_mujoco(cfg, law, duration=0.5, model=model)

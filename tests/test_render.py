@@ -29,6 +29,7 @@ import os  # noqa: E402
 import signal  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import imageio_ffmpeg  # noqa: E402
@@ -267,8 +268,15 @@ def full_frames(traj, model, **kw):
     return render_frames(traj, model, joint="pole_hinge", fps=FPS, width=W, height=H, **kw)
 
 
-def no_children_left():
-    return all(not p.is_alive() for p in multiprocessing.active_children())
+def no_children_left(timeout: float = 10.0):
+    """No worker process alive, allowing the operating system ``timeout`` s to reap
+    those the pool has just terminated."""
+    deadline = time.monotonic() + timeout
+    while any(p.is_alive() for p in multiprocessing.active_children()):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
 
 
 def test_workers_render_the_same_frames(tiny_blocks, cartpole, pole_swing):

@@ -191,11 +191,11 @@ def test_limit_then_rerun_completes_without_redoing(tmp_path):
 def test_killed_sweep_resumes_without_redoing_finished_runs(tmp_path):
     spec_file = tmp_path / "kill.toml"
     spec_file.write_text(
-        'experiment = "ex1_pendulum"\ncontrollers = ["afbc"]\n'
-        'overrides = ["simulation.duration=2.0"]\n'
+        'experiment = "ex1_pendulum"\ncontrollers = ["afbc"]\nengine = "callback"\n'
+        'overrides = ["simulation.duration=60.0"]\n'  # ~0.3 s a run: time to kill it
         '[grid]\n"afbc.steps.1.k" = [2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]\n')
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "fuzzyctl.sweep", str(spec_file),
+    proc = subprocess.Popen([sys.executable, "-m", "fuzzyctl", "sweep", str(spec_file),
                              "--out", str(out), "--workers", "1"],
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)

@@ -476,7 +476,7 @@ def rollout_mujoco(
     progress: bool = False,
     model: mujoco.MjModel | None = None,
     on_step: StepObserver | None = None,
-    engine: str = "compiled",
+    engine: str | None = None,
     control_limit: float | None = None,
 ) -> Trajectory:
     """Run ``law`` on the experiment's MuJoCo model (``config.mujoco``) from ``config.x0``.
@@ -497,7 +497,10 @@ def rollout_mujoco(
             config's step and integrator (and the userdata the compiled engine needs),
             else copied and configured. Never changed.
         on_step: ``on_step(model, data, k)`` after each physics step (callback engine).
-        engine: "compiled" (default) or "callback" (module docstring): the same numbers.
+        engine: "compiled", "callback" (module docstring: the same numbers), or None
+            (default): compiled where it can run, else callback (a law written in
+            Python, an ``on_step`` observer, a given model without the userdata a
+            staged disturbance needs). ``meta["engine"]`` says which ran.
         control_limit: clip the law's u to +-control_limit (an amplifier's voltage or
             force limit); the trajectory's u is the clipped, applied value.
 
@@ -515,9 +518,12 @@ def rollout_mujoco(
         CallbackNotCalledError: something replaced the control callback during the run.
     """
     mj = _mujoco_table(config)
-    if engine not in ENGINES:
+    if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     kernel = compiled_kernel(law)
+    if engine is None:
+        short = model is not None and model.nuserdata < userdata_needed(config)
+        engine = "callback" if kernel is None or on_step is not None or short else "compiled"
     if engine == "compiled":
         if kernel is None:
             require_kernel(law, "the compiled MuJoCo engine")
