@@ -1,42 +1,50 @@
-"""fuzzyctl's benchmarks (issue 6): what the closed loop costs, measured side by side.
+"""fuzzyctl's benchmarks: what the compiled closed loops cost, side by side.
 
-    python benchmarks/bench.py            # the full run (a few minutes)
-    python benchmarks/bench.py --quick    # a smoke run (about a minute): rough numbers
+    make bench                                        # everything (~13 min on 2 cores)
+    python benchmarks/bench.py --only analytic,mujoco # some sections
+    python benchmarks/bench.py --quick                # a smoke run: fewer, shorter repeats
 
 Sections (benchmarks/README.md says what each compares and why):
 
-  (a) one closed-loop physics step with the paper's controller (compiled path, and the
-      reference Python-callback path) against a bare ``mj_step``: cart-pole (Ex. 1, 25
-      rules) and one-link arm with motor (Ex. 3, 25 + 125 rules);
-  (b) a 20 s analytic rollout (fuzzyctl.simulate) against python-control's
-      ``input_output_response`` of the same closed loop;
-  (c) the fuzzy basis against scikit-fuzzy's and simpful's evaluation of the same 25 rules;
-  (d) sweep throughput: N independent rollouts on one process against all cores;
-  (e) a 20 s video (fuzzyctl.render) rendered in one process against all cores.
+  analytic  20 s analytic closed loop (paper gains, fuzzyctl.sim.analytic.simulate, RK4)
+            for Ex. 1, Ex. 2, Ex. 3 and Ex. 3 with phi != 0: time per RK4 step as a ratio
+            to one bare RK4 ``mj_step`` of the matching MJCF model (goal <= 3x), and the
+            speed-up over python-control's ``input_output_response`` of the same loop
+            (goal >= 50x);
+  mujoco    the MuJoCo closed loop per physics step (compiled engine, and the callback
+            engine) against bare ``mj_step`` in C (``mujoco.rollout.rollout``, open loop):
+            AFBC, IAFC and the ideal law on the cart-pole, AFBC and ideal on the arm with
+            motor, AFBC on each robot spec (goal <= 1.5x);
+  sweep     the shipped MuJoCo sweep (experiments/sweeps/ex1_pole_mujoco.toml) in physics
+            steps per second on all cores against open-loop ``mujoco.rollout`` of the same
+            model on as many threads (goal >= 50 %), and its 1 -> 2 worker speed-up
+            (goal >= 1.8x);
+  video     a 20 s video rendered on all cores against one (bench_video);
+  compile   a cold compile of everything (a subprocess, empty NUMBA_CACHE_DIR: one short
+            run of every law / engine / backend; goal <= 60 s) and a warm start (a
+            subprocess on that cache: import + one short rollout; goal <= 1 s).
 
-Every ratio is measured in one run, with the repeats of its two sides interleaved; (a)
-takes the ratio of the best times (and shows the median of the per-repeat ratios), (b)
-and (c) medians. The table goes to stdout, everything (with the machine and package
-versions) to benchmarks/latest.json.
+The two sides of every ratio run in this one process, their repeats interleaved (A B A B
+...), and the ratio is that of the best times. A section that fails prints its error and
+the others go on. The summary table goes to stdout, everything (machine, versions, date)
+to benchmarks/latest.json.
 """
 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
-import contextlib
 import dataclasses
-import importlib.util
-import io
+import datetime
 import json
-import multiprocessing
+import math
 import os
 import platform
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
+import tomllib
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
@@ -44,19 +52,10 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from fuzzyctl import fast
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
-from fuzzyctl.fuzzy import FuzzyBasis
-from fuzzyctl.io import write_json
-from fuzzyctl.mujoco_plant import MujocoPlant
-from fuzzyctl.mujoco_rollout import rollout_mujoco
-from fuzzyctl.provenance import DEFAULT_PACKAGES, run_metadata
-from fuzzyctl.simulate import measure, reference_order, simulate
-
 HERE = Path(__file__).resolve().parent
-PACKAGES = (*DEFAULT_PACKAGES, "numba", "llvmlite", "scipy", "control", "scikit-fuzzy",
-            "simpful")
-ROBOTS = (("cart-pole", "ex1_pendulum", 2.5), ("arm + motor", "ex3_arm_tracking", 3.0))
+ROOT = HERE.parent
+SECTIONS = ("analytic", "mujoco", "sweep", "video", "compile")
+SWEEP_FILE = ROOT / "experiments" / "sweeps" / "ex1_pole_mujoco.toml"
 
 
 # ------------------------------------------------------------------ helpers
@@ -68,8 +67,15 @@ def timed(fn: Callable[[], object]) -> float:
     return time.perf_counter() - start
 
 
-def median(values) -> float:
-    return float(statistics.median(values))
+def interleaved(sides: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Best wall time of each side over ``repeats`` rounds; the order of the sides
+    alternates from round to round."""
+    best = {k: math.inf for k in sides}
+    names = list(sides)
+    for r in range(repeats):
+        for k in (names if r % 2 == 0 else names[::-1]):
+            best[k] = min(best[k], timed(sides[k]))
+    return best
 
 
 def cpu_model() -> str:
@@ -83,549 +89,505 @@ def cpu_model() -> str:
 
 
 def machine() -> dict:
+    import numba
+
+    try:
+        nproc = int(subprocess.run(["nproc"], capture_output=True, text=True).stdout)
+    except (OSError, ValueError):
+        nproc = os.cpu_count()
     return {
-        "nproc": os.cpu_count(),
-        "usable_cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-        else os.cpu_count(),
-        "cpu_model": cpu_model(),
-        "python": sys.version.split()[0],
+        "nproc": nproc, "cpu_model": cpu_model(), "python": sys.version.split()[0],
+        "mujoco": mujoco.__version__, "numba": numba.__version__, "numpy": np.__version__,
+        "platform": platform.platform(),
         "load_average_at_start": list(os.getloadavg()),
     }
 
 
+def versions() -> dict:
+    from importlib import metadata
+
+    out = {}
+    for name in ("fuzzyctl", "mujoco", "numba", "llvmlite", "numpy", "scipy", "control"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def git_commit() -> str | None:
+    done = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                          text=True)
+    return done.stdout.strip() or None
+
+
 def us(seconds: float) -> str:
-    return f"{seconds * 1e6:9.2f} us"
+    return f"{seconds * 1e6:.2f} us"
 
 
-def table(title: str, header: list[str], rows: list[list[str]]) -> None:
-    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+def table(title: str, header: list[str], rows: list[list]) -> None:
+    rows = [[str(c) for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
     print(f"\n{title}")
     print("  " + "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
     for row in rows:
-        print("  " + "  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)))
+        print("  " + "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)))
 
 
-# ------------------------------------------------------------------ compile time
+def goal(name: str, value: float, text: str, target: str, met: bool) -> dict:
+    """One row of the summary table."""
+    return {"benchmark": name, "value": value, "measured": text, "target": target,
+            "met": bool(met)}
 
 
-def compile_times(quick: bool) -> dict:
-    """Cold compile (empty numba cache, in a subprocess) and warm load (cache filled)."""
-    code = ("import json, time; t = time.perf_counter(); from fuzzyctl import fast; "
-            "t1 = time.perf_counter(); s = fast.compile_all(); "
-            "print(json.dumps({'import_s': t1 - t, 'compile_all_s': s}))")
-    out: dict = {"in_process_compile_all_s": fast.compile_all()}
-    if quick:
-        out["note"] = "--quick: cold compile not measured"
-        return out
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        for key in ("cold", "warm"):
-            done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                                  text=True, check=True)
-            out[key] = json.loads(done.stdout.strip().splitlines()[-1])
-    return out
+def finite(obj):
+    """JSON-safe copy: non-finite floats become None."""
+    if isinstance(obj, dict):
+        return {str(k): finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
-# ------------------------------------------------------------------ (a) closed loop
+def bare_rollout(model: mujoco.MjModel, cfg, steps: int) -> Callable[[], object]:
+    """Open-loop ``mujoco.rollout.rollout`` (MuJoCo's C loop, no Python per step, no
+    callback, zero control) of ``steps`` steps from the experiment's initial state."""
+    from fuzzyctl.mujoco_plant import MujocoPlant
 
-
-def closed_loop(quick: bool, repeats: int) -> list[dict]:
-    return [closed_loop_one(robot, name, goal, quick, repeats) for robot, name, goal in ROBOTS]
-
-
-def closed_loop_one(robot: str, name: str, goal: float, quick: bool, repeats: int) -> dict:
-    cfg = load_experiment(name)
-    law = cfg.build_controller("afbc")
-    model = fast.fast_model(cfg)
-    h = cfg.mujoco.timestep
-    steps = 2_000 if quick else 5_000
-    ref_steps = (100 if quick else 200) if h >= 0.01 else (200 if quick else 500)
-    plant = MujocoPlant.from_config(cfg.mujoco, model)
-    data = mujoco.MjData(plant.model)
+    mj = cfg.mujoco
+    plant = MujocoPlant(model, joint=mj.joint, actuator=mj.actuator, motor=mj.motor)
+    data = mujoco.MjData(model)
     plant.set_state(data, np.asarray(cfg.x0, dtype=float))
-    state = np.empty(mujoco.mj_stateSize(plant.model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
-    mujoco.mj_getState(plant.model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-
-    def bare_c():
-        mujoco.rollout.rollout(plant.model, data, state, nstep=steps)
-
-    def bare_python():
-        mujoco.mj_setState(plant.model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-        for _ in range(steps):
-            mujoco.mj_step(plant.model, data)
-
-    def fast_run(duration):
-        traj = fast.fast_rollout_mujoco(cfg, law, duration=duration, model=model)
-        assert traj.success, traj.message
-
-    def ref_run():
-        traj = rollout_mujoco(cfg, law, duration=ref_steps * h, model=model)
-        assert traj.success, traj.message
-
-    bare_c()
-    fast_run(h)
-    samples: dict[str, list[float]] = {k: [] for k in (
-        "bare_c", "bare_python", "fast", "fast_one_step", "reference")}
-    for _ in range(repeats):
-        samples["bare_c"].append(timed(bare_c) / steps)
-        samples["fast"].append(timed(lambda: fast_run(steps * h)) / steps)
-        samples["fast_one_step"].append(timed(lambda: fast_run(h)))
-        samples["bare_python"].append(timed(bare_python) / steps)
-        samples["reference"].append(timed(ref_run) / ref_steps)
-    # the fixed cost of a call (MjData, set_state, noise draws, packing the law) spread
-    # over the run's steps, removed for the marginal per-step cost
-    marginal = [(f * steps - one) / (steps - 1) for f, one in
-                zip(samples["fast"], samples["fast_one_step"], strict=True)]
-    ratios = {
-        # primary: the ratio of the best times (what each costs when nothing else runs on
-        # its core); the median of per-repeat ratios beside it
-        "fast_over_bare": min(marginal) / min(samples["bare_c"]),
-        "fast_over_bare_median_of_pairs": median(
-            m / b for m, b in zip(marginal, samples["bare_c"], strict=True)),
-        "fast_with_setup_over_bare": min(samples["fast"]) / min(samples["bare_c"]),
-        "reference_over_bare": min(samples["reference"]) / min(samples["bare_c"]),
-        "bare_python_over_bare": min(samples["bare_python"]) / min(samples["bare_c"]),
-    }
-    ratios["reference_over_fast"] = ratios["reference_over_bare"] / ratios["fast_over_bare"]
-    return {
-        "robot": robot, "experiment": name, "timestep": h, "integrator":
-        cfg.mujoco.integrator, "rules": [b.n_rules for b in law.bases if b is not None],
-        "noise_variance": cfg.simulation.noise_variance,
-        "input_disturbance": bool(cfg.mujoco.input_disturbance.amplitudes),
-        "steps": steps, "reference_steps": ref_steps, "repeats": repeats,
-        "seconds_per_step": {
-            "bare_mj_step_c": min(samples["bare_c"]),
-            "bare_mj_step_python_loop": min(samples["bare_python"]),
-            "fast_marginal": min(marginal), "fast_with_setup": min(samples["fast"]),
-            "fast_setup_per_call": min(samples["fast_one_step"]),
-            "reference": min(samples["reference"]),
-        },
-        "seconds_per_step_median": {
-            "bare_mj_step_c": median(samples["bare_c"]),
-            "fast_marginal": median(marginal), "reference": median(samples["reference"]),
-        },
-        "ratios": ratios, "goal_fast_over_bare": goal,
-        "goal_met": ratios["fast_over_bare"] <= goal,
-    }
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, state, spec)
+    return lambda: mujoco.rollout.rollout(model, data, state, nstep=steps)
 
 
-# ------------------------------------------------------------------ (b) analytic
+def phi_law(cfg):
+    """The paper's AFBC with phi != 0 (the law on jets): every step's disturbance bound
+    set to constant = gain = 1e-3. (0.5 and 1 make Ex. 3's loop with the paper's gains
+    diverge within 0.02 s, analytic and MuJoCo alike; 0.1 / 0.01 within 1.6 s. The cost
+    per step does not depend on the values, only on phi != 0.)"""
+    from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, DisturbanceBound
+
+    bound = DisturbanceBound(constant=1e-3, gain=1e-3)
+    steps = [dataclasses.replace(s, bound=bound) for s in cfg.afbc.steps]
+    return AdaptiveFuzzyBackstepping(steps, gamma_power=cfg.afbc.gamma_power)
 
 
-def _no_noise(cfg: ExperimentConfig) -> ExperimentConfig:
-    return dataclasses.replace(cfg, simulation=dataclasses.replace(
-        cfg.simulation, noise_variance=0.0))
+# ------------------------------------------------------------------ analytic
 
 
-def analytic(quick: bool, repeats: int) -> list[dict]:
-    names = ("ex1_pendulum",) if quick else ("ex1_pendulum", "ex3_arm_tracking")
-    return [analytic_one(name, quick, repeats) for name in names]
+ANALYTIC_CASES = (  # (label, experiment, MJCF model of the same robot, phi != 0)
+    ("Ex. 1 cart-pole", "ex1_pendulum", "ex1_pendulum", False),
+    ("Ex. 2 tracking", "ex2_tracking", "ex1_pendulum", False),
+    ("Ex. 3 arm", "ex3_arm_tracking", "ex3_arm_tracking", False),
+    ("Ex. 3 arm, phi != 0", "ex3_arm_tracking", "ex3_arm_tracking", True),
+)
 
 
-def analytic_one(name: str, quick: bool, repeats: int) -> dict:
+def control_system(plant, law, reference):
+    """python-control's NonlinearIOSystem of the same closed loop: state [x, adaptive],
+    the update calls the plant's ``.dynamics`` and the law (Python calls of the same
+    compiled code)."""
     import control
 
-    cfg = _no_noise(load_experiment(name))  # a continuous solver cannot take sampled noise
-    # Ex. 3 at its file's step 0.01 diverges in the analytic simulator (t = 3.4 s without
-    # noise; 0.005 at 14 s): 0.002 is the largest step that completes 20 s
-    step = 0.002 if name.startswith("ex3") else cfg.simulation.step
-    settings = dataclasses.replace(cfg.simulation, duration=20.0, step=step)
-    plant, law = cfg.build_plant(), cfg.build_controller("afbc")
-    compiled = fast.CompiledAFBC(law)
-    x0 = np.asarray(cfg.x0, dtype=float)
-    a0 = law.initial_adaptive_state()
+    from fuzzyctl.sim.analytic import reference_order
+
     n, order = plant.order, reference_order(law)
 
-    def field(t, s, u, params):
+    def update(t, s, u, params):
         x, a = s[:n], s[n:]
-        out = law(t, measure(x, 0.0), a, cfg.reference.derivatives(t, order))
+        out = law(t, x, a, reference.derivatives(t, order))
         return np.concatenate([plant.dynamics(t, x, out.u), out.adaptive_rate])
 
-    system = control.NonlinearIOSystem(field, None, inputs=0, states=n + a0.size,
-                                       name="afbc_closed_loop")
-    runs: dict[str, list[float]] = {"simulate": [], "simulate_compiled_law": [],
-                                    "control_default": []}
-    got: dict = {}
-    for _ in range(repeats):
-        runs["simulate"].append(timed(lambda: got.__setitem__("sim", simulate(
-            plant, law, cfg.reference, x0, settings))))
-        runs["simulate_compiled_law"].append(timed(lambda: got.__setitem__(
-            "sim_fast", simulate(plant, compiled, cfg.reference, x0, settings))))
-        runs["control_default"].append(timed(lambda: got.__setitem__(
-            "ct", control.input_output_response(
-                system, got["sim"].t, initial_state=np.concatenate([x0, a0])))))
-    tight = {"rtol": 1e-9, "atol": 1e-11}
-    if not quick:
-        runs["control_tight"] = [timed(lambda: got.__setitem__(
-            "ct_tight", control.input_output_response(
-                system, got["sim"].t, initial_state=np.concatenate([x0, a0]),
-                solve_ivp_kwargs=tight)))]
-    sim = got["sim"]
-
-    def gap(resp) -> dict:
-        return {"max_abs_y": float(np.max(np.abs(resp.states[0] - sim.x[:, 0]))),
-                "max_abs_x": [float(v) for v in np.max(np.abs(resp.states[:n].T - sim.x),
-                                                       axis=0)],
-                "max_abs_adaptive": float(np.max(np.abs(resp.states[n:].T - sim.adaptive))),
-                "success": bool(resp.success)}
-
-    agreement = {"control_default": gap(got["ct"]),
-                 "simulate_compiled_law_bitwise": bool(all(
-                     np.array_equal(getattr(got["sim_fast"], k), getattr(sim, k))
-                     for k in ("x", "u", "adaptive")))}
-    if "ct_tight" in got:
-        agreement["control_tight"] = gap(got["ct_tight"])
-    return {
-        "experiment": name, "duration": 20.0, "step": settings.step, "mode": settings.mode,
-        "rules": [b.n_rules for b in law.bases if b is not None], "repeats": repeats,
-        "seconds": {k: median(v) for k, v in runs.items()},
-        "ratios": {
-            "control_default_over_simulate": median(
-                c / s for c, s in zip(runs["control_default"], runs["simulate"], strict=True)),
-            "simulate_over_simulate_compiled_law": median(
-                s / f for s, f in zip(runs["simulate"], runs["simulate_compiled_law"],
-                                      strict=True)),
-            **({"control_tight_over_simulate": runs["control_tight"][0]
-                / median(runs["simulate"])} if "control_tight" in runs else {}),
-        },
-        "control_solver": {"default": "solve_ivp RK45, rtol 1e-3, atol 1e-6",
-                           "tight": f"solve_ivp RK45, rtol {tight['rtol']}, "
-                                    f"atol {tight['atol']}"},
-        "agreement": agreement,
-    }
+    size = n + law.initial_adaptive_state().shape[0]
+    return control.NonlinearIOSystem(update, None, inputs=0, states=size,
+                                     name="closed_loop")
 
 
-# ------------------------------------------------------------------ (c) fuzzy basis
+def analytic(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
+    rows, summary = [], []
+    for label, name, model_name, phi in ANALYTIC_CASES:
+        try:
+            row = analytic_one(label, name, model_name, phi, quick, repeats)
+        except Exception as error:  # noqa: BLE001  (reported, the others go on)
+            traceback.print_exc()
+            rows.append({"case": label, "error": f"{type(error).__name__}: {error}"})
+            continue
+        rows.append(row)
+        log(f"  analytic {label}: {row['ratio_to_mj_step']:.2f}x mj_step, "
+            f"{row['speedup_over_control']:.0f}x python-control")
+        summary.append(goal(f"analytic {label}: RK4 step / bare mj_step",
+                            row["ratio_to_mj_step"], f"{row['ratio_to_mj_step']:.2f}x",
+                            "<= 3x", row["ratio_to_mj_step"] <= 3.0))
+        summary.append(goal(f"analytic {label}: speed-up over python-control",
+                            row["speedup_over_control"], f"{row['speedup_over_control']:.0f}x",
+                            ">= 50x", row["speedup_over_control"] >= 50.0))
+    return {"cases": rows, "summary": summary}
 
 
-def simpful_system(simpful, basis, centres, sigmas, half, theta):
-    """A simpful Sugeno system of the same rules: Gaussian sets, product AND, constant
-    consequents theta_l, so its output is sum_l xi_l theta_l."""
-    fs = simpful.FuzzySystem(show_banner=False, operators=["AND_PRODUCT"], verbose=False)
-    for j, name in enumerate(("x1", "x2")):
-        sets = [simpful.FuzzySet(function=simpful.Gaussian_MF(float(c), float(s)),
-                                 term=f"m{k}")
-                for k, (c, s) in enumerate(zip(centres[j], sigmas[j], strict=True))]
-        fs.add_linguistic_variable(name, simpful.LinguisticVariable(
-            sets, universe_of_discourse=[-10 * half[j], 10 * half[j]]))
-    rules = []
-    for rule, (k0, k1) in enumerate(basis.rule_index):
-        fs.set_crisp_output_value(f"f{rule}", float(theta[rule]))
-        rules.append(f"IF (x1 IS m{k0}) AND (x2 IS m{k1}) THEN (y IS f{rule})")
-    fs.add_rules(rules)
-    return fs
+def analytic_one(label, name, model_name, phi, quick, repeats) -> dict:
+    import control
 
+    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.sim.analytic import simulate
+    from fuzzyctl.sim.mujoco import compiled_model
 
-def basis_bench(quick: bool, repeats: int) -> dict:
-    import simpful
-    import skfuzzy
-
-    cfg = load_experiment("ex1_pendulum")
-    inputs = cfg.afbc.steps[1].memberships
-    basis = FuzzyBasis(inputs)
-    rng = np.random.default_rng(0)
-    half = np.array([max(m.centres) for m in inputs])
-    batch = 1_000 if quick else 10_000
-    states = rng.uniform(-1.0, 1.0, size=(batch, 2)) * half
-    theta = rng.normal(size=basis.n_rules)
-    centres = [np.asarray(m.centres) for m in inputs]
-    sigmas = [np.asarray(m.widths) for m in inputs]
-
-    def skf_one(x):
-        grades = [skfuzzy.membership.gaussmf(x[j], centres[j], sigmas[j]) for j in range(2)]
-        w = np.multiply.outer(grades[0], grades[1]).ravel()
-        return w / w.sum()
-
-    def skf_batch(xs):
-        g0 = skfuzzy.membership.gaussmf(xs[:, :1], centres[0], sigmas[0])
-        g1 = skfuzzy.membership.gaussmf(xs[:, 1:], centres[1], sigmas[1])
-        w = (g0[:, :, None] * g1[:, None, :]).reshape(len(xs), -1)
-        return w / w.sum(axis=1, keepdims=True)
-
-    quiet = contextlib.redirect_stdout(io.StringIO())  # simpful prints what it detects
-    with quiet:
-        fs = simpful_system(simpful, basis, centres, sigmas, half, theta)
-
-    def simpful_one(x):
-        fs.set_variable("x1", float(x[0]))
-        fs.set_variable("x2", float(x[1]))
-        with contextlib.redirect_stdout(io.StringIO()):
-            return fs.Sugeno_inference(["y"])["y"]
-
-    singles = 100 if quick else 500
-    simpful_count = 50 if quick else 300
-    one = states[:singles]
-    compiled_basis = fast.CompiledBasis(basis)
-    compiled_basis(one[:1])
-    single: dict[str, list[float]] = {k: [] for k in (
-        "fuzzyctl_numpy", "fuzzyctl_compiled", "skfuzzy", "simpful")}
-    batched: dict[str, list[float]] = {k: [] for k in (
-        "fuzzyctl_numpy", "fuzzyctl_compiled", "skfuzzy")}
-    for _ in range(repeats):
-        single["fuzzyctl_numpy"].append(timed(lambda: [basis(x) for x in one]) / singles)
-        single["fuzzyctl_compiled"].append(
-            timed(lambda: [compiled_basis(x) for x in one]) / singles)
-        single["skfuzzy"].append(timed(lambda: [skf_one(x) for x in one]) / singles)
-        single["simpful"].append(
-            timed(lambda: [simpful_one(x) for x in states[:simpful_count]]) / simpful_count)
-        batched["fuzzyctl_numpy"].append(timed(lambda: basis(states)) / batch)
-        batched["fuzzyctl_compiled"].append(timed(lambda: compiled_basis(states)) / batch)
-        batched["skfuzzy"].append(timed(lambda: skf_batch(states)) / batch)
-    ours = basis(states)
-    compiled = compiled_basis(states)
-    sk = skf_batch(states)
-    sk_one = np.array([skf_one(x) for x in one])
-    simp = np.array([simpful_one(x) for x in states[:simpful_count]])
-    single_s = {k: median(v) for k, v in single.items()}
-    batched_s = {k: median(v) for k, v in batched.items()}
-    return {
-        "rules": basis.n_rules, "memberships": "5 Gaussians on +-pi/6 per input (Ex. 1)",
-        "batch": batch, "repeats": repeats, "seconds_per_state_single_call": single_s,
-        "seconds_per_state_batched": batched_s,
-        "ratios_single_call_over_fuzzyctl_numpy": {
-            k: v / single_s["fuzzyctl_numpy"] for k, v in single_s.items()},
-        "ratios_batched_over_fuzzyctl_numpy": {
-            k: v / batched_s["fuzzyctl_numpy"] for k, v in batched_s.items()},
-        "agreement": {
-            "compiled_vs_fuzzyctl_numpy_max_abs_xi": float(np.max(np.abs(compiled - ours))),
-            "skfuzzy_vs_fuzzyctl_max_abs_xi": float(np.max(np.abs(sk - ours))),
-            "skfuzzy_single_vs_fuzzyctl_max_abs_xi": float(np.max(np.abs(sk_one - ours[
-                :singles]))),
-            "simpful_sugeno_vs_xi_theta_max_abs": float(np.max(np.abs(
-                simp - ours[:simpful_count] @ theta))),
-        },
-    }
-
-
-# ------------------------------------------------------------------ (d) sweep
-
-
-_WORKER: dict = {}
-
-
-def _init_worker(name: str, duration: float) -> None:
     cfg = load_experiment(name)
-    _WORKER.update(cfg=cfg, law=cfg.build_controller("afbc"), model=fast.fast_model(cfg),
-                   duration=duration)
-    fast.compile_all()
+    # noise off on both sides: python-control's continuous solver cannot take a sampled
+    # noise; the cost per step of simulate is the same with it
+    settings = dataclasses.replace(cfg.simulation, noise_variance=0.0,
+                                   duration=4.0 if quick else 20.0)
+    plant = cfg.build_plant()
+    law = phi_law(cfg) if phi else cfg.build_controller("afbc")
+    x0 = np.asarray(cfg.x0, dtype=float)
+    steps = settings.n_steps
+    model_cfg = load_experiment(model_name)
+    model = compiled_model(model_cfg)
+    if model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4:
+        raise RuntimeError(f"{model_name}'s model does not integrate with RK4")
+    got: dict = {}
+
+    def run_simulate():
+        got["sim"] = simulate(plant, law, cfg.reference, x0, settings)
+
+    run_simulate()  # compile (or load from the cache)
+    if not got["sim"].success:
+        raise RuntimeError(f"simulate: {got['sim'].message}")
+    best = interleaved({"simulate": run_simulate,
+                        "mj_step": bare_rollout(model, model_cfg, steps)}, repeats)
+    per_step = {k: v / steps for k, v in best.items()}
+
+    # python-control on the same grid (t_eval = simulate's samples), its default solver
+    # (scipy solve_ivp RK45, rtol 1e-3, atol 1e-6); a shorter horizon when 20 s would take
+    # too long, the time then scaled per grid step
+    system = control_system(plant, law, cfg.reference)
+    s0 = np.concatenate([x0, law.initial_adaptive_state()])
+    t = got["sim"].t
+    probe_n = min(len(t), int(round(1.0 / settings.step)) + 1)
+    probe = timed(lambda: control.input_output_response(system, t[:probe_n],
+                                                        initial_state=s0))
+    budget = 2.0 if quick else 5.0
+    n_grid = int(min(len(t), max(probe_n, (probe_n - 1) * budget / max(probe, 1e-9) + 1)))
+    pc_runs = 1 if probe * (n_grid / probe_n) > budget / 3 else 2
+    pc_best = math.inf
+    for _ in range(pc_runs):
+        start = time.perf_counter()
+        got["ct"] = control.input_output_response(system, t[:n_grid], initial_state=s0)
+        pc_best = min(pc_best, time.perf_counter() - start)
+    pc_per_step = pc_best / (n_grid - 1)
+    resp, sim = got["ct"], got["sim"]
+    gap = float(np.max(np.abs(resp.states[0] - sim.x[:n_grid, 0])))
+    return {
+        "case": label, "experiment": name, "phi_nonzero": phi, "mjcf_model": model_name,
+        "step": settings.step, "duration": settings.duration, "rk4_steps": steps,
+        "rules": [b.n_rules for b in getattr(law, "bases", ()) if b is not None],
+        "adaptive_states": int(law.initial_adaptive_state().shape[0]),
+        "repeats": repeats, "best_s": best,
+        "seconds_per_step": {"simulate": per_step["simulate"],
+                             "bare_mj_step_rk4": per_step["mj_step"],
+                             "python_control": pc_per_step},
+        "ratio_to_mj_step": per_step["simulate"] / per_step["mj_step"],
+        "speedup_over_control": pc_per_step / per_step["simulate"],
+        "python_control": {
+            "solver": "solve_ivp RK45 (python-control default, rtol 1e-3, atol 1e-6), "
+                      "t_eval = simulate's grid",
+            "horizon_s": float(t[n_grid - 1]), "grid_steps": n_grid - 1, "runs": pc_runs,
+            "seconds": pc_best, "success": bool(resp.success),
+            "max_abs_dy_vs_simulate": gap,
+        },
+    }
 
 
-def _run_seed(seed: int) -> float:
-    w = _WORKER
-    traj = fast.fast_rollout_mujoco(w["cfg"], w["law"], duration=w["duration"], seed=seed,
-                                    model=w["model"])
-    return float(np.sum(np.abs(traj.error)))
+# ------------------------------------------------------------------ mujoco
 
 
-def sweep(quick: bool, workers: int) -> dict:
-    out = {"fast_pool": fast_pool(quick, workers)}
-    if importlib.util.find_spec("fuzzyctl.sweep") is not None:
-        out["fuzzyctl_sweep"] = sweep_engine(quick, workers)
-    return out
+MUJOCO_CASES = (  # (label, experiment, law)
+    ("cart-pole (Ex. 1) AFBC", "ex1_pendulum", "afbc"),
+    ("cart-pole (Ex. 1) IAFC", "ex1_pendulum", "iafc"),
+    ("cart-pole (Ex. 1) ideal", "ex1_pendulum", "ideal"),
+    ("arm + motor (Ex. 3) AFBC", "ex3_arm_tracking", "afbc"),
+    ("arm + motor (Ex. 3) ideal", "ex3_arm_tracking", "ideal"),
+    ("robots/dmc_cartpole AFBC", "robots/dmc_cartpole", "afbc"),
+    ("robots/dmc_pendulum AFBC", "robots/dmc_pendulum", "afbc"),
+    ("robots/geared_arm AFBC", "robots/geared_arm", "afbc"),
+)
 
 
-def fast_pool(quick: bool, workers: int) -> dict:
-    """The compiled rollout over seeds: one process, then a warm pool of ``workers``."""
-    name, duration = "ex3_arm_tracking", (5.0 if quick else 10.0)
-    count = (2 if quick else 8) * workers
-    seeds = list(range(count))
-    _init_worker(name, duration)
-    serial_start = time.perf_counter()
-    serial = [_run_seed(s) for s in seeds]
-    serial_s = time.perf_counter() - serial_start
-    context = multiprocessing.get_context("spawn")
+def mujoco_loop(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
+    rows, summary = [], []
+    for label, name, controller in MUJOCO_CASES:
+        try:
+            row = mujoco_one(label, name, controller, quick, repeats)
+        except Exception as error:  # noqa: BLE001  (reported, the others go on)
+            traceback.print_exc()
+            rows.append({"case": label, "error": f"{type(error).__name__}: {error}"})
+            continue
+        rows.append(row)
+        q = row["ratios"]
+        log(f"  mujoco {label}: compiled {q['compiled']:.2f}x, callback {q['callback']:.1f}x")
+        summary.append(goal(f"mujoco {label}: compiled step / bare mj_step", q["compiled"],
+                            f"{q['compiled']:.2f}x", "<= 1.5x", q["compiled"] <= 1.5))
+    return {"cases": rows, "summary": summary}
+
+
+def mujoco_one(label, name, controller, quick, repeats) -> dict:
+    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.sim.mujoco import compiled_model, rollout_mujoco
+
+    cfg = load_experiment(name)
+    law = cfg.build_controller(controller)
+    model = compiled_model(cfg)
+    h = cfg.mujoco.physics_step
+    steps = int(round(min(20.0, (2_000 if quick else 10_000) * h) / h))
+    cb_steps = 200 if quick else 500
+
+    def compiled(n):
+        def run():
+            traj = rollout_mujoco(cfg, law, duration=n * h, model=model)
+            if not traj.success:
+                raise RuntimeError(traj.message)
+        return run
+
+    def callback():
+        traj = rollout_mujoco(cfg, law, duration=cb_steps * h, model=model, engine="callback")
+        if not traj.success:
+            raise RuntimeError(traj.message)
+
+    compiled(1)()  # compile (or load from the cache)
+    callback()
+    best = interleaved({"bare": bare_rollout(model, cfg, steps), "compiled": compiled(steps),
+                        "compiled_1_step": compiled(1), "callback": callback}, repeats)
+    bare = best["bare"] / steps
+    per_step = {"bare_mj_step": bare, "compiled": best["compiled"] / steps,
+                "compiled_marginal": (best["compiled"] - best["compiled_1_step"]) / (steps - 1),
+                "callback": best["callback"] / cb_steps}
+    return {
+        "case": label, "experiment": name, "law": controller, "timestep": h,
+        "integrator": cfg.mujoco.integrator, "motor": cfg.mujoco.motor is not None,
+        "input_disturbance": bool(cfg.mujoco.input_disturbance.amplitudes),
+        "noise_variance": cfg.simulation.noise_variance,
+        "steps": steps, "callback_steps": cb_steps, "repeats": repeats,
+        "seconds_per_step": per_step, "compiled_call_setup_s": best["compiled_1_step"],
+        "ratios": {"compiled": per_step["compiled"] / bare,
+                   "compiled_marginal": per_step["compiled_marginal"] / bare,
+                   "callback": per_step["callback"] / bare},
+    }
+
+
+# ------------------------------------------------------------------ sweep
+
+
+def shipped_sweep():
+    """The shipped sweep file as it is; if it does not load because of its
+    ``engine = "auto"`` (older spelling; every law now runs on the compiled engine), with
+    engine "compiled" and a note saying so."""
+    from fuzzyctl.errors import ConfigError
+    from fuzzyctl.sweep import load_sweep
+
+    try:
+        return load_sweep(SWEEP_FILE), None
+    except ConfigError as error:
+        data = tomllib.loads(SWEEP_FILE.read_text())
+        if data.get("engine") != "auto":
+            raise
+        data["engine"] = "compiled"
+        return load_sweep(data), (f"the shipped file does not load ({error}); run with "
+                                  "engine = \"compiled\" (what \"auto\" meant for AFBC, and "
+                                  "every law is compiled now)")
+
+
+def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], None]) -> dict:
+    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.sim.mujoco import compiled_model
+    from fuzzyctl.sweep import run_sweep
+
+    sweep, note = shipped_sweep()
+    limit = 12 if quick else None
+    counts = sorted({1, workers})
+    seconds: dict[str, list[float]] = {str(w): [] for w in counts}
+    inside: dict[str, float] = {}
+    results: dict = {}
+    for r in range(repeats):
+        for w in (counts if r % 2 == 0 else counts[::-1]):
+            with tempfile.TemporaryDirectory() as out:
+                start = time.perf_counter()
+                result = run_sweep(sweep, out, workers=w, limit=limit, progress=False)
+                seconds[str(w)].append(time.perf_counter() - start)
+            if result.counts.get("failed", 0):  # diverged runs are results, not errors
+                raise RuntimeError(f"sweep runs failed: {result.counts}")
+            results[str(w)] = result
+            inside[str(w)] = sum(float(row.get("wall_time_s") or 0.0) for row in result.rows)
+    base = load_experiment(sweep.experiment_file)
+    h = base.mujoco.physics_step
+    rows = results[str(workers)].rows
+    physics_steps = int(sum(round(float(row["t_end"]) / h) for row in rows))
+    runs = len(rows)
+    best = {k: min(v) for k, v in seconds.items()}
+    steps_per_s = {k: physics_steps / v for k, v in best.items()}
+
+    # open loop: the same number of runs x steps on the base model (scaled pole variants
+    # cost the same), mujoco.rollout with one MjData per thread
+    model = compiled_model(base)
+    per_run = int(round(physics_steps / runs))
+    data0 = mujoco.MjData(model)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data0, state, spec)
+    initial = np.tile(state, (runs, 1))
+    pools = {str(w): [mujoco.MjData(model) for _ in range(w)] for w in counts}
+
+    def open_loop(w):
+        return lambda: mujoco.rollout.rollout(model, pools[str(w)], initial, nstep=per_run)
+
+    open_best = interleaved({str(w): open_loop(w) for w in counts}, 3)
+    open_steps_per_s = {k: runs * per_run / v for k, v in open_best.items()}
+    fraction = steps_per_s[str(workers)] / open_steps_per_s[str(workers)]
+    speedup = best["1"] / best[str(workers)]
+    log(f"  sweep: {steps_per_s[str(workers)]:.0f} steps/s on {workers} workers "
+        f"({fraction:.1%} of open loop), {speedup:.2f}x over 1 worker")
+    summary = [
+        goal(f"sweep ex1_pole_mujoco: steps/s on {workers} workers / open-loop "
+             f"mujoco.rollout ({workers} threads)", fraction, f"{fraction:.1%}", ">= 50 %",
+             fraction >= 0.5),
+        goal(f"sweep ex1_pole_mujoco: 1 -> {workers} workers speed-up", speedup,
+             f"{speedup:.2f}x", ">= 1.8x", speedup >= 1.8),
+    ]
+    return {
+        "sweep_file": str(SWEEP_FILE.relative_to(ROOT)), "note": note, "runs": runs,
+        "counts": results[str(workers)].counts,
+        "limit": limit, "physics_steps": physics_steps, "workers": workers,
+        "repeats": repeats, "seconds": seconds, "best_s": best,
+        "steps_per_s": steps_per_s,
+        "time_inside_runs_s": inside,
+        "steps_per_s_inside_runs_one_core": {k: physics_steps / v for k, v in inside.items()
+                                             if v > 0},
+        "open_loop": {"what": "mujoco.rollout.rollout, zero control, base model, one MjData "
+                              "per thread", "best_s": open_best,
+                      "steps_per_s": open_steps_per_s},
+        "fraction_of_open_loop": fraction, "speedup": speedup,
+        "summary": summary,
+    }
+
+
+# ------------------------------------------------------------------ compile
+
+# Fresh interpreters (``python -c``) on the NUMBA_CACHE_DIR the parent sets.
+_COLD_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import dataclasses
+from fuzzyctl.experiment import load_experiment
+from fuzzyctl.sim.analytic import simulate
+from fuzzyctl.sim.mujoco import rollout_mujoco
+sys.path.insert(0, sys.argv[1])
+from bench import phi_law
+t1 = time.perf_counter()
+done, failed = [], []
+for name in ("ex1_pendulum", "ex2_tracking", "ex3_arm_tracking", "robots/dmc_cartpole",
+             "robots/dmc_pendulum", "robots/geared_arm"):
+    cfg = load_experiment(name)
+    laws = {}
+    for c in ("afbc", "iafc", "ideal"):
+        try:
+            laws[c] = cfg.build_controller(c)
+        except Exception as e:
+            failed.append([name, c, "build", f"{type(e).__name__}: {e}"])
+    if name.startswith("ex3"):
+        laws["afbc_phi"] = phi_law(cfg)
+    for c, law in laws.items():
+        runs = []
+        if getattr(cfg, "plant", None) is not None:
+            s = dataclasses.replace(cfg.simulation, duration=0.05)
+            runs.append(("analytic", lambda: simulate(cfg.build_plant(), law, cfg.reference,
+                                                      cfg.x0, s)))
+        if cfg.mujoco is not None:
+            for engine in ("compiled", "callback"):
+                runs.append((engine, lambda e=engine: rollout_mujoco(
+                    cfg, law, duration=0.05, engine=e)))
+        for what, run in runs:
+            t = time.perf_counter()
+            try:
+                run()
+                done.append([name, c, what, time.perf_counter() - t])
+            except Exception as e:
+                failed.append([name, c, what, f"{type(e).__name__}: {e}"])
+print(json.dumps({"import_s": t1 - t0, "runs_s": time.perf_counter() - t1,
+                  "total_s": time.perf_counter() - t0, "done": done, "failed": failed}))
+"""
+
+_WARM_CHILD = r"""
+import time
+t0 = time.perf_counter()
+from fuzzyctl.experiment import load_experiment
+from fuzzyctl.sim.mujoco import rollout_mujoco
+t1 = time.perf_counter()
+cfg = load_experiment("ex1_pendulum")
+rollout_mujoco(cfg, cfg.build_controller("afbc"), duration=0.1)
+t2 = time.perf_counter()
+import json
+print(json.dumps({"import_s": t1 - t0, "rollout_s": t2 - t1, "total_s": t2 - t0}))
+"""
+
+
+def _child(code: str, env: dict, *args: str) -> tuple[dict, float]:
     start = time.perf_counter()
-    with concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers, mp_context=context, initializer=_init_worker,
-            initargs=(name, duration)) as pool:
-        list(pool.map(_run_seed, range(workers)))  # start and warm every worker
-        warm = time.perf_counter()
-        parallel = list(pool.map(_run_seed, seeds))
-        parallel_s = time.perf_counter() - warm
-    steps = int(round(duration / load_experiment(name).mujoco.timestep)) * count
+    done = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True,
+                          text=True, timeout=600)
+    wall = time.perf_counter() - start
+    if done.returncode != 0:
+        raise RuntimeError(f"child failed ({done.returncode}):\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1]), wall
+
+
+def compile_bench(quick: bool, log: Callable[[str], None]) -> dict:
+    with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "MUJOCO_GL": "egl"}
+        cold, cold_wall = _child(_COLD_CHILD, env, str(HERE))
+        log(f"  cold compile: {cold_wall:.1f} s")
+        warm_runs = [_child(_WARM_CHILD, env) for _ in range(1 if quick else 3)]
+        warm_all, warm_all_wall = _child(_COLD_CHILD, env, str(HERE))
+    warm, warm_wall = min(warm_runs, key=lambda r: r[1])
+    log(f"  warm start: {warm_wall:.2f} s")
+    summary = [
+        goal("cold compile of everything (subprocess, empty numba cache)", cold_wall,
+             f"{cold_wall:.1f} s", "<= 60 s", cold_wall <= 60.0),
+        goal("warm start (subprocess: import + one short rollout)", warm_wall,
+             f"{warm_wall:.2f} s", "<= 1 s", warm_wall <= 1.0),
+    ]
     return {
-        "what": "fuzzyctl.fast.fast_rollout_mujoco over noise seeds (AFBC, motor, noise on)",
-        "engine": "concurrent.futures.ProcessPoolExecutor (spawn), warmed before timing "
-                  "(fuzzyctl.sweep runs the reference paths only)",
-        "experiment": name, "rollouts": count, "duration_each": duration,
-        "physics_steps_total": steps, "workers": workers,
-        "serial_s": serial_s, "parallel_s": parallel_s, "pool_startup_s": warm - start,
-        "rollouts_per_s": {"one_process": count / serial_s, "all_cores": count / parallel_s},
-        "steps_per_s": {"one_process": steps / serial_s, "all_cores": steps / parallel_s},
-        "speedup": serial_s / parallel_s, "efficiency": serial_s / parallel_s / workers,
-        "same_results": serial == parallel,
+        "cold": {"wall_s": cold_wall, **cold}, "warm": {"wall_s": warm_wall, **warm},
+        "warm_walls_s": [w for _, w in warm_runs],
+        "warm_everything": {"wall_s": warm_all_wall, "import_s": warm_all["import_s"],
+                            "runs_s": warm_all["runs_s"]},
+        "what": "cold: every law (afbc, iafc, ideal; afbc with phi != 0 on ex3) on every "
+                "backend/engine (analytic; mujoco compiled and callback) of ex1, ex2, ex3 "
+                "and the three robot specs, 0.05 s each, in a fresh interpreter with an "
+                "empty NUMBA_CACHE_DIR; wall time of the subprocess. warm: import + a 0.1 s "
+                "rollout of ex1 AFBC (compiled engine) on that cache, best of the runs.",
+        "summary": summary,
     }
 
 
-def sweep_engine(quick: bool, workers: int) -> dict:
-    """fuzzyctl.sweep (the lead's engine) on a gain grid: in this process, then a pool.
-
-    Its runs use the reference paths (here MuJoCo with the Python callback), and each
-    ``run_sweep`` starts its own pool and writes its table and plots: all counted."""
-    from fuzzyctl.sweep import load_sweep, run_sweep
-
-    duration = 3.0 if quick else 10.0
-    count = (2 if quick else 6) * workers
-    spec = {"experiment": "ex1_pendulum", "name": "bench", "backend": "mujoco",
-            "overrides": [f"simulation.duration={duration}"],
-            "grid": {"afbc.steps.1.k": [float(k) for k in np.linspace(3.0, 6.0, count)]}}
-    sweep_ = load_sweep(spec)
-    seconds, rows = {}, {}
-    for label, n in (("one_process", 0), ("all_cores", workers)):
-        with tempfile.TemporaryDirectory() as out:
-            start = time.perf_counter()
-            result = run_sweep(sweep_, out, workers=n, progress=False)
-            seconds[label] = time.perf_counter() - start
-            rows[label] = [{k: v for k, v in r.items() if k != "wall_time_s"}
-                           for r in result.rows]
-            if result.counts.get("ok") != count:
-                raise RuntimeError(f"sweep runs not all ok: {result.counts}")
-    steps = int(round(duration / load_experiment("ex1_pendulum").mujoco.timestep)) * count
-    return {
-        "what": "fuzzyctl.sweep.run_sweep: ex1_pendulum on MuJoCo (reference path), grid "
-                f"afbc.steps.1.k x {count}", "runs": count, "duration_each": duration,
-        "physics_steps_total": steps, "workers": workers, "serial_s": seconds["one_process"],
-        "parallel_s": seconds["all_cores"],
-        "runs_per_s": {k: count / v for k, v in seconds.items()},
-        "speedup": seconds["one_process"] / seconds["all_cores"],
-        "efficiency": seconds["one_process"] / seconds["all_cores"] / workers,
-        "same_results": rows["one_process"] == rows["all_cores"],
-        "note": "workers=0 runs in this process; the pool's start (spawn) and the table "
-                "and plots are inside the times",
-    }
+# ------------------------------------------------------------------ video (wiring)
 
 
-# ------------------------------------------------------------------ report
-
-
-def report(results: dict) -> None:
-    m = results["machine"]
-    print(f"fuzzyctl benchmarks: {m['nproc']} CPUs ({m['cpu_model']}), Python {m['python']}, "
-          f"load average {m['load_average_at_start'][0]:.2f} at start, "
-          f"{m['load_average_at_end'][0]:.2f} at end")
-    c = results.get("compile")
-    if c:
-        cold = c.get("cold", {}).get("compile_all_s")
-        warm = c.get("warm", {}).get("compile_all_s")
-        parts = ([f"{cold:.1f} s cold (empty cache)"] if cold else []) + (
-            [f"{warm:.2f} s from the cache"] if warm else [])
-        parts.append(f"{c['in_process_compile_all_s']:.2f} s in this process")
-        print("numba compile_all: " + ", ".join(parts))
-    if "closed_loop" in results:
-        rows = []
-        for r in results["closed_loop"]:
-            s, q = r["seconds_per_step"], r["ratios"]
-            rows.append([r["robot"], "+".join(map(str, r["rules"])), us(s["bare_mj_step_c"]),
-                         us(s["fast_marginal"]), f"{q['fast_over_bare']:.2f}x",
-                         f"{q['fast_over_bare_median_of_pairs']:.2f}x",
-                         f"<= {r['goal_fast_over_bare']}x {'met' if r['goal_met'] else 'MISSED'}",
-                         f"{q['fast_with_setup_over_bare']:.2f}x", us(s["reference"]),
-                         f"{q['reference_over_bare']:.1f}x", f"{q['reference_over_fast']:.1f}x"])
-        table("(a) closed-loop physics step vs bare mj_step (C, mujoco.rollout): best of "
-              f"{results['closed_loop'][0]['repeats']} interleaved repeats (and the median "
-              "of the per-repeat ratios)",
-              ["robot", "rules", "bare mj_step", "fast step", "fast/bare", "(median)", "goal",
-               "w/ setup", "reference step", "ref/bare", "ref/fast"], rows)
-    if "analytic" in results:
-        rows = []
-        for r in results["analytic"]:
-            s, q, a = r["seconds"], r["ratios"], r["agreement"]
-            rows.append([r["experiment"], f"{r['step']}", f"{s['simulate']:.2f} s",
-                         f"{s['simulate_compiled_law']:.2f} s", f"{s['control_default']:.2f} s",
-                         f"{q['control_default_over_simulate']:.2f}x",
-                         f"{a['control_default']['max_abs_y']:.1e}",
-                         f"{s['control_tight']:.2f} s" if "control_tight" in s else "-",
-                         f"{a['control_tight']['max_abs_y']:.1e}" if "control_tight" in a
-                         else "-"])
-        table("(b) 20 s analytic rollout (simulate: fixed-step RK4, law at every stage) vs "
-              "python-control input_output_response (solve_ivp RK45), same time grid",
-              ["experiment", "h", "simulate", "w/ compiled law", "control (default tol)",
-               "control/simulate", "max |dy|", "control (rtol 1e-9)", "max |dy|"], rows)
-    if "basis" in results:
-        b = results["basis"]
-        s1, sb = b["seconds_per_state_single_call"], b["seconds_per_state_batched"]
-        rows = [[k, us(s1[k]), f"{b['ratios_single_call_over_fuzzyctl_numpy'][k]:.2f}x",
-                 us(sb[k]) if k in sb else "-",
-                 f"{b['ratios_batched_over_fuzzyctl_numpy'][k]:.2f}x" if k in sb else "-"]
-                for k in s1]
-        table(f"(c) fuzzy basis, {b['rules']} rules: time per state (one call per state, and "
-              f"a batch of {b['batch']})",
-              ["implementation", "single call", "vs numpy", "batched", "vs numpy"], rows)
-        print("  agreement: " + ", ".join(f"{k} {v:.1e}" for k, v in b["agreement"].items()))
-    if "sweep" in results:
-        f = results["sweep"]["fast_pool"]
-        rows = [["fast path, 1 process", f"{f['rollouts']} x {f['duration_each']} s",
-                 f"{f['serial_s']:.2f} s", f"{f['rollouts_per_s']['one_process']:.1f}",
-                 f"{f['steps_per_s']['one_process']:.0f}", "", ""],
-                [f"fast path, {f['workers']} processes", "", f"{f['parallel_s']:.2f} s",
-                 f"{f['rollouts_per_s']['all_cores']:.1f}",
-                 f"{f['steps_per_s']['all_cores']:.0f}", f"{f['speedup']:.2f}x",
-                 f"{f['efficiency']:.0%}"]]
-        e = results["sweep"].get("fuzzyctl_sweep")
-        if e:
-            rows += [["fuzzyctl.sweep, workers=0", f"{e['runs']} x {e['duration_each']} s",
-                      f"{e['serial_s']:.2f} s", f"{e['runs_per_s']['one_process']:.2f}",
-                      f"{e['physics_steps_total'] / e['serial_s']:.0f}", "", ""],
-                     [f"fuzzyctl.sweep, workers={e['workers']}", "", f"{e['parallel_s']:.2f} s",
-                      f"{e['runs_per_s']['all_cores']:.2f}",
-                      f"{e['physics_steps_total'] / e['parallel_s']:.0f}",
-                      f"{e['speedup']:.2f}x", f"{e['efficiency']:.0%}"]]
-        table("(d) sweep throughput: one process vs all cores",
-              ["engine", "runs", "wall time", "runs/s", "physics steps/s", "speedup",
-               "efficiency"], rows)
-        print(f"  fast path: {f['experiment']} over noise seeds, warm pool (start "
-              f"{f['pool_startup_s']:.1f} s not counted), same results: {f['same_results']}")
-        if e:
-            print(f"  fuzzyctl.sweep: {e['what']}; pool start, table and plots counted; "
-                  f"same results: {e['same_results']}")
-    if "video" in results:
-        report_video(results["video"])
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        epilog="Results: a table on stdout and a JSON file (default benchmarks/latest.json).",
-    )
-    parser.add_argument("--quick", action="store_true",
-                        help="shorter runs, fewer repeats, no cold compile: a smoke run")
-    parser.add_argument("--repeats", type=int, default=None,
-                        help="interleaved repeats of (a) (default 9, quick 2); (b) runs 3, "
-                             "(c) at most 5")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                        help="processes for the sweep (default: every CPU)")
-    parser.add_argument("--only", nargs="+", choices=("compile", "a", "b", "c", "d", "e"),
-                        help="run only these sections")
-    parser.add_argument("--out", type=Path, default=HERE / "latest.json",
-                        help="where to write the JSON results")
-    args = parser.parse_args(argv)
-    repeats = args.repeats or (2 if args.quick else 9)
-    only = set(args.only or ("compile", "a", "b", "c", "d", "e"))
-    results: dict = {"machine": machine(), "quick": args.quick}
-    if "compile" in only:
-        results["compile"] = compile_times(args.quick)
-    else:
-        fast.compile_all()
-    if "a" in only:
-        results["closed_loop"] = closed_loop(args.quick, repeats)
-    if "b" in only:
-        results["analytic"] = analytic(args.quick, 1 if args.quick else 3)
-    if "c" in only:
-        results["basis"] = basis_bench(args.quick, min(repeats, 5))
-    if "d" in only:
-        results["sweep"] = sweep(args.quick, args.workers)
-    if "e" in only:
-        results["video"] = bench_video(args.quick, args.workers)
-    results["machine"]["load_average_at_end"] = list(os.getloadavg())
-    results["metadata"] = run_metadata(packages=PACKAGES)
-    report(results)
-    write_json(args.out, results)
-    print(f"\nwrote {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def video_section(full: bool, workers: int, log: Callable[[str], None]) -> dict:
+    """bench_video at its quick size (320 x 240, one repeat) unless --video-full (640 x
+    480, two repeats: about 15 minutes on this 2-core machine, over the run's budget)."""
+    v = bench_video(not full, workers)
+    met = v["speedup"] >= v.get("goal_speedup_2_cores", 1.8)
+    log(f"  video: {v['speedup']:.2f}x on {workers} processes")
+    v["summary"] = [goal(f"video {v['video_seconds']:.0f} s: {workers} processes vs 1",
+                         v["speedup"], f"{v['speedup']:.2f}x",
+                         f">= {v.get('goal_speedup_2_cores', 1.8)}x", met)]
+    return v
 
 
 # ------------------------------------------------------------------ (e) video
@@ -721,3 +683,134 @@ def report_video(v: dict) -> None:
           f"{v['frames_height']} ({v['trajectory'][:40]}): best of {v['repeats']}",
           ["render_video", "wall time", "speedup"], rows)
     print(f"  same MP4 bytes: {v['same_mp4']}")
+
+
+# ------------------------------------------------------------------ report and main
+
+
+def report(results: dict) -> None:
+    m = results["machine"]
+    print(f"\nfuzzyctl benchmarks, {results['date']}: {m['nproc']} CPUs ({m['cpu_model']}), "
+          f"MuJoCo {m['mujoco']}, numba {m['numba']}, load average "
+          f"{m['load_average_at_start'][0]:.2f} at start, {m['load_average_at_end'][0]:.2f} "
+          f"at end, {results['total_s']:.0f} s in all")
+    if "analytic" in results and "cases" in results["analytic"]:
+        rows = [[r["case"], r["step"], us(r["seconds_per_step"]["simulate"]),
+                 us(r["seconds_per_step"]["bare_mj_step_rk4"]),
+                 f"{r['ratio_to_mj_step']:.2f}x", us(r["seconds_per_step"]["python_control"]),
+                 f"{r['python_control']['horizon_s']:.1f} s",
+                 f"{r['speedup_over_control']:.0f}x",
+                 f"{r['python_control']['max_abs_dy_vs_simulate']:.1e}"]
+                for r in results["analytic"]["cases"] if "error" not in r]
+        table("analytic closed loop, per RK4 step (noise off), best of interleaved repeats",
+              ["case", "h", "simulate", "bare mj_step", "ratio", "python-control",
+               "(horizon)", "speed-up", "max |dy|"], rows)
+    if "mujoco" in results and "cases" in results["mujoco"]:
+        rows = [[r["case"], f"{r['timestep']} {r['integrator']}",
+                 us(r["seconds_per_step"]["bare_mj_step"]),
+                 us(r["seconds_per_step"]["compiled"]), f"{r['ratios']['compiled']:.2f}x",
+                 f"{r['ratios']['compiled_marginal']:.2f}x",
+                 us(r["seconds_per_step"]["callback"]), f"{r['ratios']['callback']:.1f}x"]
+                for r in results["mujoco"]["cases"] if "error" not in r]
+        table("MuJoCo closed loop per physics step vs bare mj_step (mujoco.rollout, C): best "
+              "of interleaved repeats",
+              ["case", "h, integrator", "bare", "compiled", "ratio", "(marginal)", "callback",
+               "ratio"], rows)
+    s = results.get("sweep")
+    if s and "best_s" in s:
+        w = str(s["workers"])
+        rows = [[f"fuzzyctl sweep, {k} worker(s)", f"{s['best_s'][k]:.2f} s",
+                 f"{s['steps_per_s'][k]:.0f}",
+                 f"{s['open_loop']['steps_per_s'][k]:.0f}",
+                 f"{s['steps_per_s'][k] / s['open_loop']['steps_per_s'][k]:.1%}"]
+                for k in s["best_s"]]
+        table(f"sweep {s['sweep_file']}: {s['runs']} runs, {s['physics_steps']} physics steps",
+              ["", "wall time", "physics steps/s", "open loop (same threads)", "fraction"],
+              rows)
+        print(f"  1 -> {w} workers: {s['speedup']:.2f}x; time inside the runs (sum of "
+              f"wall_time_s): {s['time_inside_runs_s'][w]:.2f} s")
+        if s.get("note"):
+            print(f"  note: {s['note']}")
+    if "video" in results and "best_s" in results["video"]:
+        report_video(results["video"])
+    c = results.get("compile")
+    if c and "cold" in c:
+        print(f"\ncompile: cold {c['cold']['wall_s']:.1f} s (import {c['cold']['import_s']:.1f}"
+              f" s, {len(c['cold']['done'])} short runs), warm start {c['warm']['wall_s']:.2f} s"
+              f" (import {c['warm']['import_s']:.2f} s + rollout {c['warm']['rollout_s']:.2f} s)"
+              f", every run from the warm cache {c['warm_everything']['wall_s']:.1f} s")
+        for f in c["cold"]["failed"]:
+            print(f"  not run: {' '.join(map(str, f))}")
+    rows = [[g["benchmark"], g["measured"], g["target"], "yes" if g["met"] else "NO"]
+            for g in results["summary"]]
+    rows += [[f"{name}: FAILED", e.splitlines()[-1][:60], "", "-"]
+             for name, e in results["errors"].items()]
+    table("summary", ["benchmark", "measured", "target", "met"], rows)
+
+
+def parse_only(text: str | None) -> list[str]:
+    if not text:
+        return list(SECTIONS)
+    names = [n.strip() for n in text.replace(" ", ",").split(",") if n.strip()]
+    bad = [n for n in names if n not in SECTIONS]
+    if bad:
+        raise SystemExit(f"unknown section(s) {bad}; choose from {', '.join(SECTIONS)}")
+    return names
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--only", help=f"comma-separated sections ({', '.join(SECTIONS)})")
+    parser.add_argument("--quick", action="store_true", help="fewer, shorter repeats")
+    parser.add_argument("--repeats", type=int, default=None,
+                        help="interleaved repeats per ratio (default 7, quick 3)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes for the sweep and the video (default: nproc)")
+    parser.add_argument("--video-full", action="store_true",
+                        help="the video at 640 x 480, best of 2 (about 15 min); default "
+                             "320 x 240, one repeat")
+    parser.add_argument("--out", type=Path, default=HERE / "latest.json",
+                        help="JSON results (default benchmarks/latest.json)")
+    args = parser.parse_args(argv)
+    only = parse_only(args.only)
+    repeats = args.repeats or (3 if args.quick else 7)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    started = time.perf_counter()
+    results: dict = {"machine": machine(), "quick": args.quick, "sections": only,
+                     "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+                     "git_commit": git_commit(), "versions": versions(), "errors": {}}
+    workers = args.workers or results["machine"]["nproc"] or 1
+
+    def log(text: str) -> None:
+        print(text, flush=True)
+
+    plan = {  # compile first: its subprocess should have the machine to itself
+        "compile": lambda: compile_bench(args.quick, log),
+        "analytic": lambda: analytic(args.quick, repeats, log),
+        "mujoco": lambda: mujoco_loop(args.quick, repeats, log),
+        "sweep": lambda: sweep_bench(args.quick, workers, 1 if args.quick else 2, log),
+        "video": lambda: video_section(args.video_full, workers, log),
+    }
+    for name in plan:
+        if name not in only:
+            continue
+        log(f"[{name}] ...")
+        start = time.perf_counter()
+        try:
+            results[name] = plan[name]()
+        except Exception:  # noqa: BLE001  (reported, the other sections go on)
+            traceback.print_exc()
+            results["errors"][name] = traceback.format_exc()
+        log(f"[{name}] {time.perf_counter() - start:.0f} s")
+    results["summary"] = [g for name in plan if isinstance(results.get(name), dict)
+                          for g in results[name].get("summary", [])]
+    results["machine"]["load_average_at_end"] = list(os.getloadavg())
+    results["total_s"] = time.perf_counter() - started
+    report(results)
+    args.out.write_text(json.dumps(finite(results), indent=2, sort_keys=True) + "\n")
+    print(f"\nwrote {args.out}")
+    return 1 if results["errors"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
