@@ -262,3 +262,36 @@ def test_a_model_variant_changes_the_run():
     law = cfg.build_controller()
     _same(rollout_mujoco(cfg, law), rollout_mujoco(cfg, law, engine="callback"))
     assert not np.array_equal(rollout_mujoco(cfg, law).x, rollout_mujoco(nominal, law).x)
+
+
+def test_the_same_source_runs_as_plain_python_for_debugging():
+    """NUMBA_DISABLE_JIT=1 runs the kernels as Python (no compiled MuJoCo engine, so the
+    default falls back to the callback engine); the numbers agree with the compiled run."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import json, numpy as np\n"
+        "from fuzzyctl.experiment import load_experiment\n"
+        "from fuzzyctl.sim.analytic import simulate\n"
+        "from fuzzyctl.sim.mujoco import rollout_mujoco\n"
+        "c = load_experiment('ex1_pendulum', ('simulation.duration=0.2',))\n"
+        "a = simulate(c.build_plant(), c.build_controller(), c.reference, np.array(c.x0),"
+        " c.simulation)\n"
+        "m = rollout_mujoco(c, c.build_controller())\n"
+        "print(json.dumps([a.x[-1].tolist(), m.x[-1].tolist(), m.meta['engine']]))\n")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                         text=True, timeout=300, check=True)
+    analytic, mujoco_x, engine = json.loads(out.stdout.strip().splitlines()[-1])
+    assert engine == "callback"
+    from fuzzyctl.sim.analytic import simulate
+
+    cfg = load_experiment("ex1_pendulum", ("simulation.duration=0.2",))
+    a = simulate(cfg.build_plant(), cfg.build_controller(), cfg.reference, np.array(cfg.x0),
+                 cfg.simulation)
+    m = rollout_mujoco(cfg, cfg.build_controller())
+    np.testing.assert_allclose(analytic, a.x[-1], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(mujoco_x, m.x[-1], rtol=1e-12, atol=1e-15)

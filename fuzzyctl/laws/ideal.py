@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from fuzzyctl.core import taylor as tj
-from fuzzyctl.core.taylor import INLINE, JIT, JetSpace
+from fuzzyctl.core.taylor import JIT, JetSpace
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.protocol import LawOutput, check_inputs
 from fuzzyctl.plants.analytic import PlantKernel, StrictFeedbackPlant, plant_fg
@@ -36,7 +36,7 @@ class IdealKernel(NamedTuple):
     plant: PlantKernel
 
 
-@njit(**INLINE)
+@njit(**JIT)
 def ideal(p, x, ref, z):
     """u = alpha_n of exact-model backstepping at x, ref = [y_m, ..., y_m^(n)]; writes
     z_1..z_n into z."""

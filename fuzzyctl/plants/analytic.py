@@ -123,7 +123,7 @@ PLANTS: dict[str, type[StrictFeedbackPlant]] = {
 # ------------------------------------------------------------------ the kernels
 
 
-@njit(**INLINE)
+@njit(**JIT)
 def plant_fg(space, plant, i, xs):
     """(f_i, g_i) of ``plant`` at the jets xs[0..i] (numbers at order 0)."""
     p = plant.params

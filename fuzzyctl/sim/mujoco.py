@@ -61,6 +61,7 @@ from typing import NamedTuple
 
 import llvmlite.binding as llvm
 import mujoco
+import numba
 import numpy as np
 from numba import cfunc, njit, types
 
@@ -523,8 +524,13 @@ def rollout_mujoco(
     kernel = compiled_kernel(law)
     if engine is None:
         short = model is not None and model.nuserdata < userdata_needed(config)
-        engine = "callback" if kernel is None or on_step is not None or short else "compiled"
+        engine = ("callback" if kernel is None or on_step is not None or short
+                  or numba.config.DISABLE_JIT else "compiled")
     if engine == "compiled":
+        if numba.config.DISABLE_JIT:
+            raise CompiledEngineUnavailableError(
+                "NUMBA_DISABLE_JIT=1: the compiled engine calls MuJoCo's C mj_step from "
+                "compiled code; use engine='callback' (the same sample step, in Python)")
         if kernel is None:
             require_kernel(law, "the compiled MuJoCo engine")
         if on_step is not None:
