@@ -104,7 +104,6 @@ class _ClosedLoop:
         self.plant, self.model, self.data = plant, plant.model, data
         self.law, self.plan, self.st, self.log, self.kernel = law, plan, st, log, kernel
         self.jq, self.jv, self.ic = plant.indices
-        self.h = plant.timestep
         self.previous: Callable | None = None  # the callback installed before ours
         self.armed: int | None = None
         self.step_t = self.step_time = 0.0  # t_k and data.time at the step's first call
@@ -124,7 +123,7 @@ class _ClosedLoop:
                 data.ctrl[self.ic] = staged_command(self.st.held, self.plan.disturbance, t)
             return
         k, self.armed = self.armed, None
-        self.step_t, self.step_time = k * self.h, data.time
+        self.step_t, self.step_time = k * self.plan.h, data.time
         self.qpos[k] = data.qpos
         if self.kernel is not None:
             status = self.sample(k, data.qpos, data.qvel, self.jq, self.jv, self.kernel,
@@ -139,17 +138,15 @@ class _ClosedLoop:
         self.applied = True
 
     def _python_sample(self, k: int, data: mujoco.MjData) -> int:
-        x = np.array([data.qpos[self.jq], data.qvel[self.jv], self.st.held[loop.TORQUE]][
-            : self.plant.order])
-        due = _begin(k, x, self.plan, self.st)
-        u = self.st.held[loop.U]
+        st = self.st
+        due = _begin(k, data.qpos, data.qvel, self.jq, self.jv, self.plan, st)
+        u = st.held[loop.U]
         if due:
-            st = self.st
-            out = self.law(k * self.h, st.seen.copy(), st.adaptive.copy(), st.ref.copy())
+            out = self.law(k * self.plan.h, st.seen.copy(), st.adaptive.copy(), st.ref.copy())
             st.rate[:] = np.asarray(out.adaptive_rate, dtype=float)
             st.z[:] = np.asarray(out.z, dtype=float)
             u = float(out.u)
-        return _end(k, due, u, x, self.plan, self.st, self.log)
+        return _end(k, due, u, self.plan, st, self.log)
 
 
 @njit(**INLINE)
@@ -162,12 +159,17 @@ def _state(qpos, qvel, jq, jv, st, torque):
 
 
 @njit(**INLINE)
-def _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log):
-    """The start of physics step k: the torque advanced in the previous step becomes the
-    state; then :func:`fuzzyctl.sim.loop.control_sample`."""
+def _start(qpos, qvel, jq, jv, st):
+    """The start of a physics step: the torque advanced in the previous step becomes the
+    state; returns x."""
     st.held[loop.TORQUE] = st.held[loop.TORQUE_NEXT]
-    x = _state(qpos, qvel, jq, jv, st, st.held[loop.TORQUE])
-    return loop.control_sample(k, x, law, plan, st, log)
+    return _state(qpos, qvel, jq, jv, st, st.held[loop.TORQUE])
+
+
+@njit(**INLINE)
+def _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log):
+    """Physics step k: :func:`_start`, then :func:`fuzzyctl.sim.loop.control_sample`."""
+    return loop.control_sample(k, _start(qpos, qvel, jq, jv, st), law, plan, st, log)
 
 
 def _sample(k, qpos, qvel, jq, jv, law, plan, st, log):
@@ -179,16 +181,14 @@ _sample_compiled = _SAMPLE[0]  # in _compiled's general copy: _SAMPLE[1]
 
 
 @njit(**JIT)
-def _begin(k, x, plan, st):
-    st.held[loop.TORQUE] = st.held[loop.TORQUE_NEXT]
-    if x.shape[0] > 2:
-        x[2] = st.held[loop.TORQUE]
-    return loop.begin_sample(k, x, plan, st)
+def _begin(k, qpos, qvel, jq, jv, plan, st):
+    """:func:`_start` and :func:`fuzzyctl.sim.loop.begin_sample`, for a law in Python."""
+    return loop.begin_sample(k, _start(qpos, qvel, jq, jv, st), plan, st)
 
 
 @njit(**JIT)
-def _end(k, due, u, x, plan, st, log):
-    return loop.end_sample(k, due, u, x, plan, st, log)
+def _end(k, due, u, plan, st, log):
+    return loop.end_sample(k, due, u, st.x, plan, st, log)
 
 
 @njit(**JIT)
