@@ -33,7 +33,14 @@ import mujoco
 import numpy as np
 
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
+from fuzzyctl.models import (
+    actuator_id,
+    element_label,
+    element_labels,
+    joint_id,
+    load_spec,
+    model_path,
+)
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.variants import ModelOverrides, apply_overrides, compile_spec
@@ -56,10 +63,13 @@ _JOINT_TYPES = {
 }
 _SINGLE_DOF = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
 _JOINT_TRANSMISSIONS = (mujoco.mjtTrn.mjTRN_JOINT, mujoco.mjtTrn.mjTRN_JOINTINPARENT)
-
-
-def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
-    return [mujoco.mj_id2name(model, obj, i) or f"<unnamed #{i}>" for i in range(count)]
+#: The transmissions fuzzyctl does not support, in the MJCF's words.
+_OTHER_TRANSMISSIONS = {
+    mujoco.mjtTrn.mjTRN_TENDON: "a tendon (tendon=...)",
+    mujoco.mjtTrn.mjTRN_SITE: "a site (site=...)",
+    mujoco.mjtTrn.mjTRN_SLIDERCRANK: "a slider-crank (cranksite=...)",
+    mujoco.mjtTrn.mjTRN_BODY: "a body (body=..., adhesion)",
+}
 
 
 def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
@@ -133,38 +143,46 @@ class MujocoPlant:
         kind = mujoco.mjtJoint(int(model.jnt_type[self._joint]))
         if kind not in _SINGLE_DOF:
             usable = [
-                name
-                for i, name in enumerate(_names(model, mujoco.mjtObj.mjOBJ_JOINT, model.njnt))
+                label
+                for i, label in enumerate(element_labels(model, mujoco.mjtObj.mjOBJ_JOINT,
+                                                         model.njnt))
                 if mujoco.mjtJoint(int(model.jnt_type[i])) in _SINGLE_DOF
             ]
             raise ModelError(
                 f"joint {joint!r} is a {_JOINT_TYPES.get(kind, kind)} joint; x_1 needs a "
-                f"single-degree-of-freedom hinge or slide joint: one of {usable}"
+                f"single-degree-of-freedom hinge or slide joint; the model's are {usable}"
             )
         transmission = mujoco.mjtTrn(int(model.actuator_trntype[self._actuator]))
         target = int(model.actuator_trnid[self._actuator, 0])
         if not self._reaches(transmission, target, direct=motor is not None):
-            what = (
-                f"joint {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, target)!r}"
-                if transmission in _JOINT_TRANSMISSIONS
-                else f"through a {transmission.name} transmission"
-            )
             need = (
                 f"joint {joint!r} itself (the motor's back-EMF is that joint's velocity)"
                 if motor is not None
                 else f"joint {joint!r} or a joint of one of its parent bodies"
             )
             usable = [
-                name
-                for i, name in enumerate(_names(model, mujoco.mjtObj.mjOBJ_ACTUATOR, model.nu))
+                label
+                for i, label in enumerate(element_labels(model, mujoco.mjtObj.mjOBJ_ACTUATOR,
+                                                         model.nu))
                 if self._reaches(
                     mujoco.mjtTrn(int(model.actuator_trntype[i])),
                     int(model.actuator_trnid[i, 0]),
                     direct=motor is not None,
                 )
             ]
+            choose = (f"the actuators that do: {usable}" if usable else
+                      "no actuator of this model does; add one (<motor joint=...>)")
+            if transmission not in _JOINT_TRANSMISSIONS:
+                raise ModelError(
+                    f"actuator {actuator!r} acts through "
+                    f"{_OTHER_TRANSMISSIONS.get(transmission, transmission.name)}, which "
+                    "fuzzyctl does not support: use an actuator on a joint (joint=... in the "
+                    f"MJCF) that drives {need}; {choose}"
+                )
+            target_name = element_label(model, mujoco.mjtObj.mjOBJ_JOINT, target)
             raise ModelError(
-                f"actuator {actuator!r} drives {what}; it must drive {need}: one of {usable}"
+                f"actuator {actuator!r} drives joint {target_name!r}; the actuator must drive "
+                f"{need}; {choose}"
             )
         dyntype = mujoco.mjtDyn(int(model.actuator_dyntype[self._actuator]))
         if motor is not None and dyntype != mujoco.mjtDyn.mjDYN_NONE:
@@ -215,6 +233,11 @@ class MujocoPlant:
     def indices(self) -> tuple[int, int, int]:
         """(qpos address, qvel address, ctrl index) of the joint and the actuator."""
         return self._qpos, self._qvel, self._ctrl
+
+    @property
+    def actuator_id(self) -> int:
+        """The actuator's id (its row of ``data.actuator_force``)."""
+        return self._actuator
 
     @property
     def timestep(self) -> float:

@@ -5,22 +5,31 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import mujoco
 import numpy as np
 
 from fuzzyctl.config import to_data
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.experiment import ExperimentConfig
+from fuzzyctl.experiment import ExperimentConfig, MujocoConfig
 from fuzzyctl.io import write_json
+from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.metrics import compute_metrics
+from fuzzyctl.models import load_spec, model_path
+from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
 from fuzzyctl.provenance import run_metadata
-from fuzzyctl.results import new_run_dir
+from fuzzyctl.results import run_folder
 from fuzzyctl.sim.analytic import simulate
+from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.sim.mujoco import MujocoSettings, StepObserver, simulate_mujoco, userdata_needed
 from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.variants import apply_overrides, compile_spec
 
 Backend = Literal["analytic", "mujoco"]
 BACKENDS = ("analytic", "mujoco")
@@ -57,8 +66,6 @@ def rollout(
         if backend == "analytic":
             return simulate(config.build_plant(), law, config.reference, np.array(config.x0),
                             config.simulation, progress=progress, meta=meta)
-        from fuzzyctl.sim.mujoco import rollout_mujoco
-
         traj = rollout_mujoco(config, law, progress=progress, engine=engine)
         traj.meta = {**traj.meta, **meta}
         return traj
@@ -81,47 +88,52 @@ def run_experiment(
     out: str | os.PathLike = "results", video: bool = True, progress: bool = False,
     argv: list[str] | None = None, engine: str | None = None,
 ) -> RunRecord:
-    """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run."""
+    """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run.
+
+    Everything that can be checked before the run is checked before its folder exists
+    (:meth:`ExperimentConfig.check_run`, then the output folder); the folder is marked
+    incomplete until its manifest is written (:func:`fuzzyctl.results.run_folder`).
+    """
     controller = controller or config.controller
     check_backend(config, backend)
-    config.build_controller(controller)  # a bad controller fails before any folder exists
+    config.check_run(backend, controller)
     label = f"{backend}-{controller}-seed{config.simulation.seed}"
-    run_dir = new_run_dir(out, config.name, label)
-    manifest = {
-        "experiment": config.name, "backend": backend, "controller": controller,
-        "seed": config.simulation.seed, "command": argv if argv is not None else sys.argv,
-        "metadata": run_metadata(),
-    }
-    write_json(run_dir / "config.json", to_data(config))
-    started = time.perf_counter()
-    traj = rollout(config, backend=backend, controller=controller, progress=progress,
-                   engine=engine)
-    manifest["wall_time_s"] = round(time.perf_counter() - started, 3)
-    manifest["engine"] = traj.meta.get("engine", "compiled")  # the engine that ran
-    manifest["success"], manifest["message"] = traj.success, traj.message
-    files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
-    traj.save(run_dir / "trajectory.npz")
-    metrics = compute_metrics(traj)
-    metrics |= {"success": traj.success, "message": traj.message,
-                "n_adapted": config.build_controller(controller).n_adapted}
-    write_json(run_dir / "metrics.json", metrics)
-    files += _write_plots(run_dir, config, controller, traj)
-    if video and backend == "mujoco" and len(traj) > 1:
-        from fuzzyctl.mujoco_plant import configured_model
-        from fuzzyctl.render import render_video
+    with run_folder(out, config.name, label) as run_dir:
+        manifest = {
+            "experiment": config.name, "backend": backend, "controller": controller,
+            "seed": config.simulation.seed, "command": argv if argv is not None else sys.argv,
+            "metadata": run_metadata(),
+        }
+        write_json(run_dir / "config.json", to_data(config))
+        started = time.perf_counter()
+        traj = rollout(config, backend=backend, controller=controller, progress=progress,
+                       engine=engine)
+        manifest["wall_time_s"] = round(time.perf_counter() - started, 3)
+        manifest["engine"] = traj.meta.get("engine", "compiled")  # the engine that ran
+        manifest["success"], manifest["message"] = traj.success, traj.message
+        files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
+        traj.save(run_dir / "trajectory.npz")
+        metrics = compute_metrics(traj)
+        metrics |= {"success": traj.success, "message": traj.message,
+                    "n_adapted": config.build_controller(controller).n_adapted}
+        write_json(run_dir / "metrics.json", metrics)
+        files += _write_plots(run_dir, config, controller, traj)
+        if video and backend == "mujoco" and len(traj) > 1:
+            from fuzzyctl.mujoco_plant import configured_model
+            from fuzzyctl.render import render_video
 
-        render_video(traj, configured_model(config.mujoco), joint=config.mujoco.joint,
-                     path=run_dir / "video.mp4", progress=progress)
-        files.append("video.mp4")
-    manifest["files"] = files
-    write_json(run_dir / "manifest.json", manifest)
+            render_video(traj, configured_model(config.mujoco), joint=config.mujoco.joint,
+                         path=run_dir / "video.mp4", progress=progress)
+            files.append("video.mp4")
+        manifest["files"] = files
+        write_json(run_dir / "manifest.json", manifest)
     return RunRecord(run_dir, traj, metrics, files)
 
 
 def _write_plots(run_dir: Path, config: ExperimentConfig, controller: str,
                  traj: Trajectory) -> list[str]:
-    from fuzzyctl.paper import adaptive_panels
     from fuzzyctl.plots import plot_paper_figure, save_figure
+    from fuzzyctl.studies.figures import adaptive_panels
 
     layout = "split" if controller == "afbc" and len(config.afbc.steps) > 2 else "joint"
     panels = adaptive_panels(config, layout) if controller == "afbc" else []
@@ -151,3 +163,118 @@ def with_cli_settings(
     if step is not None and mujoco is not None:
         mujoco = dataclasses.replace(mujoco, timestep=step)
     return dataclasses.replace(config, simulation=simulation, mujoco=mujoco)
+
+
+# ------------------------------------------------------ MuJoCo: a config unpacked once
+
+
+def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
+    """The experiment's MjModel with the config's step and integrator and the userdata the
+    compiled engine needs: compile it once, pass it as ``model=`` to many rollouts.
+
+    A rollout without ``model=`` takes it from a per-process cache (:func:`cached_model`),
+    so sweeps and studies compile each model variant once per worker."""
+    mj = _mujoco_table(config)
+    with control_callback(None):
+        spec = apply_overrides(load_spec(mj.model), mj.overrides)
+        spec.nuserdata = spec.nuserdata + userdata_needed(mj.motor, mj.input_disturbance)
+        return configured_model(mj, compile_spec(spec))
+
+
+_MODELS: OrderedDict[tuple, mujoco.MjModel] = OrderedDict()
+_MODELS_KEPT = 32
+_MODELS_LOCK = threading.Lock()
+
+
+def clear_model_cache() -> None:
+    """Forget the models :func:`cached_model` compiled."""
+    with _MODELS_LOCK:
+        _MODELS.clear()
+
+
+def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
+    """:func:`compiled_model`, compiled once per process for each (model file and its
+    modification time, overrides, step, integrator, userdata); rollouts only read it."""
+    mj = _mujoco_table(config)
+    path = model_path(mj.model)
+    stamp = os.stat(path).st_mtime_ns if os.path.exists(path) else None
+    key = (str(path), stamp, repr(mj.overrides), mj.physics_step, mj.integrator,
+           userdata_needed(mj.motor, mj.input_disturbance))
+    with _MODELS_LOCK:
+        model = _MODELS.get(key)
+        if model is not None:
+            _MODELS.move_to_end(key)
+            return model
+    model = compiled_model(config)
+    with _MODELS_LOCK:
+        _MODELS[key] = model
+        while len(_MODELS) > _MODELS_KEPT:
+            _MODELS.popitem(last=False)
+    return model
+
+
+def _mujoco_table(config: ExperimentConfig) -> MujocoConfig:
+    if config.mujoco is None:
+        raise ConfigError(
+            f"experiment {config.name!r} has no [mujoco] table (model, joint, actuator); add "
+            "one to run it on MuJoCo")
+    return config.mujoco
+
+
+def mujoco_plant(config: ExperimentConfig, model: mujoco.MjModel | None = None) -> MujocoPlant:
+    """The experiment's MuJoCo plant on ``model`` (default: :func:`cached_model`), used as
+    it is when it has the config's step and integrator, else on a configured copy."""
+    mj = _mujoco_table(config)
+    if model is None:
+        model = cached_model(config)
+    if (mj.integrator in INTEGRATORS and model.opt.timestep == mj.physics_step
+            and model.opt.integrator == INTEGRATORS[mj.integrator]):
+        return MujocoPlant(model, joint=mj.joint, actuator=mj.actuator, motor=mj.motor)
+    return MujocoPlant.from_config(mj, model)  # compiles here, before any callback of ours
+
+
+def mujoco_settings(config: ExperimentConfig, *, duration: float | None = None,
+                    seed: int | None = None) -> MujocoSettings:
+    """The experiment's [simulation] and [mujoco] tables as the MuJoCo loop's settings."""
+    mj, sim = _mujoco_table(config), config.simulation
+    return MujocoSettings(
+        duration=sim.duration if duration is None else float(duration),
+        control_period=mj.control_period, noise_variance=sim.noise_variance,
+        noise_period=sim.noise_period, seed=sim.seed if seed is None else int(seed),
+        control_bound=sim.control_bound, control_limit=sim.control_limit,
+        state_bound=mj.state_bound, input_disturbance=mj.input_disturbance)
+
+
+def rollout_mujoco(
+    config: ExperimentConfig,
+    law: ControlLaw,
+    *,
+    duration: float | None = None,
+    seed: int | None = None,
+    progress: bool = False,
+    model: mujoco.MjModel | None = None,
+    on_step: StepObserver | None = None,
+    engine: str | None = None,
+) -> Trajectory:
+    """Run ``law`` on the experiment's MuJoCo model from ``config.x0``: the config
+    unpacked (:func:`mujoco_plant`, :func:`mujoco_settings`) and handed to
+    :func:`fuzzyctl.sim.mujoco.simulate_mujoco` (its docstring: engines, returns, raises).
+
+    Args:
+        config: the experiment; its ``[mujoco]`` table gives model, names, step h,
+            integrator, control period, motor, input disturbance and state bound; its
+            ``[simulation]`` table the noise, the control bound and the control limit.
+        law: a control law of the plant's order.
+        duration: horizon (s); default ``config.simulation.duration``.
+        seed: noise seed; default ``config.simulation.seed``.
+        model: a compiled MjModel to use instead of loading ``config.mujoco.model`` (e.g.
+            :func:`compiled_model`, or a variant); never changed.
+        progress, on_step, engine: as :func:`~fuzzyctl.sim.mujoco.simulate_mujoco`.
+    """
+    mj = _mujoco_table(config)
+    plant = mujoco_plant(config, model)
+    settings = mujoco_settings(config, duration=duration, seed=seed)
+    meta = {"experiment": config.name, "model": mj.model, "integrator": mj.integrator}
+    return simulate_mujoco(plant, law, config.reference, np.array(config.x0, dtype=float),
+                           settings, progress=progress, on_step=on_step, engine=engine,
+                           meta=meta)

@@ -13,6 +13,8 @@ import numpy as np
 from fuzzyctl.io import atomic_path
 
 _ARRAYS = ("t", "x", "y", "y_m", "u", "z", "adaptive")
+#: MuJoCo runs only (None otherwise): what the physics did at each sample.
+_PHYSICS = ("qpos", "contacts", "limits", "actuator_force")
 
 
 @dataclass
@@ -30,6 +32,12 @@ class Trajectory:
         success: False when the rollout stopped early; ``message`` says why.
         meta: free-form JSON-serialisable description (example, controller, backend...).
         qpos: MuJoCo runs only: the full generalised position (K, nq), for rendering.
+        contacts: MuJoCo runs only: contacts (``data.ncon``) during the step from t_k
+            (the last sample: at t_K), shape (K,).
+        limits: MuJoCo runs only: active joint-limit constraints (``data.nl``) during the
+            step from t_k, shape (K,).
+        actuator_force: MuJoCo runs only: the force (or torque) the controlled actuator
+            applied during the step from t_k (``data.actuator_force``), shape (K,).
     """
 
     t: np.ndarray
@@ -43,6 +51,9 @@ class Trajectory:
     message: str = ""
     meta: dict = field(default_factory=dict)
     qpos: np.ndarray | None = None
+    contacts: np.ndarray | None = None
+    limits: np.ndarray | None = None
+    actuator_force: np.ndarray | None = None
 
     @property
     def error(self) -> np.ndarray:
@@ -56,8 +67,8 @@ class Trajectory:
         """Write atomically to ``path`` (.npz): a partial file never appears."""
         path = Path(path)
         arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
-        if self.qpos is not None:
-            arrays["qpos"] = np.asarray(self.qpos)
+        arrays |= {name: np.asarray(getattr(self, name)) for name in _PHYSICS
+                   if getattr(self, name) is not None}
         header = json.dumps({"success": self.success, "message": self.message, "meta": self.meta})
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez_compressed(fh, header=np.array(header), **arrays)
@@ -65,9 +76,32 @@ class Trajectory:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Trajectory:
-        with np.load(path, allow_pickle=False) as data:
-            header = json.loads(str(data["header"]))
-            arrays = {name: data[name] for name in _ARRAYS}
-            qpos = data["qpos"] if "qpos" in data.files else None
-        return cls(**arrays, success=header["success"], message=header["message"],
-                   meta=header["meta"], qpos=qpos)
+        """Read a trajectory written by :meth:`save`.
+
+        Raises:
+            ResultsError: the file is missing, empty, truncated, or not a trajectory; the
+                message names it.
+        """
+        import zipfile
+        import zlib
+
+        from fuzzyctl.errors import ResultsError
+
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                missing = [n for n in ("header", *_ARRAYS) if n not in data.files]
+                if missing:
+                    raise KeyError(f"no {', '.join(missing)}")
+                header = json.loads(str(data["header"]))
+                arrays = {name: data[name] for name in _ARRAYS}
+                arrays |= {name: data[name] for name in _PHYSICS if name in data.files}
+            return cls(**arrays, success=bool(header["success"]),
+                       message=str(header["message"]), meta=dict(header["meta"]))
+        except FileNotFoundError:
+            raise ResultsError(f"no trajectory file {path}") from None
+        except (OSError, EOFError, ValueError, KeyError, TypeError, AttributeError,
+                zipfile.BadZipFile, zlib.error) as exc:
+            why = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            raise ResultsError(f"{path} is not a readable trajectory (empty, truncated or "
+                               f"not one: {type(exc).__name__}: {why}); run the experiment "
+                               "again") from None

@@ -17,15 +17,15 @@ import mujoco
 import numpy as np
 import pytest
 
-import fuzzyctl.sim.mujoco
+import fuzzyctl.runner
 from fuzzyctl.errors import DivergenceError, ModelError
 from fuzzyctl.experiment import ExperimentConfig, load_experiment
 from fuzzyctl.laws.protocol import LawOutput, LawWrapper
 from fuzzyctl.models import load_model
 from fuzzyctl.plants.motor import DCMotor
+from fuzzyctl.runner import rollout_mujoco as _rollout_mujoco
 from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.sim.mujoco import CallbackNotCalledError
-from fuzzyctl.sim.mujoco import rollout_mujoco as _rollout_mujoco
 
 # These tests protect the controller inside mjcb_control: the callback engine.
 rollout_mujoco = functools.partial(_rollout_mujoco, engine="callback")
@@ -242,14 +242,14 @@ def test_law_runs_once_per_control_period_with_rk4_stages():
 
 def test_our_code_compiles_only_with_no_callback_installed(monkeypatch):
     seen = []
-    real = fuzzyctl.sim.mujoco.compile_spec
+    real = fuzzyctl.runner.compile_spec
 
     def spy(spec):
         seen.append(mujoco.get_mjcb_control())
         return real(spec)
 
-    monkeypatch.setattr(fuzzyctl.sim.mujoco, "compile_spec", spy)
-    fuzzyctl.sim.mujoco.clear_model_cache()  # a rollout compiles its model once per process
+    monkeypatch.setattr(fuzzyctl.runner, "compile_spec", spy)
+    fuzzyctl.runner.clear_model_cache()  # a rollout compiles its model once per process
     with control_callback(Sentinel()):  # even inside somebody else's callback context
         rollout_mujoco(_cartpole(), _cartpole().build_controller(), duration=0.1)
         rollout_mujoco(_cartpole(), _cartpole().build_controller(), duration=0.1)

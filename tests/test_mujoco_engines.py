@@ -21,12 +21,13 @@ from fuzzyctl.experiment import ExperimentConfig, load_experiment
 from fuzzyctl.laws.afbc import DisturbanceBound
 from fuzzyctl.laws.protocol import LawOutput
 from fuzzyctl.models import load_model
+from fuzzyctl.runner import compiled_model, rollout_mujoco
 from fuzzyctl.sim import mujoco as engines
 from fuzzyctl.sim.callback import control_callback
-from fuzzyctl.sim.mujoco import compiled_model, rollout_mujoco
 
 DURATION = 2.0
-ARRAYS = ("t", "x", "y", "y_m", "u", "z", "adaptive", "qpos")
+ARRAYS = ("t", "x", "y", "y_m", "u", "z", "adaptive", "qpos", "contacts", "limits",
+          "actuator_force")
 
 
 def _with_noise(cfg: ExperimentConfig, variance: float = 0.001) -> ExperimentConfig:
@@ -195,13 +196,16 @@ def test_the_control_limit_clips_what_is_applied_and_recorded():
     law = cfg.build_controller()
     free = rollout_mujoco(cfg, law)
     limit = 0.5 * float(np.max(np.abs(free.u)))
-    for engine in engines.ENGINES:
-        clipped = rollout_mujoco(cfg, law, control_limit=limit, engine=engine)
-        assert np.max(np.abs(clipped.u)) == pytest.approx(limit, rel=1e-12)
-        assert np.any(np.abs(clipped.u) == limit)
+    limited = dataclasses.replace(
+        cfg, simulation=dataclasses.replace(cfg.simulation, control_limit=limit))
+    runs = [rollout_mujoco(limited, law, engine=engine) for engine in engines.ENGINES]
+    _same(*runs)
+    clipped = runs[0]
+    assert np.max(np.abs(clipped.u)) == pytest.approx(limit, rel=1e-12)
+    assert np.any(np.abs(clipped.u) == limit)
     assert not np.array_equal(clipped.x, free.x)
-    with pytest.raises(ConfigError, match="limit must be finite and > 0"):
-        rollout_mujoco(cfg, law, control_limit=0.0)
+    with pytest.raises(ConfigError, match="control_limit must be finite and > 0"):
+        load_experiment("ex3_arm_tracking", ("simulation.control_limit=0.0",))
 
 
 def test_the_previous_callback_is_back_after_a_run():
@@ -276,7 +280,7 @@ def test_the_same_source_runs_as_plain_python_for_debugging():
         "import json, numpy as np\n"
         "from fuzzyctl.experiment import load_experiment\n"
         "from fuzzyctl.sim.analytic import simulate\n"
-        "from fuzzyctl.sim.mujoco import rollout_mujoco\n"
+        "from fuzzyctl.runner import rollout_mujoco\n"
         "c = load_experiment('ex1_pendulum', ('simulation.duration=0.2',))\n"
         "a = simulate(c.build_plant(), c.build_controller(), c.reference, np.array(c.x0),"
         " c.simulation)\n"

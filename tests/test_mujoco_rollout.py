@@ -32,8 +32,8 @@ from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.models import load_model, load_spec
 from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.plants.motor import DCMotor, add_dcmotor
+from fuzzyctl.runner import rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.sim.mujoco import rollout_mujoco
 from fuzzyctl.trajectory import Trajectory
 
 DURATION = 3.0

@@ -53,6 +53,8 @@ class SimulationSettings:
         state_bound: |x_i| above this counts as divergence: one number for every state,
             or one per state (Ex. 1: the pole past horizontal, |x_1| > pi/2, has fallen).
         control_bound: |u| above this counts as divergence (a singular control).
+        control_limit: the law's u is clipped to +-this (an amplifier's voltage or force
+            limit) before it reaches the plant, at every evaluation; None = no limit.
     """
 
     duration: float
@@ -64,12 +66,16 @@ class SimulationSettings:
     seed: int = 0
     state_bound: float | tuple[float, ...] = 1e3
     control_bound: float = 1e8
+    control_limit: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("duration", "step", "control_bound"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ConfigError(f"{name} must be finite and > 0, got {value}")
+        if self.control_limit is not None and not (
+                np.isfinite(self.control_limit) and self.control_limit > 0):
+            raise ConfigError(f"control_limit must be finite and > 0, got {self.control_limit}")
         if np.any(~(np.asarray(self.state_bound) > 0)):
             raise ConfigError(f"state_bound must be > 0, got {self.state_bound}")
         if self.noise_variance < 0:
@@ -91,6 +97,11 @@ class SimulationSettings:
         if self.noise_period is None:
             return self.substeps
         return whole_steps(self.noise_period, self.step, "noise_period")
+
+    @property
+    def limit(self) -> float:
+        """The control limit as a number (inf for none)."""
+        return np.inf if self.control_limit is None else float(self.control_limit)
 
     @property
     def n_steps(self) -> int:
@@ -168,7 +179,8 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
                     st.seen[i] = xs[i]
                 st.seen[0] += noise
                 signal_derivatives(plan.reference, t + c * h, st.ref)
-                u = evaluate(law, st.seen, as_, st.ref, st.rate, st.z, st.alphas)
+                u = loop.limited(
+                    evaluate(law, st.seen, as_, st.ref, st.rate, st.z, st.alphas), plan)
                 loop.copy_into(ka[stage], st.rate)
             if stage == 0:
                 status = loop.end_sample(k, due, u, x, plan, st, log)
@@ -229,7 +241,8 @@ def simulate(
         noise=loop.noise_samples(settings.seed, settings.noise_variance,
                                  steps // noise_steps + 1),
         control_bound=float(settings.control_bound), state_bound=bound,
-        reference=reference.kernel(), disturbance=SineSum().kernel(), motor=np.zeros(0))
+        reference=reference.kernel(), disturbance=SineSum().kernel(), motor=np.zeros(0),
+        control_limit=settings.limit)
     st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(kernel))
     log = loop.new_log(steps, n, a0.shape[0])
     x = x0.copy()

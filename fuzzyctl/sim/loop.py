@@ -137,6 +137,14 @@ def begin_sample(k, x, plan, st):
 
 
 @njit(**INLINE)
+def limited(u, plan):
+    """u clipped to +-plan.control_limit (a non-finite u is kept: it is a divergence)."""
+    if not np.isfinite(u):
+        return u
+    return min(max(u, -plan.control_limit), plan.control_limit)
+
+
+@njit(**INLINE)
 def end_sample(k, due, u, x, plan, st, log):
     """After the law: the Euler step of the adaptive state over the control period, the
     held u, the record of sample k; returns BAD_CONTROL for a singular or unbounded u."""
@@ -144,8 +152,7 @@ def end_sample(k, due, u, x, plan, st, log):
         period = plan.substeps * plan.h
         for p in range(st.adaptive.shape[0]):
             st.adaptive_next[p] = st.adaptive[p] + period * st.rate[p]
-        st.held[U] = min(max(u, -plan.control_limit), plan.control_limit) if np.isfinite(
-            u) else u
+        st.held[U] = limited(u, plan)
     u = st.held[U]
     log.t[k] = k * plan.h
     copy_into(log.x[k], x)
@@ -196,10 +203,12 @@ def after_step(x, plan, st):
 
 
 def trajectory(log: Log, count: int, *, success: bool, message: str, meta: dict,
-               qpos: np.ndarray | None = None) -> Trajectory:
-    """The first ``count`` samples of a log as a Trajectory (copies)."""
+               physics: tuple | None = None) -> Trajectory:
+    """The first ``count`` samples of a log as a Trajectory (copies); ``physics``: a
+    MuJoCo run's record (qpos, contacts, limits, actuator_force), one row per sample."""
+    extra = {} if physics is None else {
+        name: np.array(values[:count]) for name, values in physics._asdict().items()}
     return Trajectory(t=log.t[:count].copy(), x=log.x[:count].copy(), y=log.y[:count].copy(),
                       y_m=log.y_m[:count].copy(), u=log.u[:count].copy(),
                       z=log.z[:count].copy(), adaptive=log.adaptive[:count].copy(),
-                      success=success, message=message, meta=dict(meta),
-                      qpos=None if qpos is None else qpos[:count].copy())
+                      success=success, message=message, meta=dict(meta), **extra)

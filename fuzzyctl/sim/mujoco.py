@@ -53,10 +53,11 @@ raised by the law propagates out as it is; the previous callback is restored eit
 
 from __future__ import annotations
 
+import ctypes
 import glob
 import os
-from collections import OrderedDict
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import llvmlite.binding as llvm
@@ -65,20 +66,17 @@ import numba
 import numpy as np
 from numba import cfunc, njit, types
 
-from fuzzyctl.core.reference import Signal, signal_value
+from fuzzyctl.core.reference import Signal, SineSum, signal_value
 from fuzzyctl.core.taylor import INLINE, JIT, compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
-from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.kernel import alpha_buffer, compiled_kernel, require_kernel, uses_jet_arrays
 from fuzzyctl.laws.protocol import ControlLaw
-from fuzzyctl.models import load_spec, model_path
-from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
+from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.variants import apply_overrides, compile_spec
 
 StepObserver = Callable[[mujoco.MjModel, mujoco.MjData, int], None]
 
@@ -100,7 +98,8 @@ class _ClosedLoop:
     between :func:`fuzzyctl.sim.loop.begin_sample` and ``end_sample``."""
 
     def __init__(self, plant: MujocoPlant, data: mujoco.MjData, law: ControlLaw,
-                 plan: loop.LoopPlan, st: loop.LoopState, log: loop.Log, kernel) -> None:
+                 plan: loop.LoopPlan, st: loop.LoopState, log: loop.Log, kernel,
+                 qpos: np.ndarray) -> None:
         self.plant, self.model, self.data = plant, plant.model, data
         self.law, self.plan, self.st, self.log, self.kernel = law, plan, st, log, kernel
         self.jq, self.jv, self.ic = plant.indices
@@ -109,7 +108,7 @@ class _ClosedLoop:
         self.step_t = self.step_time = 0.0  # t_k and data.time at the step's first call
         self.applied = False
         self.staged = plan.motor.shape[0] == 0 and plan.disturbance.amplitudes.shape[0] > 0
-        self.qpos = np.empty((plan.steps + 1, plant.model.nq))  # every joint, for videos
+        self.qpos = qpos  # every joint at each sample, for videos
         self.sample = _SAMPLE[uses_jet_arrays(kernel)] if kernel is not None else None
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -219,61 +218,137 @@ def _new_warnings(before: list[int], data: mujoco.MjData) -> list[str]:
     ]
 
 
-class RolloutPlan(NamedTuple):
-    """The step counts of one MuJoCo rollout, shared by the callback and compiled paths."""
+@dataclass(frozen=True)
+class MujocoSettings:
+    """How a closed loop runs on MuJoCo; the step h and the integrator are the model's.
 
-    h: float  # physics step (s)
-    steps: int  # physics steps in the horizon
-    substeps: int  # physics steps per control period
-    noise_steps: int  # physics steps per noise sample
-    seed: int
-    x0: np.ndarray
-    bound: np.ndarray  # per-state divergence bound
+    Attributes:
+        duration: horizon (s).
+        control_period: the law runs every this many seconds (a whole number of physics
+            steps; u is held in between); None = every physics step.
+        noise_variance, noise_period, seed: the measurement noise on x_1, as in
+            :class:`fuzzyctl.sim.analytic.SimulationSettings`.
+        control_bound: |u| above this stops the run (a singular control).
+        control_limit: the law's u is clipped to +-this before it is applied (an
+            amplifier's voltage or force limit); None = no limit.
+        state_bound: |x_i| above this stops the run (one number, or one per state).
+        input_disturbance: added to u in the actuator: to the force without a motor, to
+            the armature voltage with one (Ex. 1: 0.01 sin 5t N on the cart).
+    """
+
+    duration: float
+    control_period: float | None = None
+    noise_variance: float = 0.0
+    noise_period: float | None = None
+    seed: int = 0
+    control_bound: float = 1e8
+    control_limit: float | None = None
+    state_bound: float | tuple[float, ...] = 1e3
+    input_disturbance: SineSum = field(default_factory=SineSum)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ConfigError(f"duration must be finite and > 0 (s), got {self.duration}")
+        _limit(self.control_limit)
 
 
-def plan_rollout(config: ExperimentConfig, plant: MujocoPlant, law: ControlLaw, *,
-                 duration: float | None, seed: int | None) -> RolloutPlan:
-    """Check the law fits the plant and turn the config's periods into whole step counts.
+class PhysicsLog(NamedTuple):
+    """What MuJoCo did, one row per sample (the Trajectory's physics arrays)."""
+
+    qpos: np.ndarray  # every joint at t_k, for videos
+    contacts: np.ndarray  # data.ncon during the step from t_k
+    limits: np.ndarray  # data.nl (active joint-limit constraints) during the step from t_k
+    actuator_force: np.ndarray  # the controlled actuator's force during the step from t_k
+
+
+def _physics_log(steps: int, nq: int) -> PhysicsLog:
+    count = steps + 1
+    return PhysicsLog(np.empty((count, nq)), np.zeros(count, np.int32),
+                      np.zeros(count, np.int32), np.zeros(count))
+
+
+# data.ncon, ne, nf, nl, nefc: consecutive ints after data.timer in mjData (mjdata.h)
+_NCON, _NL, _N_COUNTS = 0, 3, 5
+_layout: dict = {}
+
+
+def _counts_view(data: mujoco.MjData) -> np.ndarray:
+    """An int32 view of (ncon, ne, nf, nl, nefc) inside ``data``, which compiled code reads
+    after every step. The layout is checked once per process on a model with known counts.
 
     Raises:
-        ConfigError: a law of the wrong order, a bad duration, or a control or noise period
-            that is not a whole number of physics steps.
+        CompiledEngineUnavailableError: this MuJoCo's mjData has another layout.
     """
-    mj = config.mujoco
+    timer = data.timer.duration
+    address = timer.__array_interface__["data"][0] + timer.strides[0] * timer.shape[0]
+    view = np.ctypeslib.as_array((ctypes.c_int * _N_COUNTS).from_address(address))
+    if "checked" not in _layout:
+        _layout["checked"] = _layout_matches()
+    if not _layout["checked"]:
+        raise CompiledEngineUnavailableError(
+            f"MuJoCo {mujoco.__version__} lays out mjData's ncon/nl differently; use "
+            "engine='callback'")
+    return view
+
+
+_PROBE = """<mujoco><worldbody><geom type="plane" size="5 5 .1"/>
+<body pos="0 0 .05"><joint type="hinge" axis="0 1 0" limited="true" range="-.1 .1"/>
+<geom type="box" size=".3 .1 .1"/></body>
+<body pos="1 0 .08"><freejoint/><geom type="sphere" size=".1"/></body></worldbody></mujoco>"""
+
+
+def _layout_matches() -> bool:
+    with control_callback(None):
+        model = mujoco.MjModel.from_xml_string(_PROBE)
+        data = mujoco.MjData(model)
+        data.qpos[0] = 0.5  # past its limit, the box and the sphere on the plane
+        mujoco.mj_forward(model, data)
+    timer = data.timer.duration
+    address = timer.__array_interface__["data"][0] + timer.strides[0] * timer.shape[0]
+    view = np.ctypeslib.as_array((ctypes.c_int * _N_COUNTS).from_address(address))
+    expected = [data.ncon, data.ne, data.nf, data.nl, data.nefc]
+    return view.tolist() == expected and data.ncon > 0 and data.nl == 1
+
+
+@njit(**INLINE)
+def _record_kernel(k, counts, force, actuator, phys):
+    phys.contacts[k] = counts[_NCON]
+    phys.limits[k] = counts[_NL]
+    phys.actuator_force[k] = force[actuator]
+
+
+@njit(**JIT)
+def _record(k, counts, force, actuator, phys):
+    """Row k of the physics log after the step from t_k (or the last forward at t_K)."""
+    _record_kernel(k, counts, force, actuator, phys)
+
+
+def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum,
+          settings: MujocoSettings, seed: int) -> loop.LoopPlan:
+    """Check the law fits the plant, turn the periods into whole step counts.
+
+    Raises:
+        ConfigError: a law of the wrong order, or a control or noise period that is
+            not a whole number of physics steps.
+    """
     if law.order != plant.order:
         raise ConfigError(
             f"the law is designed for order {law.order}, the MuJoCo plant has order "
-            f"{plant.order} ({'with' if mj.motor else 'without'} mujoco.motor)"
-        )
+            f"{plant.order} ({'with' if plant.motor else 'without'} mujoco.motor)")
     h = plant.timestep
-    horizon = config.simulation.duration if duration is None else float(duration)
-    if not (np.isfinite(horizon) and horizon > 0):
-        raise ConfigError(f"duration must be finite and > 0 (s), got {horizon}")
-    substeps = 1 if mj.control_period is None else whole_steps(
-        mj.control_period, h, "mujoco.control_period")
-    sim = config.simulation
-    noise_steps = substeps if sim.noise_period is None else whole_steps(
-        sim.noise_period, h, "simulation.noise_period")
-    return RolloutPlan(
-        h=h, steps=int(round(horizon / h)), substeps=substeps, noise_steps=noise_steps,
-        seed=sim.seed if seed is None else int(seed), x0=np.asarray(config.x0, dtype=float),
-        bound=np.broadcast_to(np.asarray(mj.state_bound, dtype=float), (plant.order,)),
-    )
-
-
-def rollout_meta(config: ExperimentConfig, law: ControlLaw, h: float, steps: int,
-                 substeps: int, noise_steps: int, seed: int) -> dict:
-    """The trajectory metadata of a MuJoCo rollout (both engines)."""
-    mj, sim = config.mujoco, config.simulation
-    return {
-        "backend": "mujoco", "experiment": config.name, "law": type(law).__name__,
-        "model": mj.model, "joint": mj.joint, "actuator": mj.actuator, "timestep": h,
-        "integrator": mj.integrator, "control_period": substeps * h,
-        "motor": mj.motor is not None, "noise_variance": sim.noise_variance,
-        "noise_period": noise_steps * h, "seed": seed, "duration": steps * h,
-    }
-
-
+    substeps = 1 if settings.control_period is None else whole_steps(
+        settings.control_period, h, "mujoco.control_period")
+    noise_steps = substeps if settings.noise_period is None else whole_steps(
+        settings.noise_period, h, "simulation.noise_period")
+    steps = int(round(settings.duration / h))
+    bound = np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (plant.order,))
+    return loop.LoopPlan(
+        h=h, steps=steps, substeps=substeps, noise_steps=noise_steps,
+        noise=loop.noise_samples(seed, settings.noise_variance, steps // noise_steps + 1),
+        control_bound=float(settings.control_bound), state_bound=np.ascontiguousarray(bound),
+        reference=reference.kernel(), disturbance=settings.input_disturbance.kernel(),
+        motor=plant.motor.kernel(h) if plant.motor is not None else np.zeros(0),
+        control_limit=_limit(settings.control_limit))
 
 
 # ------------------------------------------------------------------ the compiled engine
@@ -282,6 +357,7 @@ _MJ_STATE_TIME = 1 << 0  # mjtState bits (mjtype.h); checked against the binding
 _MJ_STATE_CTRL = 1 << 6
 _MJ_STATE_USERDATA = 1 << 12
 _mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
+_mj_forward = types.ExternalFunction("mj_forward", types.void(types.intp, types.intp))
 _mj_state_size = types.ExternalFunction("mj_stateSize", types.intc(types.intp, types.intc))
 _mj_get_state = types.ExternalFunction(
     "mj_getState", types.void(types.intp, types.intp, types.intp, types.intc))
@@ -358,12 +434,13 @@ def _staged_callback(m, d):
     _mj_set_state(m, d, buf[1:].ctypes.data, _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
 
 
-def userdata_needed(config: ExperimentConfig) -> int:
-    """userdata slots the compiled engine needs (0 unless a staged disturbance)."""
-    mj = config.mujoco
-    if mj.motor is not None or not mj.input_disturbance.amplitudes:
+def userdata_needed(motor: object | None, disturbance: SineSum) -> int:
+    """userdata slots the compiled engine needs: 0 unless an input disturbance without a
+    motor (re-applied at every RK4 stage by a compiled callback that keeps its state
+    there)."""
+    if motor is not None or not disturbance.amplitudes:
         return 0
-    return _UD_HEADER + 3 * len(mj.input_disturbance.amplitudes)
+    return _UD_HEADER + 3 * len(disturbance.amplitudes)
 
 
 def _write_context(data: mujoco.MjData, plant: MujocoPlant, disturbance: Signal) -> None:
@@ -382,19 +459,21 @@ def _write_context(data: mujoco.MjData, plant: MujocoPlant, disturbance: Signal)
     ud[lo + 2 * count:lo + 3 * count] = disturbance.phases
 
 
-def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, staged,
-              law, plan, st, log, qpos_log, k0, k1):
+def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, counts, force, jq, jv, ic,
+              actuator, staged, law, plan, st, log, phys, k0, k1):
     """Physics steps k0..k1 - 1 of the compiled engine. Returns (status, k): RUNNING at
     the end of the chunk, OK at the horizon, else the failing step."""
     warned = st.warned
     loop.copy_into(warned, warnings)
     end = userdata.shape[0]
     for k in range(k0, min(k1, plan.steps + 1)):
-        loop.copy_into(qpos_log[k], qpos)
+        loop.copy_into(phys.qpos[k], qpos)
         status = _sample_compiled(k, qpos, qvel, jq, jv, law, plan, st, log)
         if status != loop.OK:
             return status, k
         if k == plan.steps:
+            _mj_forward(mptr, dptr)  # the contacts at t_K, as the callback engine's
+            _record_kernel(k, counts, force, actuator, phys)
             return loop.OK, k
         command = _actuation(k, qvel[jv], plan, st)
         if staged:
@@ -404,6 +483,7 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, jq, jv, ic, stag
             userdata[end - _UD_ARMED] = 1.0
         ctrl[ic] = command
         _mj_step(mptr, dptr)
+        _record_kernel(k, counts, force, actuator, phys)
         if staged and userdata[end - _UD_ARMED] != 0.0:
             return loop.NOT_CALLED, k
         for w in range(warnings.shape[0]):
@@ -420,110 +500,54 @@ _COMPILED = compile_twice(_compiled, _sample_compiled=_SAMPLE[1])
 ENGINES = ("compiled", "callback")
 
 
-def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
-    """The experiment's MjModel with the config's step and integrator and the userdata the
-    compiled engine needs: compile it once, pass it as ``model=`` to many rollouts.
-
-    A rollout without ``model=`` takes it from a per-process cache (:func:`cached_model`),
-    so sweeps and studies compile each model variant once per worker."""
-    mj = _mujoco_table(config)
-    with control_callback(None):
-        spec = apply_overrides(load_spec(mj.model), mj.overrides)
-        spec.nuserdata = spec.nuserdata + userdata_needed(config)
-        return configured_model(mj, compile_spec(spec))
-
-
-_MODELS: OrderedDict[tuple, mujoco.MjModel] = OrderedDict()
-_MODELS_KEPT = 32
-
-
-def clear_model_cache() -> None:
-    """Forget the models :func:`cached_model` compiled."""
-    _MODELS.clear()
-
-
-def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
-    """:func:`compiled_model`, compiled once per process for each (model file and its
-    modification time, overrides, step, integrator, userdata); rollouts only read it."""
-    mj = _mujoco_table(config)
-    path = model_path(mj.model)
-    stamp = os.stat(path).st_mtime_ns if os.path.exists(path) else None
-    key = (str(path), stamp, repr(mj.overrides), mj.physics_step, mj.integrator,
-           userdata_needed(config))
-    model = _MODELS.get(key)
-    if model is None:
-        model = _MODELS[key] = compiled_model(config)
-        while len(_MODELS) > _MODELS_KEPT:
-            _MODELS.popitem(last=False)
-    else:
-        _MODELS.move_to_end(key)
-    return model
-
-
-def _mujoco_table(config: ExperimentConfig):
-    if config.mujoco is None:
-        raise ConfigError(
-            f"experiment {config.name!r} has no [mujoco] table (model, joint, actuator); add "
-            "one to run it on MuJoCo")
-    return config.mujoco
-
-
-def rollout_mujoco(
-    config: ExperimentConfig,
+def simulate_mujoco(
+    plant: MujocoPlant,
     law: ControlLaw,
+    reference: SineSum,
+    x0: np.ndarray,
+    settings: MujocoSettings,
     *,
-    duration: float | None = None,
-    seed: int | None = None,
     progress: bool = False,
-    model: mujoco.MjModel | None = None,
     on_step: StepObserver | None = None,
     engine: str | None = None,
-    control_limit: float | None = None,
+    meta: dict | None = None,
 ) -> Trajectory:
-    """Run ``law`` on the experiment's MuJoCo model (``config.mujoco``) from ``config.x0``.
+    """Run ``law`` on ``plant`` (a MuJoCo model with its joint, actuator and optional
+    motor) tracking ``reference`` from ``x0``, at the model's step and integrator.
 
     Args:
-        config: the experiment; its ``[mujoco]`` table gives model, names, step h,
-            integrator, control period, motor, input disturbance and state bound; its
-            ``[simulation]`` table the noise (variance, period, seed) and control bound.
-            ``mujoco.input_disturbance`` adds to u: to the actuator's force without a
-            motor, to the armature voltage with one (the torque is the motor's state).
+        plant: the plant; its model is only read (compile it with the userdata the
+            compiled engine needs for a staged disturbance: :func:`userdata_needed`).
         law: a control law of the plant's order: a built-in one (compiled), or one
-            written in Python (``engine="callback"`` only).
-        duration: horizon (s); default ``config.simulation.duration``.
-        seed: noise seed; default ``config.simulation.seed``.
+            written in Python (callback engine only).
+        reference: y_m.
+        x0: the initial state (q, q') or (q, q', torque).
+        settings: horizon, control period, noise, bounds, limit, input disturbance.
         progress: show a progress bar on a terminal.
-        model: a compiled MjModel to use instead of loading ``config.mujoco.model`` (e.g.
-            :func:`compiled_model`, or a variant); used as it is when it already has the
-            config's step and integrator (and the userdata the compiled engine needs),
-            else copied and configured. Never changed.
         on_step: ``on_step(model, data, k)`` after each physics step (callback engine).
         engine: "compiled", "callback" (module docstring: the same numbers), or None
             (default): compiled where it can run, else callback (a law written in
-            Python, an ``on_step`` observer, a given model without the userdata a
-            staged disturbance needs). ``meta["engine"]`` says which ran.
-        control_limit: clip the law's u to +-control_limit (an amplifier's voltage or
-            force limit); the trajectory's u is the clipped, applied value.
+            Python, an ``on_step`` observer, a model without the userdata a staged
+            disturbance needs, NUMBA_DISABLE_JIT). ``meta["engine"]`` says which ran.
+        meta: added to the trajectory's metadata.
 
     Returns:
         One sample per physics step, t_k = k h for k = 0..round(duration / h); ``u`` is
-        the law's (held) output, without the input disturbance; meta["backend"] =
-        "mujoco", meta["engine"] the engine that ran; ``qpos`` every joint, for videos.
+        the law's (held, limited) output, without the input disturbance; the physics
+        record (qpos, contacts, limits, actuator_force) of every sample.
 
     Raises:
-        ConfigError: no ``[mujoco]`` table, a period that is not a whole number of physics
-            steps, an x0 or law of the wrong order, an unknown engine, a Python law on the
-            compiled engine.
-        ModelError: unknown model, joint or actuator, or ones that do not fit together.
+        ConfigError: a period that is not a whole number of physics steps, an x0 or law
+            of the wrong order, an unknown engine, a Python law on the compiled engine.
         DivergenceError: the run left its bounds; carries the partial trajectory.
         CallbackNotCalledError: something replaced the control callback during the run.
     """
-    mj = _mujoco_table(config)
     if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     kernel = compiled_kernel(law)
+    needed = userdata_needed(plant.motor, settings.input_disturbance)
+    short = plant.model.nuserdata < needed
     if engine is None:
-        short = model is not None and model.nuserdata < userdata_needed(config)
         engine = ("callback" if kernel is None or on_step is not None or short
                   or numba.config.DISABLE_JIT else "compiled")
     if engine == "compiled":
@@ -536,49 +560,48 @@ def rollout_mujoco(
         if on_step is not None:
             raise ConfigError("on_step runs Python after every physics step: use "
                               "engine='callback' with it")
+        if short:
+            raise ConfigError(
+                f"with an input disturbance and no motor the compiled engine keeps its "
+                f"callback state in data.userdata: the model needs nuserdata >= {needed}, "
+                f"it has {plant.model.nuserdata}; build it with "
+                "fuzzyctl.runner.compiled_model")
         _ensure_native()
-    staged = engine == "compiled" and userdata_needed(config) > 0
-    if model is None:
-        model = cached_model(config)
-    elif staged and model.nuserdata < userdata_needed(config):
-        raise ConfigError(
-            f"with an input disturbance and no motor the compiled engine keeps its callback "
-            f"state in data.userdata: the model needs nuserdata >= {userdata_needed(config)}, "
-            f"it has {model.nuserdata}; build it with fuzzyctl.sim.mujoco.compiled_model")
-    plant = _plant(mj, model)
-    h, steps, substeps, noise_steps, seed, x0, bound = plan_rollout(
-        config, plant, law, duration=duration, seed=seed)
-    sim = config.simulation
-    plan = loop.LoopPlan(
-        h=h, steps=steps, substeps=substeps, noise_steps=noise_steps,
-        noise=loop.noise_samples(seed, sim.noise_variance, steps // noise_steps + 1),
-        control_bound=float(sim.control_bound), state_bound=np.ascontiguousarray(bound),
-        reference=config.reference.kernel(), disturbance=mj.input_disturbance.kernel(),
-        motor=plant.motor.kernel(h) if plant.motor is not None else np.zeros(0),
-        control_limit=_limit(control_limit))
+    staged = engine == "compiled" and needed > 0
+    x0 = np.asarray(x0, dtype=float)
+    seed = int(settings.seed)
+    plan = _plan(plant, law, reference, settings, seed)
+    h, steps = plan.h, plan.steps
+    data = mujoco.MjData(plant.model)
+    plant.set_state(data, x0)  # checks x0; its mj_forward runs with no callback installed
     alphas = np.zeros(1) if kernel is None else alpha_buffer(kernel)
     torque0 = float(x0[2]) if plant.motor is not None else 0.0
-    data = mujoco.MjData(plant.model)
     st = loop.loop_state(law.initial_adaptive_state(), plant.order,
                          reference_order(law) + 1, alphas, torque0, len(data.warning))
     log = loop.new_log(steps, plant.order, st.adaptive.shape[0])
-    plant.set_state(data, x0)  # its mj_forward runs with no callback installed
-    meta = rollout_meta(config, law, h, steps, substeps, noise_steps, seed) | {
-        "engine": engine}
+    phys = _physics_log(steps, plant.model.nq)
+    meta = {
+        "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
+        "actuator": plant.actuator, "timestep": h,
+        "integrator": mujoco.mjtIntegrator(int(plant.model.opt.integrator)).name[5:],
+        "control_period": plan.substeps * h, "motor": plant.motor is not None,
+        "noise_variance": settings.noise_variance, "noise_period": plan.noise_steps * h,
+        "seed": seed, "duration": steps * h, "control_limit": settings.control_limit,
+    } | dict(meta or {}) | {"engine": engine}
     bar = progress_bar(total=steps, desc="mujoco", enabled=progress)
     try:
         if engine == "compiled":
-            status, last, qpos, before = _run_compiled(plant, data, kernel, plan, st, log,
-                                                       staged, bar)
+            status, last, before = _run_compiled(plant, data, kernel, plan, st, log, phys,
+                                                 staged, bar)
         else:
-            status, last, qpos, before = _run_callback(plant, data, law, kernel, plan, st, log,
-                                               on_step, bar)
+            status, last, before = _run_callback(plant, data, law, kernel, plan, st, log,
+                                                 phys, on_step, bar)
     finally:
         bar.close()
 
     def trajectory(count: int, *, success: bool, message: str) -> Trajectory:
         return loop.trajectory(log, count, success=success, message=message, meta=meta,
-                               qpos=qpos)
+                               physics=phys)
 
     if status == loop.OK:
         return trajectory(steps + 1, success=True, message="completed")
@@ -590,15 +613,15 @@ def rollout_mujoco(
             "restores it)")
     if status == loop.BAD_CONTROL:
         message = (f"control became singular or unbounded (u = {log.u[k]:.3g}, bound "
-                   f"{sim.control_bound:g}) at t = {k * h:.3f} s")
+                   f"{settings.control_bound:g}) at t = {k * h:.3f} s")
     elif status == loop.WARNED:
         new = _new_warnings(before, data)
         message = (f"MuJoCo warned {', '.join(new)} during the step to t = {t_next:.3f} s "
                    "(the simulation is unstable; MuJoCo resets the state after a bad qacc)")
     elif status == loop.BAD_STATE:
         x = plant.state(data, st.held[loop.TORQUE_NEXT])
-        message = (f"state {np.array2string(x, precision=3)} left |x| <= {bound} at "
-                   f"t = {t_next:.3f} s")
+        message = (f"state {np.array2string(x, precision=3)} left |x| <= "
+                   f"{plan.state_bound} at t = {t_next:.3f} s")
     else:
         message = f"adaptive state became non-finite at t = {t_next:.3f} s"
     raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
@@ -612,24 +635,14 @@ def _limit(value: float | None) -> float:
     return float(value)
 
 
-def _plant(mj, model: mujoco.MjModel | None) -> MujocoPlant:
-    """The plant on ``model`` as it is when it already has the config's step and
-    integrator (the rollout only reads the model), else on a configured copy."""
-    if (model is not None and mj.integrator in INTEGRATORS
-            and model.opt.timestep == mj.physics_step
-            and model.opt.integrator == INTEGRATORS[mj.integrator]):
-        return MujocoPlant(model, joint=mj.joint, actuator=mj.actuator, motor=mj.motor)
-    return MujocoPlant.from_config(mj, model)  # compiles here, before any callback of ours
-
-
 def _chunk(plan: loop.LoopPlan) -> int:
     return max(1, int(round(1.0 / plan.h)))
 
 
-def _run_compiled(plant, data, kernel, plan, st, log, staged, bar):
-    qpos = np.empty((plan.steps + 1, plant.model.nq))
+def _run_compiled(plant, data, kernel, plan, st, log, phys, staged, bar):
     warnings = data.warning.number
     before = _warning_counts(data)
+    counts = _counts_view(data)
     jq, jv, ic = plant.indices
     if staged:
         _write_context(data, plant, plan.disturbance)
@@ -638,8 +651,8 @@ def _run_compiled(plant, data, kernel, plan, st, log, staged, bar):
 
     def run(k0: int, k1: int):
         return compiled(plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
-                         data.userdata, warnings, jq, jv, ic, staged, kernel, plan, st, log,
-                         qpos, k0, k1)
+                        data.userdata, warnings, counts, data.actuator_force, jq, jv, ic,
+                        plant.actuator_id, staged, kernel, plan, st, log, phys, k0, k1)
 
     k, chunk = 0, _chunk(plan)
     with control_callback(_native["callback"].ctypes if staged else None):
@@ -647,12 +660,13 @@ def _run_compiled(plant, data, kernel, plan, st, log, staged, bar):
             status, last = run(k, k + chunk)
             bar.update(min(last + 1, plan.steps) - min(k, plan.steps))
             if status != loop.RUNNING:
-                return status, last, qpos, before
+                return status, last, before
             k = last + 1
 
 
-def _run_callback(plant, data, law, kernel, plan, st, log, on_step, bar):
-    closed = _ClosedLoop(plant, data, law, plan, st, log, kernel)
+def _run_callback(plant, data, law, kernel, plan, st, log, phys, on_step, bar):
+    closed = _ClosedLoop(plant, data, law, plan, st, log, kernel, phys.qpos)
+    counts, actuator = _counts_view(data), plant.actuator_id
     with control_callback(closed) as previous:
         closed.previous = previous
         for k in range(plan.steps + 1):
@@ -664,20 +678,21 @@ def _run_callback(plant, data, law, kernel, plan, st, log, on_step, bar):
                 else:
                     mujoco.mj_forward(plant.model, data)  # records the last sample
             except _ControlDiverged as error:
-                return error.args[0], k, closed.qpos, warnings
+                return error.args[0], k, warnings
             if closed.armed is not None:
                 closed.armed = None
-                return loop.NOT_CALLED, k, closed.qpos, warnings
+                return loop.NOT_CALLED, k, warnings
+            _record(k, counts, data.actuator_force, actuator, phys)
             if k == plan.steps:
-                return loop.OK, k, closed.qpos, warnings
+                return loop.OK, k, warnings
             if _new_warnings(warnings, data):
-                return loop.WARNED, k, closed.qpos, warnings
+                return loop.WARNED, k, warnings
             x = plant.state(data, st.held[loop.TORQUE_NEXT])
             if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= plan.state_bound)):
-                return loop.BAD_STATE, k, closed.qpos, warnings
+                return loop.BAD_STATE, k, warnings
             if not np.all(np.isfinite(st.adaptive_next)):
-                return loop.BAD_ADAPTIVE, k, closed.qpos, warnings
+                return loop.BAD_ADAPTIVE, k, warnings
             if on_step is not None:
                 on_step(plant.model, data, k)
             bar.update(1)
-    return loop.OK, plan.steps, closed.qpos, _warning_counts(data)
+    return loop.OK, plan.steps, _warning_counts(data)
