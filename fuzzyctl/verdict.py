@@ -1,0 +1,511 @@
+"""Did a run track? A verdict from the run's samples and bounds derived from its model.
+
+"Completed" (the run reached its horizon) is not "tracked": a pole lying on its limit, a
+cart parked on its rail's end stop or a state past the model's bounds fail the run even
+when the simulation went on to the horizon. Two pieces:
+
+* :func:`model_bounds` derives, from a compiled ``MjModel``, the bounds of every degree of
+  freedom as plain JSON data (``traj.meta["bounds"]``); :func:`bound_arrays` turns them
+  into per-qpos ``low`` / ``high`` arrays for a hard stop.
+* :func:`verdict` judges a :class:`~fuzzyctl.trajectory.Trajectory` against the criteria
+  below; :func:`fuzzyctl.metrics.compute_metrics` adds its fields to every run's metrics.
+
+Criteria (each reported with the time ``t`` at which it first failed):
+
+======================  ===============================================================
+criterion               fails when
+======================  ===============================================================
+``non_finite``          a state (x, or any qpos) is NaN or inf
+``stopped_early``       the run stopped before its horizon (``traj.success`` False)
+``outside_bounds``      x_1 outside the model-derived bounds of the controlled joint:
+                        its range (widened by :data:`LIMIT_TOLERANCE` of its width for
+                        MuJoCo's soft limits) if limited, and for a hinge that gravity
+                        tips the upright +- :data:`TIP_BOUND` (past horizontal: fallen)
+``passive_outside_limits``  a joint other than the controlled one (the cart of a
+                        cart-pole, a passive shoulder) outside its range (+ tolerance)
+``on_limit``            joint-limit constraints active (``traj.limits > 0``, else qpos
+                        at a range end) for more than :data:`LIMIT_FRACTION` of the run
+``contact``             more contacts than at t = 0 (``traj.contacts``: an end stop, the
+                        floor) for more than :data:`CONTACT_FRACTION` of the run
+======================  ===============================================================
+
+``t`` of a fraction criterion is when the time spent on the limit (or in contact) first
+exceeded the fraction of the horizon; its detail gives the first touch. Analytic runs
+(no model, no bounds) get ``non_finite`` and ``stopped_early``.
+
+Reported beside the criteria, never changing ``success``: the saturation fraction (share
+of samples whose applied command is at the actuator's ctrlrange, its forcerange / gear,
+or the loop's control limit), chattering (sign changes of u per second), max |u| and the
+control energy (integral of u^2 dt), with warnings above :data:`SATURATION_WARNING` and
+:data:`CHATTER_WARNING_HZ`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from fuzzyctl.models import joint_id
+from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.trajectory import Trajectory
+
+TIP_BOUND = math.pi / 2
+"""Half-width (rad) of the bound around upright of an unlimited hinge that gravity tips:
+past horizontal an inverted pendulum has fallen."""
+LIMIT_TOLERANCE = 0.02
+"""A limited joint fails ``outside_bounds`` only this fraction of its range's width past
+an end: MuJoCo's limits are soft (a joint pressed on its stop sinks in by a few mm/mrad);
+further means the stop did not hold."""
+LIMIT_FRACTION = 0.02
+"""``on_limit`` fails when joint limits are active more than this share of the horizon
+(0.4 s of a 20 s run): a bounce off a stop lasts a few constraint time constants (MuJoCo's
+default 0.02 s); longer is resting on it."""
+CONTACT_FRACTION = 0.02
+"""``contact`` fails when there are more contacts than at t = 0 for more than this share
+of the horizon (as for limits)."""
+SATURATION_TOLERANCE = 1e-6
+"""A command within this share of its limit's width (or of the limit) counts as at it."""
+SATURATION_WARNING = 0.5
+"""A warning when the command is at a limit for more than this share of the samples."""
+CHATTER_WARNING_HZ = 10.0
+"""A warning above this many sign changes of u per second (a sinusoidal reference of a
+few rad/s gives about one)."""
+GRAVITY_SAMPLES = 73
+"""Hinge angles (over one turn) at which gravity's torque is sampled to find upright."""
+
+Bounds = dict[str, Any]
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def _none_to_inf(value: float | None, sign: float) -> float:
+    return sign * math.inf if value is None else float(value)
+
+
+def _joint_name(model: mujoco.MjModel, jid: int) -> str:
+    return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, jid) or f"#{jid}"
+
+
+_KINDS = {int(mujoco.mjtJoint.mjJNT_HINGE): "hinge", int(mujoco.mjtJoint.mjJNT_SLIDE): "slide",
+          int(mujoco.mjtJoint.mjJNT_BALL): "ball", int(mujoco.mjtJoint.mjJNT_FREE): "free"}
+_QPOS_SIZE = {"hinge": 1, "slide": 1, "ball": 4, "free": 7}
+_JOINT_TRANSMISSIONS = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT))
+
+
+def upright_angle(model: mujoco.MjModel, joint: str | int) -> float | None:
+    """The hinge angle at which gravity balances the joint's subtree unstably (the top), or
+    None when gravity exerts no torque on it (zero gravity, vertical axis, CoM on the axis).
+
+    Gravity's generalised force at rest (``-qfrc_bias``, other joints at ``qpos0``) is
+    sampled over one turn; the top is where it crosses zero growing with the angle."""
+    jid = joint if isinstance(joint, int) else joint_id(model, joint)
+    qadr, dof = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
+    data = mujoco.MjData(model)
+    q0 = float(model.qpos0[qadr])
+    angles = q0 + np.linspace(-math.pi, math.pi, GRAVITY_SAMPLES)
+    torque = np.empty(GRAVITY_SAMPLES)
+    with control_callback(None):
+        for i, q in enumerate(angles):
+            mujoco.mj_resetData(model, data)
+            data.qpos[qadr] = q
+            mujoco.mj_forward(model, data)
+            torque[i] = -float(data.qfrc_bias[dof])
+    scale = float(np.max(np.abs(torque)))
+    if scale <= 1e-9:
+        return None
+    tops = []
+    for i in range(GRAVITY_SAMPLES - 1):
+        a, b = torque[i], torque[i + 1]
+        if a <= 0.0 < b or (a < 0.0 <= b):
+            frac = -a / (b - a)
+            tops.append(float(angles[i] + frac * (angles[i + 1] - angles[i])))
+    if not tops:
+        return None
+    # the top nearest the joint's zero, wrapped to (q0 - pi, q0 + pi]
+    return min(tops, key=lambda top: abs(_wrap(top - q0)))
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _driven_joint(model: mujoco.MjModel, actuator: str | int | None) -> tuple[int | None, int]:
+    if actuator is None:
+        return None, -1
+    aid = actuator if isinstance(actuator, int) else int(
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, actuator))
+    if aid < 0:
+        return None, -1
+    if int(model.actuator_trntype[aid]) in _JOINT_TRANSMISSIONS:
+        return int(model.actuator_trnid[aid, 0]), aid
+    return None, aid
+
+
+def _actuator_bounds(model: mujoco.MjModel, aid: int, motor: bool) -> dict[str, Any] | None:
+    if aid < 0:
+        return None
+    out: dict[str, Any] = {
+        "name": mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, aid) or f"#{aid}",
+        "command": "x_3" if motor else "u", "ctrlrange": None, "forcerange_over_gear": None}
+    if model.actuator_ctrllimited[aid]:
+        out["ctrlrange"] = [float(v) for v in model.actuator_ctrlrange[aid]]
+    gear = float(model.actuator_gear[aid, 0])
+    if model.actuator_forcelimited[aid] and gear != 0.0:
+        out["forcerange_over_gear"] = sorted(float(v) / gear
+                                             for v in model.actuator_forcerange[aid])
+    return out
+
+
+def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | None = None,
+                 *, motor: bool = False, tip_bound: float | None = TIP_BOUND) -> Bounds:
+    """The bounds of every degree of freedom of ``model``, as plain JSON data.
+
+    Args:
+        model: the compiled model the run uses (overrides applied).
+        joint: the controlled joint (x_1 = its position).
+        actuator: the controller's actuator: the joint it drives (if not ``joint``) is
+            marked ``"driven"``, its ctrlrange / forcerange give the saturation limits.
+        motor: the actuator's ctrl is the motor torque x_3 (not u).
+        tip_bound: half-width around upright of the controlled joint when it is a hinge
+            that gravity tips (:func:`upright_angle` within pi/2 of its zero); None
+            leaves such a hinge bounded by its range only.
+
+    Returns:
+        ``joint`` (name), ``x1`` ({low, high, source}: the controlled joint's bound, None
+        for unbounded), ``joints`` (one entry per joint: name, kind, qpos address, dof
+        address, role "controlled" / "driven" / "passive", limited, range, low, high,
+        margin, source), ``qpos_low`` / ``qpos_high`` (per qpos, None = unbounded),
+        ``actuator`` (name, command, ctrlrange, forcerange_over_gear) and the
+        tolerances used. No inf or NaN anywhere: unbounded is None.
+    """
+    jid = joint if isinstance(joint, int) else joint_id(model, joint)
+    driven, aid = _driven_joint(model, actuator)
+    low = [None] * model.nq
+    high = [None] * model.nq
+    joints = []
+    x1: dict[str, Any] = {}
+    for j in range(model.njnt):
+        kind = _KINDS[int(model.jnt_type[j])]
+        qadr, dof = int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j])
+        role = "controlled" if j == jid else ("driven" if j == driven else "passive")
+        limited = bool(model.jnt_limited[j])
+        entry: dict[str, Any] = {
+            "name": _joint_name(model, j), "kind": kind, "qpos": qadr, "dof": dof,
+            "role": role, "limited": limited, "range": None, "low": None, "high": None,
+            "margin": float(model.jnt_margin[j]), "source": "unlimited: nothing bounds it"}
+        lo, hi = -math.inf, math.inf
+        if limited and kind in ("hinge", "slide"):
+            r_lo, r_hi = (float(v) for v in model.jnt_range[j])
+            tol = LIMIT_TOLERANCE * (r_hi - r_lo)
+            lo, hi = r_lo - tol, r_hi + tol
+            entry["range"] = [r_lo, r_hi]
+            entry["source"] = (f"its range [{r_lo:.4g}, {r_hi:.4g}] "
+                               f"{'rad' if kind == 'hinge' else 'm'} "
+                               f"+ {LIMIT_TOLERANCE:g} of its width")
+        elif limited:
+            entry["range"] = [float(v) for v in model.jnt_range[j]]
+            entry["source"] = f"a {kind} joint's angle limit (not checked per qpos)"
+        if j == jid and kind == "hinge" and tip_bound is not None:
+            top = upright_angle(model, j)
+            q0 = float(model.qpos0[qadr])
+            if top is not None and abs(_wrap(top - q0)) < math.pi / 2:
+                t_lo, t_hi = top - tip_bound, top + tip_bound
+                entry["upright"] = top
+                tipped = (f"gravity tips it: upright at {top:.4g} rad, bound +-{tip_bound:.4g}"
+                          " rad around it")
+                entry["source"] = tipped if not limited else entry["source"] + "; " + tipped
+                lo, hi = max(lo, t_lo), min(hi, t_hi)
+        entry["low"], entry["high"] = _finite_or_none(lo), _finite_or_none(hi)
+        if kind in ("hinge", "slide"):
+            low[qadr], high[qadr] = entry["low"], entry["high"]
+        if j == jid:
+            x1 = {"low": entry["low"], "high": entry["high"], "source": entry["source"]}
+        joints.append(entry)
+    return {
+        "joint": _joint_name(model, jid), "x1": x1, "joints": joints,
+        "qpos_low": low, "qpos_high": high,
+        "actuator": _actuator_bounds(model, aid, motor),
+        "limit_tolerance": LIMIT_TOLERANCE, "tip_bound": tip_bound,
+    }
+
+
+def bound_arrays(bounds: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-qpos ``(low, high)`` float arrays of :func:`model_bounds` (None -> -inf / inf),
+    for a hard stop: the run fails when ``qpos < low`` or ``qpos > high``."""
+    low = np.array([_none_to_inf(v, -1.0) for v in bounds["qpos_low"]], dtype=float)
+    high = np.array([_none_to_inf(v, 1.0) for v in bounds["qpos_high"]], dtype=float)
+    return low, high
+
+
+# --------------------------------------------------------------------------- the verdict
+
+
+def trapezoid(values: np.ndarray, t: np.ndarray) -> float:
+    """Integral of ``values`` over ``t`` by the trapezoid rule (0 for fewer than 2 samples)."""
+    if len(t) < 2:
+        return 0.0
+    return float(np.sum((values[1:] + values[:-1]) * np.diff(t)) / 2)
+
+
+def _failure(criterion: str, t: float, detail: str) -> dict[str, Any]:
+    return {"criterion": criterion, "t": float(t), "detail": detail}
+
+
+def _first(mask: np.ndarray) -> int | None:
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if hits.size else None
+
+
+def _step(t: np.ndarray) -> float:
+    return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+
+
+def _horizon(traj: Trajectory) -> float:
+    planned = traj.meta.get("duration")
+    if isinstance(planned, (int, float)) and math.isfinite(planned) and planned > 0:
+        return float(planned)
+    return float(traj.t[-1] - traj.t[0]) if len(traj.t) > 1 else 0.0
+
+
+def _dwell(traj: Trajectory, active: np.ndarray, fraction: float
+           ) -> tuple[int | None, int | None, float]:
+    """(first active sample, sample at which the time active first exceeds ``fraction``
+    of the horizon, total time active)."""
+    h = _step(traj.t)
+    spent = np.cumsum(active) * h
+    first = _first(active)
+    over = _first(spent > fraction * _horizon(traj) + 1e-12) if first is not None else None
+    return first, over, float(spent[-1]) if len(spent) else 0.0
+
+
+def _qpos(traj: Trajectory) -> np.ndarray | None:
+    q = traj.qpos
+    return None if q is None or len(q) != len(traj.t) else np.asarray(q, dtype=float)
+
+
+def _outside(values: np.ndarray, low: float | None, high: float | None) -> np.ndarray:
+    lo, hi = _none_to_inf(low, -1.0), _none_to_inf(high, 1.0)
+    with np.errstate(invalid="ignore"):
+        return (values < lo) | (values > hi)
+
+
+def _at_range_end(qpos: np.ndarray, joints: Sequence[Mapping[str, Any]]
+                  ) -> tuple[np.ndarray, list[tuple[str, np.ndarray]]]:
+    """Per sample: some limited joint at or past an end of its range (MuJoCo activates a
+    limit when the distance to it is below the joint's margin)."""
+    active = np.zeros(len(qpos), dtype=bool)
+    per_joint = []
+    for j in joints:
+        if j["range"] is None or j["kind"] not in ("hinge", "slide"):
+            continue
+        lo, hi = j["range"]
+        q = qpos[:, j["qpos"]]
+        with np.errstate(invalid="ignore"):
+            on = (q - lo < j["margin"]) | (hi - q < j["margin"])
+        per_joint.append((j["name"], on))
+        active |= on
+    return active, per_joint
+
+
+def _fmt_t(t: float) -> str:
+    return f"{t:.3f}"
+
+
+def _limits_criterion(traj: Trajectory, bounds: Mapping[str, Any] | None,
+                      qpos: np.ndarray | None, fraction: float) -> dict[str, Any] | None:
+    limits = getattr(traj, "limits", None)
+    per_joint: list[tuple[str, np.ndarray]] = []
+    if qpos is not None and bounds is not None:
+        from_qpos, per_joint = _at_range_end(qpos, bounds["joints"])
+    if limits is not None and len(limits) == len(traj.t):
+        active, how = np.asarray(limits) > 0, "joint-limit constraints active"
+    elif per_joint:
+        active, how = from_qpos, "a joint at an end of its range (from qpos)"
+    else:
+        return None
+    first, over, spent = _dwell(traj, active, fraction)
+    if over is None:
+        return None
+    names = [name for name, on in per_joint if on[over]] if per_joint else []
+    which = f" ({', '.join(names)})" if names else ""
+    return _failure("on_limit", traj.t[over],
+                    f"{how}{which} for {spent:.3g} s in all, over {fraction:g} of the "
+                    f"{_horizon(traj):.3g} s horizon; first touch at t = "
+                    f"{_fmt_t(traj.t[first])} s")
+
+
+def _contact_criterion(traj: Trajectory, fraction: float) -> dict[str, Any] | None:
+    contacts = getattr(traj, "contacts", None)
+    if contacts is None or len(contacts) != len(traj.t) or not len(contacts):
+        return None
+    contacts = np.asarray(contacts)
+    active = contacts > contacts[0]
+    first, over, spent = _dwell(traj, active, fraction)
+    if over is None:
+        return None
+    return _failure("contact", traj.t[over],
+                    f"{int(contacts[over])} contacts (t = 0: {int(contacts[0])}) for "
+                    f"{spent:.3g} s in all, over {fraction:g} of the {_horizon(traj):.3g} s "
+                    f"horizon; first at t = {_fmt_t(traj.t[first])} s")
+
+
+def _command_limits(bounds: Mapping[str, Any] | None, control_limit: float | None
+                    ) -> list[tuple[str, float, float]]:
+    """(which signal, low, high) of every limit a command can sit at."""
+    out = []
+    act = bounds.get("actuator") if bounds is not None else None
+    if act:
+        for key in ("ctrlrange", "forcerange_over_gear"):
+            if act.get(key) is not None:
+                out.append((act["command"], *act[key]))
+    if control_limit is not None and math.isfinite(control_limit):
+        out.append(("u", -float(control_limit), float(control_limit)))
+    return out
+
+
+def saturation_fraction(traj: Trajectory, bounds: Mapping[str, Any] | None = None,
+                        control_limit: float | None = None) -> float | None:
+    """Share of samples whose applied command (u, or the motor torque x_3 when the
+    actuator's ctrl is x_3) is at a limit: the actuator's ctrlrange, its forcerange / gear
+    or ``control_limit`` on u. None when the run has no such limit."""
+    limits = _command_limits(bounds, control_limit)
+    if not limits or not len(traj.t):
+        return None
+    at = np.zeros(len(traj.t), dtype=bool)
+    for signal, lo, hi in limits:
+        v = np.asarray(traj.u if signal == "u" else traj.x[:, 2], dtype=float)
+        tol = SATURATION_TOLERANCE * max(hi - lo, abs(lo), abs(hi))
+        with np.errstate(invalid="ignore"):
+            at |= (v <= lo + tol) | (v >= hi - tol)
+    return float(np.mean(at))
+
+
+def chattering_hz(traj: Trajectory) -> float:
+    """Sign changes of u per second (zeros and non-finite samples skipped)."""
+    u = np.asarray(traj.u, dtype=float)
+    s = np.sign(u[np.isfinite(u) & (u != 0.0)])
+    span = float(traj.t[-1] - traj.t[0]) if len(traj.t) > 1 else 0.0
+    if span <= 0.0 or s.size < 2:
+        return 0.0
+    return float(np.count_nonzero(s[1:] != s[:-1]) / span)
+
+
+def control_effort(traj: Trajectory) -> tuple[float, float]:
+    """(max |u|, integral of u^2 dt); NaN counted as 0 (no command), inf as the largest
+    float."""
+    u = np.nan_to_num(np.asarray(traj.u, dtype=float), nan=0.0)
+    return (float(np.max(np.abs(u))) if len(u) else 0.0), trapezoid(u * u, traj.t)
+
+
+def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
+            control_limit: float | None = None, limit_fraction: float = LIMIT_FRACTION,
+            contact_fraction: float = CONTACT_FRACTION) -> dict[str, Any]:
+    """Whether ``traj`` tracked: the module docstring's criteria, each failure with its time.
+
+    Args:
+        traj: the run (``traj.qpos``, ``traj.limits``, ``traj.contacts`` used when present).
+        bounds: :func:`model_bounds` data; default ``traj.meta["bounds"]`` (None for an
+            analytic run: only ``non_finite`` and ``stopped_early`` apply).
+        control_limit: the loop's clip of u; default ``traj.meta["control_limit"]``.
+
+    Returns:
+        JSON-ready: ``success`` (True only if no criterion failed), ``status`` ("tracked" or
+        "failed"), ``summary`` ("tracked" or "failed: <criterion> at t = ... s"), ``failed``
+        (list of {criterion, t, detail}, earliest first), ``criteria`` (those checked),
+        ``saturation_fraction``, ``chattering_hz``, ``max_control``, ``control_energy``,
+        ``passive_ranges`` ({joint: [min, max]} of every joint but the controlled one) and
+        ``warnings``.
+    """
+    if bounds is None:
+        bounds = traj.meta.get("bounds")
+    if control_limit is None:
+        control_limit = traj.meta.get("control_limit")
+    qpos = _qpos(traj)
+    failed: list[dict[str, Any]] = []
+    checked = ["non_finite", "stopped_early"]
+    t = traj.t
+    if len(t):
+        bad = ~np.all(np.isfinite(traj.x), axis=1)
+        if qpos is not None:
+            bad |= ~np.all(np.isfinite(qpos), axis=1)
+        k = _first(bad)
+        if k is not None:
+            failed.append(_failure("non_finite", t[k], "state " + np.array2string(
+                np.asarray(traj.x[k]), precision=4)))
+    if not traj.success:
+        failed.append(_failure("stopped_early", t[-1] if len(t) else 0.0,
+                               traj.message or "the run stopped before its horizon"))
+    passive_ranges: dict[str, list[float | None]] = {}
+    if bounds is not None and len(t):
+        checked.append("outside_bounds")
+        x1 = bounds.get("x1") or {}
+        out = _outside(np.asarray(traj.x[:, 0], dtype=float), x1.get("low"), x1.get("high"))
+        k = _first(out)
+        if k is not None:
+            failed.append(_failure(
+                "outside_bounds", t[k], f"x_1 = {traj.x[k, 0]:.4g} outside "
+                f"[{x1.get('low')}, {x1.get('high')}] ({x1.get('source')})"))
+        if qpos is not None:
+            checked.append("passive_outside_limits")
+            first_k, first_detail = None, ""
+            for j in bounds["joints"]:
+                if j["role"] == "controlled" or j["kind"] not in ("hinge", "slide"):
+                    continue
+                q = qpos[:, j["qpos"]]
+                passive_ranges[j["name"]] = [_finite_or_none(float(np.nanmin(q))),
+                                             _finite_or_none(float(np.nanmax(q)))]
+                k = _first(_outside(q, j["low"], j["high"]))
+                if k is not None and (first_k is None or k < first_k):
+                    first_k = k
+                    first_detail = (f"{j['role']} joint {j['name']!r} at {q[k]:.4g} outside "
+                                    f"[{j['low']:.4g}, {j['high']:.4g}] ({j['source']})")
+            if first_k is not None:
+                failed.append(_failure("passive_outside_limits", t[first_k], first_detail))
+    if len(t):
+        limit = _limits_criterion(traj, bounds, qpos, limit_fraction)
+        if getattr(traj, "limits", None) is not None or (bounds is not None
+                                                         and qpos is not None):
+            checked.append("on_limit")
+        if limit is not None:
+            failed.append(limit)
+        if getattr(traj, "contacts", None) is not None:
+            checked.append("contact")
+        contact = _contact_criterion(traj, contact_fraction)
+        if contact is not None:
+            failed.append(contact)
+    failed.sort(key=lambda f: f["t"])
+    sat = saturation_fraction(traj, bounds, control_limit)
+    chatter = chattering_hz(traj)
+    max_u, energy = control_effort(traj)
+    warnings = []
+    if sat is not None and sat > SATURATION_WARNING:
+        warnings.append(f"the command is at its limit {100 * sat:.1f} % of the time")
+    if chatter > CHATTER_WARNING_HZ:
+        warnings.append(f"u changes sign {chatter:.3g} times per second (chattering)")
+    for j in (bounds or {}).get("joints", ()):
+        span = passive_ranges.get(j["name"])
+        if (span and j["low"] is None and j["high"] is None and None not in span
+                and span[1] - span[0] > 1e-6):
+            unit = "rad" if j["kind"] == "hinge" else "m"
+            warnings.append(f"{j['role']} joint {j['name']!r} moved over [{span[0]:.4g}, "
+                            f"{span[1]:.4g}] {unit}: nothing in the model bounds it and the "
+                            "controller does not see it, so no criterion judges it")
+    success = not failed
+    if success:
+        summary = "tracked"
+    else:
+        f = failed[0]
+        more = f" (+{len(failed) - 1} more)" if len(failed) > 1 else ""
+        summary = f"failed: {f['criterion']} at t = {f['t']:.3f} s{more}"
+    return {
+        "success": success, "status": "tracked" if success else "failed",
+        "summary": summary, "failed": failed, "criteria": checked,
+        "saturation_fraction": sat, "chattering_hz": chatter, "max_control": max_u,
+        "control_energy": energy, "passive_ranges": passive_ranges, "warnings": warnings,
+    }
