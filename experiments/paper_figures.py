@@ -3,7 +3,7 @@
     python experiments/paper_figures.py --out paper_results
     python experiments/paper_figures.py --quick --out /tmp/paper_quick   # 3 s horizons
 
-All the work is in :func:`fuzzyctl.paper.reproduce_paper`; see its module for what is
+All the work is in :func:`fuzzyctl.studies.paper.reproduce_paper`; see its module for what is
 written and how the integration step is chosen.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from fuzzyctl.paper import QUICK_HORIZON, QUICK_SEEDS, format_iae_table, reproduce_paper
+from fuzzyctl.studies.paper import QUICK_HORIZON, QUICK_SEEDS, format_iae_table, reproduce_paper
 
 
 def main(argv: list[str] | None = None) -> int:

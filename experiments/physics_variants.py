@@ -4,8 +4,8 @@ torque and voltage limits, mass and length +-30 %, more sensor noise (MuJoCo).
     python experiments/physics_variants.py --out results/physics
     python experiments/physics_variants.py --quick --out /tmp/physics_quick   # 2 s, subset
 
-All the work is in :func:`fuzzyctl.physics_table.write_physics_table`; see its module for
-the variants and what each column means.
+All the work is in :func:`fuzzyctl.studies.physics.write_physics_table` (the variants are
+:mod:`fuzzyctl.studies.physics_variants`); see its module for what each column means.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from fuzzyctl.physics_table import QUICK_HORIZON, format_physics_table, write_physics_table
+from fuzzyctl.studies.physics import QUICK_HORIZON, format_physics_table, write_physics_table
+from fuzzyctl.sweep import POOLS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,14 +27,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true",
                         help=f"{QUICK_HORIZON:g} s horizons and a subset of the variants: a "
                         "smoke test, not the results")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="parallel processes (default: %(default)s)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="parallel runs (default: every CPU; 0 = one after the other)")
+    parser.add_argument("--pool", choices=POOLS, default="threads",
+                        help="threads of this process or spawned processes "
+                        "(default: %(default)s)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = parser.parse_args(argv)
-    if args.workers < 1:
-        parser.error(f"--workers must be >= 1, got {args.workers}")
+    if args.workers is not None and args.workers < 0:
+        parser.error(f"--workers must be >= 0, got {args.workers}")
     result = write_physics_table(args.out, quick=args.quick, progress=not args.no_progress,
-                                 workers=args.workers)
+                                 workers=args.workers, pool=args.pool)
     print(format_physics_table(result["rows"], quick=args.quick))
     failed = sum(r["status"] == "failed" for r in result["rows"])
     print(f"{len(result['rows'])} runs ({failed} failed), {len(result['files'])} files in "

@@ -3,7 +3,7 @@
 ``reproduce_all(out)`` writes
 
 * ``out/paper/``: Figs. 3-8, the IAE table beside the paper's values, the IAFC survival
-  study (:func:`fuzzyctl.paper.reproduce_paper`);
+  study (:func:`fuzzyctl.studies.paper.reproduce_paper`);
 * ``out/<experiment>/<run-id>/``: Examples 1 and 3 simulated in MuJoCo with the paper's
   controller (and IAFC on the cart-pole), and the robot specs of ``experiments/robots/``
   (dm_control's cart-pole and pendulum, a geared arm), each with trajectory, metrics,
@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import datetime
-import os
 import time
 from pathlib import Path
 
@@ -37,7 +36,8 @@ MUJOCO_RUNS = (
 
 def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     """Run everything; returns {"text": a summary, "sections": timings and paths}."""
-    from fuzzyctl.paper import reproduce_paper
+    from fuzzyctl.studies.paper import reproduce_paper
+    from fuzzyctl.studies.physics import write_physics_table
 
     out = Path(out)
     kept = keep_previous(out, ("paper", "physics", "summary.md"))
@@ -59,16 +59,10 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
         bar.update(1)
     bar.close()
 
-    try:
-        from fuzzyctl.physics_table import write_physics_table
-    except ImportError:  # pragma: no cover - built in a later step
-        write_physics_table = None
-    if write_physics_table is not None:
-        t0 = time.perf_counter()
-        write_physics_table(out / "physics", quick=quick, progress=True,
-                            workers=os.cpu_count() or 1)
-        sections["physics variants"] = {"path": str(out / "physics"),
-                                        "seconds": time.perf_counter() - t0}
+    t0 = time.perf_counter()
+    write_physics_table(out / "physics", quick=quick, progress=True)  # the sweep's pool
+    sections["physics variants"] = {"path": str(out / "physics"),
+                                    "seconds": time.perf_counter() - t0}
 
     total = time.perf_counter() - started
     lines = ["# fuzzyctl reproduce", "", f"Total wall time: {total:.0f} s"

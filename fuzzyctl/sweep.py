@@ -15,11 +15,16 @@ At the end: ``OUT/sweep.csv`` (one row per run, in run order; floats written exa
 the same sweep gives the same table on a process pool and on Dask; ``wall_time_s`` is the
 one column that differs), ``iae_boxplot.png``, ``heatmap.png`` and ``manifest.json``.
 
-Executors: a local process pool (``workers``; 'spawn' processes, because MuJoCo and fork
-do not mix well), or a Dask distributed cluster (``scheduler``: its address; dask is only
-imported then). Both call the same :func:`execute_run` on plain data. Dask workers must
-have the same fuzzyctl installed; they need no shared file system. One sweep per OUT
-folder at a time.
+Executors (:func:`execute`): by default a pool of ``workers`` threads in this process:
+the compiled loops release the GIL and the models (:func:`fuzzyctl.sim.mujoco.cached_model`),
+compiled laws and imports stay warm from run to run. MuJoCo's control callback is one per
+process, so runs that install one (the callback engine, a staged input disturbance) take
+turns with every other MuJoCo run (:class:`_CallbackGuard`). Or a local process pool
+(``pool="processes"``; 'spawn' processes, because MuJoCo and fork do not mix well; a run
+that kills its process is found and recorded), or a Dask distributed cluster
+(``scheduler``: its address; dask is only imported then). All call the same
+:func:`execute_run` on plain data. Dask workers must have the same fuzzyctl installed;
+they need no shared file system. One sweep per OUT folder at a time.
 """
 
 from __future__ import annotations
@@ -36,10 +41,10 @@ import threading
 import time
 import traceback
 import warnings
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -73,8 +78,8 @@ from fuzzyctl.sweep_spec import (
 
 __all__ = [
     # running a sweep, and its CLI
-    "START_METHOD", "STATUSES", "SweepResult", "add_sweep_parser", "cmd_sweep",
-    "execute_run", "rows_to_csv", "run_sweep", "table_columns", "table_rows",
+    "POOLS", "START_METHOD", "STATUSES", "SweepResult", "add_sweep_parser", "cmd_sweep",
+    "execute", "execute_run", "rows_to_csv", "run_sweep", "table_columns", "table_rows",
     # re-exported from fuzzyctl.sweep_spec and fuzzyctl.sweep_plots
     "METRICS", "Grid", "GridAxis", "RandomAxis", "RandomSamples", "Run", "Sweep",
     "SweepSpec", "check_config_key", "expand", "load_sweep", "plot_heatmap",
@@ -89,14 +94,77 @@ STATUSES = ("ok", "diverged", "failed")
 # ---------------------------------------------------------------------- one run
 
 
-_MUJOCO_LOCK = threading.Lock()  # MuJoCo's control callback is one per process
+#: Extra measures of one run, taken where it ran (in the worker): ``measure(config,
+#: trajectory)`` returns plain data, stored as the record's ``measures``.
+Measure = Callable[[Any, Any], dict]
 
 
-def execute_run(payload: Mapping[str, Any]) -> dict:
+class _CallbackGuard:
+    """Who may step MuJoCo while others do: its control callback is one per process.
+
+    A run that installs a callback (the callback engine; the compiled engine's staged
+    input disturbance, which installs a compiled one) runs alone ("exclusive"). Compiled
+    runs without one, and their model compiles, only ever suspend the callback (set it to
+    None and back), so they run together ("shared"), never beside an exclusive run.
+    Exclusive runs waiting go first. Analytic runs take neither.
+    """
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._shared = 0
+        self._exclusive = False
+        self._waiting = 0  # exclusive runs waiting
+
+    @contextmanager
+    def shared(self) -> Iterator[None]:
+        with self._cond:
+            self._cond.wait_for(lambda: not self._exclusive and not self._waiting)
+            self._shared += 1
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._shared -= 1
+                self._cond.notify_all()
+
+    @contextmanager
+    def exclusive(self) -> Iterator[None]:
+        with self._cond:
+            self._waiting += 1
+            self._cond.wait_for(lambda: not self._exclusive and not self._shared)
+            self._waiting -= 1
+            self._exclusive = True
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._exclusive = False
+                self._cond.notify_all()
+
+
+_MUJOCO_GUARD = _CallbackGuard()
+
+
+def _guard(config, backend: str, engine: str | None):
+    """The :class:`_CallbackGuard` side a run needs (a null context off MuJoCo)."""
+    if backend != "mujoco":
+        return nullcontext()
+    import numba
+
+    mj = config.mujoco
+    staged = mj is not None and mj.motor is None and bool(mj.input_disturbance.amplitudes)
+    if engine == "callback" or staged or numba.config.DISABLE_JIT:
+        return _MUJOCO_GUARD.exclusive()
+    return _MUJOCO_GUARD.shared()
+
+
+def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> dict:
     """Run one sweep run from plain data; never raises for the run's own errors.
 
-    ``payload``: id, experiment_data, backend, controller, overrides, transient. Returns
-    the run's record: status ("ok", "diverged", "failed"), error, metrics, wall time.
+    ``payload``: id, experiment_data, backend, controller, overrides, transient; optional
+    engine and sample_period (the grid of the sum of |e_k|, default 0.01 s). Returns the
+    run's record: status ("ok", "diverged", "failed"), error, metrics, wall time, and with
+    ``measure`` its ``measures``. Safe to call from several threads at once.
     """
     from fuzzyctl.experiment import ExperimentConfig
     from fuzzyctl.metrics import compute_metrics
@@ -110,14 +178,16 @@ def execute_run(payload: Mapping[str, Any]) -> dict:
             warnings.simplefilter("always")
             config = from_data(ExperimentConfig,
                                apply_overrides(payload["experiment_data"], payload["overrides"]))
-            lock = _MUJOCO_LOCK if payload["backend"] == "mujoco" else nullcontext()
-            with lock:
+            with _guard(config, payload["backend"], payload.get("engine")):
                 traj = rollout(config, backend=payload["backend"],
                                controller=payload["controller"],
                                engine=payload.get("engine"))
-            metrics = compute_metrics(traj, transient=payload["transient"])
-        metrics = {k: (None if v is None or not math.isfinite(v) else v)
-                   for k, v in metrics.items()}
+            metrics = compute_metrics(traj, transient=payload["transient"],
+                                      sample_period=payload.get("sample_period", 0.01))
+            if measure is not None:
+                record["measures"] = measure(config, traj)
+        metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                   for k, v in metrics.items()}  # JSON-ready: NaN and inf as None
         metrics["t_end"] = metrics.pop("duration")
         record |= {"status": "ok" if traj.success else "diverged",
                    "error": "" if traj.success else traj.message, "metrics": metrics,
@@ -125,6 +195,7 @@ def execute_run(payload: Mapping[str, Any]) -> dict:
     except Exception as exc:  # noqa: BLE001  (recorded, the sweep goes on)
         record |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                    "traceback": traceback.format_exc(), "metrics": {}}
+        record.pop("measures", None)
     record["wall_time_s"] = round(time.perf_counter() - started, 4)
     return record
 
@@ -139,15 +210,38 @@ def _failed(payload: Mapping[str, Any], message: str) -> dict:
 
 
 OnResult = Callable[[dict], None]
+RunFunction = Callable[[Mapping[str, Any]], dict]
+#: Local executors: threads in this process (the default), or 'spawn'ed processes.
+POOLS = ("threads", "processes")
 
 
-def _run_inline(payloads: Sequence[dict], on_result: OnResult) -> dict:
+def _run_inline(payloads: Sequence[dict], on_result: OnResult,
+                fn: RunFunction = execute_run) -> dict:
     for payload in payloads:
-        on_result(execute_run(payload))
+        on_result(fn(payload))
     return {"kind": "inline"}
 
 
-RunFunction = Callable[[Mapping[str, Any]], dict]
+def _run_threads(payloads: Sequence[dict], on_result: OnResult, workers: int,
+                 fn: RunFunction = execute_run) -> dict:
+    """Threads in this process: the compiled loops release the GIL, and every model,
+    compiled law and import is already warm. Results reach ``on_result`` in this thread,
+    as they finish; a run function that raises is recorded as failed. Ctrl-C cancels the
+    runs not started and waits for those in flight."""
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="fuzzyctl-run")
+    try:
+        futures = {pool.submit(fn, p): p for p in payloads}
+        for future in as_completed(futures):
+            try:
+                record = future.result()
+            except Exception as exc:  # noqa: BLE001  (a bug outside the run's own try)
+                record = _failed(futures[future], f"{type(exc).__name__}: {exc}")
+            on_result(record)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return {"kind": "thread-pool", "workers": workers}
 
 
 def _marked_call(fn: RunFunction, payload: Mapping[str, Any], marker: str) -> dict:
@@ -259,6 +353,39 @@ def _worker_versions() -> dict:
     return package_versions()
 
 
+def execute(payloads: Sequence[dict], on_result: OnResult, *, workers: int | None = None,
+            pool: str = "threads", scheduler: str | None = None,
+            fn: RunFunction = execute_run) -> dict:
+    """Run ``payloads`` (:func:`execute_run`'s plain data) with ``fn`` on one executor;
+    ``on_result(record)`` is called in this thread as each run finishes. Returns the
+    executor's description (for a manifest).
+
+    Args:
+        workers: threads or processes (default: the CPUs this process may use); 0 runs
+            them one after the other in this thread (a debugger works).
+        pool: "threads" (default: one warm process, the compiled loops release the GIL;
+            runs that install MuJoCo's control callback take turns) or "processes"
+            ('spawn'ed; a run that kills its process is found and recorded).
+        scheduler: a Dask scheduler address: run there instead (``fn`` must be
+            :func:`execute_run`).
+    """
+    if pool not in POOLS:
+        raise ConfigError(f"unknown pool {pool!r}; available: {', '.join(POOLS)}")
+    if not payloads:
+        return {"kind": "none"}
+    if scheduler:
+        if fn is not execute_run:
+            raise ConfigError("a Dask cluster runs fuzzyctl.sweep.execute_run only")
+        return _run_dask(payloads, on_result, scheduler)
+    if workers == 0:
+        return _run_inline(payloads, on_result, fn)
+    workers = workers or _cpus()
+    if pool == "threads":
+        return _run_threads(payloads, on_result, workers, fn)
+    with tempfile.TemporaryDirectory(prefix="fuzzyctl-sweep-") as markers:
+        return _run_pool(payloads, on_result, workers, Path(markers), fn)
+
+
 # --------------------------------------------------------------------- the sweep
 
 
@@ -288,19 +415,21 @@ def _read_record(path: Path, run: Run) -> dict | None:
 def run_sweep(
     sweep: Sweep, out: str | os.PathLike, *, workers: int | None = None,
     scheduler: str | None = None, limit: int | None = None, retry_failed: bool = False,
-    progress: bool = True, argv: Sequence[str] | None = None,
+    progress: bool = True, argv: Sequence[str] | None = None, pool: str = "threads",
 ) -> SweepResult:
     """Run the sweep's missing runs, then write the table, plots and manifest under ``out``.
 
-    Local workers are 'spawn'ed: a script calling this must do so under
+    Local runs go to threads of this process by default (:func:`execute`); with
+    ``pool="processes"`` they are 'spawn'ed: a script calling this must do so under
     ``if __name__ == "__main__":`` (the workers import the main module).
 
     Args:
-        workers: local processes (default: the CPUs this process may use); 0 runs in
-            this process (no pickling; a debugger works).
+        workers: local threads or processes (default: the CPUs this process may use); 0
+            runs in this thread (no pickling; a debugger works).
         scheduler: a Dask scheduler address (``tcp://host:8786``): run there instead.
         limit: run at most this many of the missing runs (the rest stay pending).
         retry_failed: rerun the runs recorded as failed (not the diverged ones).
+        pool: "threads" or "processes" (:data:`POOLS`, :func:`execute`).
     """
     from fuzzyctl.progress import progress_bar
 
@@ -338,16 +467,10 @@ def run_sweep(
         bar.set_postfix_str(f"{failures} not ok", refresh=False)
         bar.update()
 
-    executor: dict = {"kind": "none"}
     started = time.perf_counter()
     with bar:
-        if payloads and scheduler:
-            executor = _run_dask(payloads, on_result, scheduler)
-        elif payloads and workers == 0:
-            executor = _run_inline(payloads, on_result)
-        elif payloads:
-            with tempfile.TemporaryDirectory(prefix="fuzzyctl-sweep-") as markers:
-                executor = _run_pool(payloads, on_result, workers or _cpus(), Path(markers))
+        executor = execute(payloads, on_result, workers=workers, pool=pool,
+                           scheduler=scheduler)
     elapsed = time.perf_counter() - started
     rows = table_rows(sweep, records)
     write_text(out / "sweep.csv", rows_to_csv(sweep, rows))

@@ -1,4 +1,4 @@
-"""The paper reproduction (fuzzyctl.paper, fuzzyctl.plots): files, tables, figures, step
+"""The paper reproduction (fuzzyctl.studies, fuzzyctl.plots): files, tables, figures, step
 choice and the IAFC survival study, end to end on short horizons (quick=True)."""
 
 from __future__ import annotations
@@ -16,24 +16,27 @@ import pytest
 from matplotlib._pylab_helpers import Gcf
 
 from fuzzyctl.experiment import load_experiment
-from fuzzyctl.paper import (
-    ADAPTIVE_TOLERANCE,
-    EXPERIMENTS,
-    IAE_TOLERANCE,
+from fuzzyctl.plots import plot_paper_figure
+from fuzzyctl.provenance import run_metadata
+from fuzzyctl.sim.analytic import simulate
+from fuzzyctl.studies.figures import EXPERIMENTS
+from fuzzyctl.studies.paper import (
     QUICK_HORIZON,
     QUICK_SEEDS,
+    paper_runs,
+    reproduce_paper,
+    table_row,
+)
+from fuzzyctl.studies.steps import (
+    ADAPTIVE_TOLERANCE,
+    IAE_TOLERANCE,
     STEP_CANDIDATES,
     ResolutionCheck,
     RunResult,
     choose_step,
-    paper_runs,
-    reproduce_paper,
     run_once,
     step_ladder,
-    table_row,
 )
-from fuzzyctl.plots import plot_paper_figure
-from fuzzyctl.provenance import run_metadata
 from fuzzyctl.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -166,6 +169,21 @@ def test_a_refined_step_keeps_the_papers_noise_sequence():
     noise_b = (b.y - b.x[:, 0])[::2]
     np.testing.assert_allclose(noise_a, noise_b, rtol=0, atol=1e-12)  # (x + n) - x rounds
     assert np.std(noise_a) > 0.01  # variance 0.001
+
+
+def test_run_once_is_the_simulator_run_directly_through_the_runner():
+    # the runner adds nothing to the numbers: the same trajectory as calling simulate on
+    # the config's plant, law and reference (bit for bit), with run_once's metadata
+    cfg = load_experiment("ex2_tracking", ("simulation.duration=0.3",))
+    settings = dataclasses.replace(cfg.simulation, step=0.005, noise_period=0.01)
+    traj, attempt = run_once(cfg, "afbc", settings, meta={"purpose": "test"})
+    direct = simulate(cfg.build_plant(), cfg.build_controller("afbc"), cfg.reference,
+                      np.asarray(cfg.x0, dtype=float), settings)
+    for name in ("t", "x", "y", "u", "adaptive"):
+        np.testing.assert_array_equal(getattr(traj, name), getattr(direct, name), name)
+    assert attempt.success and attempt.step == 0.005 and attempt.t_reached == 0.3
+    assert traj.meta["backend"] == "analytic" and traj.meta["purpose"] == "test"
+    assert traj.meta["noise_period"] == 0.01 and traj.meta["controller"] == "afbc"
 
 
 def test_step_ladder_starts_at_the_printed_step():

@@ -1,21 +1,16 @@
-"""Physics variants (fuzzyctl.variants) and the physics table (fuzzyctl.physics_table).
+"""Physics variants (fuzzyctl.variants; the physics table is tests/test_physics_table.py).
 
 What fails here: an override that does not reach the compiled MjModel (or reaches it with
 the wrong physics: a longer pole must have the inertia of a longer uniform rod, read back
-from MuJoCo's own mass matrix), a wrong name or key that is silently ignored, end stops
-that never touch the cart, an actuator limit that does not limit, and a table driver that
-stops at the first bad run or loses rows.
+from MuJoCo's own mass matrix), a wrong name or key that is silently ignored, and an
+actuator limit that does not limit.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -25,18 +20,10 @@ from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import load_experiment
 from fuzzyctl.models import load_spec
 from fuzzyctl.mujoco_plant import build_variant_model, configured_model, variant_config
-from fuzzyctl.physics_table import (
-    QUICK_HORIZON,
-    VARIANTS,
-    Variant,
-    quick_variants,
-    run_variant,
-    write_physics_table,
-)
-from fuzzyctl.sim.mujoco import rollout_mujoco
+from fuzzyctl.runner import rollout_mujoco
+from fuzzyctl.studies.physics_variants import QUICK_HORIZON, VARIANTS, Variant
 from fuzzyctl.variants import ModelOverrides, apply_overrides, parse_overrides
 
-ROOT = Path(__file__).resolve().parent.parent
 EX1 = load_experiment("ex1_pendulum")
 EX3 = load_experiment("ex3_arm_tracking")
 POLE_MASS, POLE_LENGTH = 0.1, 1.0  # models/cartpole.xml: uniform rod, 2 l = 1 m
@@ -241,18 +228,6 @@ def test_length_scale_refuses_mesh_geoms():
 # --------------------------------------------------------------------------- physics
 
 
-def test_end_stops_produce_contacts_and_the_nominal_rail_none():
-    stops = run_variant(_variant_of("end_stops_near"), "afbc", horizon=QUICK_HORIZON)
-    assert stops["contacts"] is True and stops["contact_steps"] > 0
-    assert 1.0 < stops["first_contact"] < QUICK_HORIZON  # the drifting cart meets x = -0.5
-    nominal = run_variant(_variant_of("nominal"), "afbc", horizon=QUICK_HORIZON)
-    assert nominal["contacts"] is False and nominal["contact_steps"] == 0
-    # the cart (never controlled in Ex. 1) drifts past the near stops' faces without them
-    assert nominal["actuated_joint"] == "cart_slide"
-    assert nominal["max_actuated_travel"] > 0.5 - 0.03 - 0.2
-    assert stops["max_actuated_travel"] < 0.5 - 0.03 - 0.2 + 0.01  # held by the stop
-
-
 def test_a_force_limit_caps_the_applied_force_while_the_law_asks_for_more():
     limit = 1.5
     variant = _variant_of("force_limit")
@@ -268,82 +243,3 @@ def test_a_force_limit_caps_the_applied_force_while_the_law_asks_for_more():
     over = asked > limit + 0.05  # the disturbance is 0.01 N
     assert np.count_nonzero(over) > 0, "the law never asked for more than the limit"
     np.testing.assert_allclose(applied[over], limit, rtol=1e-12)
-
-
-def test_every_shipped_variant_compiles_and_names_are_unique():
-    keys = [(v.robot, v.name) for v in VARIANTS]
-    assert len(keys) == len(set(keys))
-    for variant in VARIANTS:
-        cfg = variant.config()
-        build_variant_model(cfg.mujoco, variant.overrides)
-    assert {v.robot for v in quick_variants()} == {"cartpole", "arm"}
-
-
-# --------------------------------------------------------------------------- the table
-
-
-@pytest.fixture(scope="module")
-def table(tmp_path_factory) -> tuple[Path, dict, list[Variant]]:
-    out = tmp_path_factory.mktemp("physics")
-    diverging = Variant("cartpole", "weak_cart", "cart force limited to -/+0.2 N",
-                        parse_overrides({"actuators": [{"name": "cart_force",
-                                                        "forcerange": [-0.2, 0.2]}]}))
-    broken = Variant("cartpole", "broken", "a joint that does not exist",
-                     parse_overrides({"joints": [{"name": "no_such_joint", "damping": 1.0}]}))
-    variants = [*quick_variants(), diverging, broken]
-    return out, write_physics_table(out, quick=True, progress=False, variants=variants), variants
-
-
-def test_the_table_has_one_row_per_variant_and_available_controller(table):
-    _, result, variants = table
-    expected = [(v.name, c) for v in variants for c in ("afbc", "iafc", "ideal")
-                if not (v.robot == "arm" and c == "iafc")]
-    assert [(r["variant"], r["controller"]) for r in result["rows"]] == expected
-
-
-def test_failing_and_diverging_runs_are_recorded_and_the_others_complete(table):
-    _, result, _ = table
-    rows = result["rows"]
-    broken = [r for r in rows if r["variant"] == "broken"]
-    assert [r["status"] for r in broken] == ["failed"] * 3
-    assert all("ModelError" in r["error"] and "no_such_joint" in r["error"] for r in broken)
-    weak = [r for r in rows if r["variant"] == "weak_cart"]
-    assert all(r["status"] == "diverged" and r["bounded"] is False for r in weak)
-    assert all(0 < r["t_diverged"] < QUICK_HORIZON and r["iae"] > 0 for r in weak)
-    others = [r for r in rows if r["variant"] not in ("broken", "weak_cart")]
-    assert all(r["status"] == "bounded" and r["iae"] > 0 for r in others)
-    assert all(r["horizon"] == QUICK_HORIZON for r in others)
-
-
-def test_the_files_are_written_and_agree(table):
-    out, result, _ = table
-    names = {"physics_table.md", "physics_table.csv", "physics_table.json",
-             "physics_table.png", "manifest.json"}
-    assert names <= {p.name for p in out.iterdir()}
-    assert not [p.name for p in out.iterdir() if p.name.startswith(".")], "temporary left"
-    rows = result["rows"]
-    with open(out / "physics_table.csv", newline="") as f:
-        assert len(list(csv.DictReader(f))) == len(rows)
-    assert json.loads((out / "physics_table.json").read_text())["rows"] == rows
-    markdown = (out / "physics_table.md").read_text()
-    assert markdown.count("\n| cartpole |") + markdown.count("\n| arm |") == len(rows)
-    assert "ideal backstepping controller keeps the NOMINAL analytic model" in markdown
-    assert "failed: ModelError" in markdown and "no: diverged at t =" in markdown
-    assert "yes (from t =" in markdown  # the end stops' contacts
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["quick"] is True and "packages" in manifest["metadata"]
-    assert {v["name"] for v in manifest["variants"]} >= {"nominal", "weak_cart", "broken"}
-    assert all(r["seed"] == 0 for r in manifest["runs"] if r["status"] != "failed")
-    assert (out / "physics_table.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
-def test_unknown_controllers_are_refused_before_anything_runs(tmp_path):
-    with pytest.raises(ConfigError, match="unknown controller 'pid'"):
-        write_physics_table(tmp_path, controllers=("afbc", "pid"))
-    assert not list(tmp_path.iterdir())
-
-
-def test_the_script_has_a_help():
-    done = subprocess.run([sys.executable, str(ROOT / "experiments" / "physics_variants.py"),
-                           "--help"], capture_output=True, text=True, check=True)
-    assert "--quick" in done.stdout and "--out" in done.stdout

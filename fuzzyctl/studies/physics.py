@@ -1,20 +1,20 @@
 """What the paper never tested: its controllers on real physics (issue 3, item 5).
 
-Every variant is the packaged model changed programmatically by
-:mod:`fuzzyctl.variants` (no copied XML): dry friction and extra damping on the joints, the
-cart's rail end stops as real contacts, actuator force / torque limits, a voltage limit,
-pole and link mass and length +-30 %, and more sensor noise. Each (variant, controller)
-pair runs on MuJoCo (:func:`fuzzyctl.sim.mujoco.rollout_mujoco`) and becomes one row:
-bounded or not (and when it diverged), IAE, max |e| after the transient, max |u|, the
-largest force the actuator really applied, and whether any contact occurred
-(``data.ncon > 0`` after some physics step).
+Each (variant, controller) pair of :mod:`fuzzyctl.studies.physics_variants` is one sweep
+run (:func:`fuzzyctl.sweep.execute`: the sweep's executor, by default threads of this
+process, on the default (compiled) MuJoCo engine through :func:`fuzzyctl.runner.rollout`)
+and becomes one row: bounded or not (and when it diverged), IAE, max |e| after the
+transient, max |u|, the largest force the actuator really applied, how far the actuated
+joint travelled, and whether any contact or joint limit was active. The physics are read
+from the trajectory's per-step records (``contacts``, ``limits``, ``actuator_force``,
+``qpos``) in the worker (:func:`physics_measures`).
 
 Controllers: the paper's AFBC, Wang's IAFC (Ex. 1 only: it is for second-order plants, the
 arm with its motor is third order) and the ideal backstepping controller. The ideal one
 keeps the NOMINAL analytic model: it is ideal for the nominal plant and cannot represent
 friction or contacts, so every variant is a model error for it.
 
-    from fuzzyctl.physics_table import write_physics_table
+    from fuzzyctl.studies.physics import write_physics_table
     write_physics_table("results/physics", quick=False)
 
 writes ``physics_table.md``, ``.csv``, ``.json``, ``physics_table.png`` (heat map of IAE)
@@ -25,15 +25,10 @@ the others go on; a run that leaves its bounds is ``diverged`` with its partial 
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import io
+import functools
 import math
-import multiprocessing
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,177 +36,104 @@ import mujoco
 import numpy as np
 
 from fuzzyctl.config import to_data
-from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.errors import ConfigError
+from fuzzyctl.experiment import ExperimentConfig, read_experiment_data
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.laws import CONTROLLERS
-from fuzzyctl.metrics import TRANSIENT, compute_metrics
+from fuzzyctl.metrics import TRANSIENT
 from fuzzyctl.models import actuator_id
-from fuzzyctl.mujoco_plant import build_variant_model, variant_config
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
-from fuzzyctl.sim.mujoco import rollout_mujoco
-from fuzzyctl.tables import fmt, md_cell
-from fuzzyctl.variants import ModelOverrides, parse_overrides
-
-#: robot -> the paper example it runs.
-ROBOTS = {"cartpole": "ex1_pendulum", "arm": "ex3_arm_tracking"}
-#: Horizon (s) of quick runs (tests); the full table uses each experiment's own (20 s).
-QUICK_HORIZON = 2.0
-# max |e| is taken for t >= TRANSIENT (fuzzyctl.metrics); quick runs use half their horizon.
-CONTROLLER_NAMES = {"afbc": "AFBC (paper)", "iafc": "IAFC (Wang)", "ideal": "ideal (nominal)"}
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One physical variant of one robot.
-
-    Attributes:
-        robot: ``"cartpole"`` (Ex. 1) or ``"arm"`` (Ex. 3): see :data:`ROBOTS`.
-        name: short identifier, unique per robot.
-        changed: what changed, in words and units (the table's "what changed").
-        overrides: the model changes (:class:`fuzzyctl.variants.ModelOverrides`).
-        settings: experiment overrides ``"section.key=value"`` (e.g. the noise variance).
-        voltage_limit: armature voltage limit (V): the law's output is clipped to +-this
-            (``rollout_mujoco(control_limit=...)``).
-        quick: part of the quick subset.
-    """
-
-    robot: str
-    name: str
-    changed: str
-    overrides: ModelOverrides = field(default_factory=ModelOverrides)
-    settings: tuple[str, ...] = ()
-    voltage_limit: float | None = None
-    quick: bool = False
-
-    def __post_init__(self) -> None:
-        if self.robot not in ROBOTS:
-            raise ConfigError(f"unknown robot {self.robot!r}; available: {', '.join(ROBOTS)}")
-        if self.voltage_limit is not None and not (
-                math.isfinite(self.voltage_limit) and self.voltage_limit > 0):
-            raise ConfigError(f"voltage_limit must be finite and > 0, got {self.voltage_limit}")
-
-    @property
-    def experiment(self) -> str:
-        return ROBOTS[self.robot]
-
-    def config(self, *, horizon: float | None = None) -> ExperimentConfig:
-        """The experiment with this variant's settings (and ``horizon`` if given), its
-        ``[mujoco]`` step set to the variant's step when it has one."""
-        settings = list(self.settings)
-        if horizon is not None:
-            settings.append(f"simulation.duration={horizon}")
-        cfg = load_experiment(self.experiment, tuple(settings))
-        return dataclasses.replace(cfg, mujoco=variant_config(cfg.mujoco, self.overrides))
-
-
-def _v(robot: str, name: str, changed: str, overrides: Mapping | None = None, *,
-       settings: tuple[str, ...] = (), voltage_limit: float | None = None,
-       quick: bool = False) -> Variant:
-    return Variant(robot, name, changed, parse_overrides(overrides, where=f"{robot}.{name}"),
-                   settings, voltage_limit, quick)
-
-
-def _stops(x: float | None) -> dict:
-    """Both rail end stops made solid (conaffinity 2 meets the cart's contype 2); moved to
-    x = -/+ ``x`` when given (the stops' centres; the cart is 0.4 m long, a stop 0.06 m)."""
-    geoms = []
-    for name, sign in (("stop_left", -1.0), ("stop_right", 1.0)):
-        entry: dict[str, Any] = {"name": name, "conaffinity": 2}
-        if x is not None:
-            entry["pos"] = [sign * x, 0.0, 0.5]
-        geoms.append(entry)
-    return {"geoms": geoms}
-
-
-VARIANTS: tuple[Variant, ...] = (
-    # ---- Ex. 1 cart-pole: pole 0.1 kg, 2 l = 1 m; cart 1 kg; u = cart force (N); h = 0.01 s
-    _v("cartpole", "nominal", "none: models/cartpole.xml as shipped", quick=True),
-    _v("cartpole", "hinge_friction",
-       "pole hinge dry friction 0 -> 0.01 N m (20 % of the gravity torque m g l sin(pi/30) "
-       "= 0.051 N m at the reference's peak)",
-       {"joints": [{"name": "pole_hinge", "frictionloss": 0.01}]}),
-    _v("cartpole", "slider_friction",
-       "cart slider dry friction 0 -> 1 N (mu = 0.09 of the cart-pole's weight 10.8 N)",
-       {"joints": [{"name": "cart_slide", "frictionloss": 1.0}]}, quick=True),
-    _v("cartpole", "hinge_damping", "pole hinge viscous damping 0 -> 0.01 N m s/rad",
-       {"joints": [{"name": "pole_hinge", "damping": 0.01}]}),
-    _v("cartpole", "slider_damping",
-       "cart slider viscous damping 0 -> 1 N s/m (the uncontrolled cart drifts at m/s, so "
-       "this force is of the order of u)",
-       {"joints": [{"name": "cart_slide", "damping": 1.0}]}),
-    _v("cartpole", "end_stops",
-       "rail end stops at x = -/+2.4 m made solid (conaffinity 0 -> 2); Ex. 1 does not "
-       "control the cart, which drifts into the left stop at about 2.9 s",
-       _stops(None)),
-    _v("cartpole", "end_stops_near",
-       "end stops moved to x = -/+0.5 m and made solid: contact at about 1.6 s",
-       _stops(0.5), quick=True),
-    _v("cartpole", "force_limit",
-       "cart force limited to -/+1.5 N (actuator forcerange; unlimited runs peak at 1.9-2.6 N)",
-       {"actuators": [{"name": "cart_force", "forcerange": [-1.5, 1.5]}]}),
-    _v("cartpole", "force_limit_tight", "cart force limited to -/+1 N (actuator forcerange)",
-       {"actuators": [{"name": "cart_force", "forcerange": [-1.0, 1.0]}]}),
-    _v("cartpole", "pole_mass_+30%", "pole mass 0.1 -> 0.13 kg (inertia x1.3, CoM kept)",
-       {"bodies": [{"name": "pole", "mass_scale": 1.3}]}),
-    _v("cartpole", "pole_mass_-30%", "pole mass 0.1 -> 0.07 kg (inertia x0.7, CoM kept)",
-       {"bodies": [{"name": "pole", "mass_scale": 0.7}]}),
-    _v("cartpole", "pole_length_+30%",
-       "pole length 1 -> 1.3 m at fixed mass: CoM 0.5 -> 0.65 m from the hinge, inertia about "
-       "the centre m L^2/12 0.00833 -> 0.01408 kg m^2",
-       {"bodies": [{"name": "pole", "length_scale": 1.3}]}),
-    _v("cartpole", "pole_length_-30%",
-       "pole length 1 -> 0.7 m at fixed mass: CoM 0.5 -> 0.35 m, inertia about the centre "
-       "0.00833 -> 0.00408 kg m^2",
-       {"bodies": [{"name": "pole", "length_scale": 0.7}]}),
-    _v("cartpole", "sensor_noise",
-       "output noise variance 0 -> 1e-4 rad^2 (sigma 0.01 rad, a fresh sample every 0.01 s)",
-       settings=("simulation.noise_variance=0.0001",)),
-    _v("cartpole", "sensor_noise_high",
-       "output noise variance 0 -> 1e-3 rad^2 (sigma 0.032 rad: the paper's level in Ex. 2-3)",
-       settings=("simulation.noise_variance=0.001",)),
-    # ---- Ex. 3 arm: D = 1 kg m^2, B = 1, N = 10 N m; Python DC motor; u = voltage; h = 1 ms
-    _v("arm", "nominal",
-       "none: models/one_link_arm.xml as shipped (noise variance 1e-3 rad^2, as printed)",
-       quick=True),
-    _v("arm", "hinge_friction", "shoulder dry friction 0 -> 0.5 N m (5 % of N = 10 N m)",
-       {"joints": [{"name": "shoulder", "frictionloss": 0.5}]}),
-    _v("arm", "damping", "shoulder viscous damping B 1 -> 2 N m s/rad",
-       {"joints": [{"name": "shoulder", "damping": 2.0}]}),
-    _v("arm", "torque_limit",
-       "joint torque clamped to -/+5 N m (ctrlrange of joint_torque); the law still sees the "
-       "motor's unclamped torque as x_3",
-       {"actuators": [{"name": "joint_torque", "ctrlrange": [-5.0, 5.0]}]}),
-    _v("arm", "voltage_limit",
-       "armature voltage clipped to -/+12 V (the law's output saturated before the motor)",
-       voltage_limit=12.0, quick=True),
-    _v("arm", "link_mass_+30%",
-       "link mass 1.077 -> 1.401 kg, inertia x1.3: D 1 -> 1.3 kg m^2, N 10 -> 13 N m",
-       {"bodies": [{"name": "link", "mass_scale": 1.3}]}),
-    _v("arm", "link_mass_-30%",
-       "link mass 1.077 -> 0.754 kg, inertia x0.7: D 1 -> 0.7 kg m^2, N 10 -> 7 N m",
-       {"bodies": [{"name": "link", "mass_scale": 0.7}]}),
-    _v("arm", "link_length_+30%",
-       "link scaled x1.3 at fixed mass: CoM 0.946 -> 1.230 m, D 1 -> 1.69 kg m^2, "
-       "N 10 -> 13 N m",
-       {"bodies": [{"name": "link", "length_scale": 1.3}]}),
-    _v("arm", "link_length_-30%",
-       "link scaled x0.7 at fixed mass: CoM 0.946 -> 0.662 m, D 1 -> 0.49 kg m^2, N 10 -> 7 N m",
-       {"bodies": [{"name": "link", "length_scale": 0.7}]}),
-    _v("arm", "sensor_noise", "output noise variance 1e-3 -> 1e-2 rad^2 (sigma 0.1 rad)",
-       settings=("simulation.noise_variance=0.01",)),
+from fuzzyctl.runner import cached_model
+from fuzzyctl.studies.physics_variants import (
+    QUICK_HORIZON,
+    ROBOTS,
+    VARIANTS,
+    Variant,
+    quick_variants,
 )
+from fuzzyctl.studies.steps import build_config
+from fuzzyctl.studies.tables import csv_text, fmt, md_head, md_row
+from fuzzyctl.sweep import execute, execute_run
+from fuzzyctl.trajectory import Trajectory
+
+__all__ = ["CONTROLLER_NAMES", "QUICK_HORIZON", "VARIANTS", "Variant", "format_physics_table",
+           "physics_measures", "physics_payload", "physics_row", "plot_physics_table",
+           "quick_variants", "run_physics", "run_variant", "write_physics_table"]
+
+CONTROLLER_NAMES = {"afbc": "AFBC (paper)", "iafc": "IAFC (Wang)", "ideal": "ideal (nominal)"}
 
 
 # --------------------------------------------------------------------------- one run
 
 
-def _finite(value: Any) -> float | None:
-    if value is None:
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
+def physics_measures(config: ExperimentConfig, traj: Trajectory) -> dict[str, Any]:
+    """What MuJoCo did during a run, from the trajectory's per-step records: the largest
+    |force| the controlled actuator applied, how far the joint it drives travelled, and
+    the steps with contacts (``data.ncon > 0``) and active joint limits.
+
+    Step k runs from t_k to t_{k+1}; the steps taken are those of samples 0..N-2 (the
+    last sample starts no step: the horizon, or the step that diverged). Travel is
+    |q| of the actuated joint after each step, contact and limit times are the ends of
+    the first steps that had one. Also the run's horizon, noise and seed (a sweep run
+    builds its config in the worker).
+    """
+    model = cached_model(config)
+    act = actuator_id(model, config.mujoco.actuator)
+    joint_name = qpos = None  # the joint the actuator drives, when it drives one
+    if mujoco.mjtTrn(int(model.actuator_trntype[act])) in (
+            mujoco.mjtTrn.mjTRN_JOINT, mujoco.mjtTrn.mjTRN_JOINTINPARENT):
+        joint = int(model.actuator_trnid[act, 0])
+        qpos = int(model.jnt_qposadr[joint])
+        joint_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
+    taken = max(len(traj.t) - 1, 0)
+    force = np.abs(np.asarray(traj.actuator_force[:taken], dtype=float))
+    travel = np.abs(np.asarray(traj.qpos[1:taken + 1, qpos])) if qpos is not None else None
+    out: dict[str, Any] = {
+        "message": traj.message, "horizon": config.simulation.duration,
+        "noise_variance": config.simulation.noise_variance, "seed": config.simulation.seed,
+        "max_actuator_force": float(force.max()) if force.size else 0.0,
+        "actuated_joint": joint_name,
+        "max_actuated_travel": (float(travel.max()) if travel.size else 0.0)
+        if travel is not None else None,
+    }
+    for key, counts in (("contact", traj.contacts), ("limit", traj.limits)):
+        active = np.flatnonzero(np.asarray(counts[:taken]) > 0)
+        out[f"{key}s"] = bool(active.size)
+        out[f"{key}_steps"] = int(active.size)
+        out[f"first_{key}"] = float(traj.t[active[0] + 1]) if active.size else None
+    return out
+
+
+#: The run function of the physics table's sweep runs (plain, picklable for processes).
+run_physics = functools.partial(execute_run, measure=physics_measures)
+
+
+def _transient(duration: float) -> float:
+    """max |e| is taken for t >= TRANSIENT; a run shorter than that uses half its horizon."""
+    return TRANSIENT if duration > TRANSIENT else duration / 2
+
+
+def physics_payload(variant: Variant, controller: str, *, horizon: float | None = None,
+                    data: Mapping | None = None) -> dict:
+    """The sweep run (:func:`fuzzyctl.sweep.execute_run`'s plain data) of one (variant,
+    controller) pair: the experiment file's data, the variant as overrides, the default
+    engine; the sum of |e_k| on the printed step's grid. ``data``: the experiment file's
+    content (read when None). A variant whose config does not build still gets its run:
+    it fails there, building the same config, and is recorded."""
+    data = read_experiment_data(variant.experiment) if data is None else data
+    overrides = variant.config_overrides(horizon=horizon)
+    try:
+        config = build_config(data, overrides)
+        transient, grid = _transient(config.simulation.duration), config.printed_step
+    except Exception:  # noqa: BLE001  (the run raises it again, and is recorded)
+        transient, grid = TRANSIENT, 0.01
+    return {
+        "id": _job_id(variant, controller),
+        "experiment_data": data, "backend": "mujoco", "engine": None,
+        "controller": controller, "overrides": list(overrides), "transient": transient,
+        "sample_period": grid,
+    }
 
 
 def _base_row(variant: Variant, controller: str, horizon: float | None) -> dict[str, Any]:
@@ -227,84 +149,42 @@ def _base_row(variant: Variant, controller: str, horizon: float | None) -> dict[
         "max_error_after_transient": None, "transient": None, "max_control": None,
         "max_actuator_force": None, "actuated_joint": None, "max_actuated_travel": None,
         "contacts": None, "contact_steps": None, "first_contact": None,
+        "limits": None, "limit_steps": None, "first_limit": None,
         "noise_variance": None, "seed": None, "wall_time": 0.0,
     }
 
 
-def run_variant(variant: Variant, controller: str, *, horizon: float | None = None) -> dict:
-    """Run one (variant, controller) pair on MuJoCo; never raises for a failing run.
-
-    Returns:
-        The table row (JSON-ready): ``status`` is ``"bounded"``, ``"diverged"`` (metrics of
-        the partial run; ``t_diverged`` is the time of its last recorded sample, the step
-        before the state left its bounds) or ``"failed"`` (``error`` says why).
-    """
+def physics_row(variant: Variant, controller: str, horizon: float | None,
+                record: Mapping[str, Any]) -> dict:
+    """The table row (JSON-ready) of one run's sweep record: ``status`` is ``"bounded"``,
+    ``"diverged"`` (metrics of the partial run; ``t_diverged`` is the time of its last
+    recorded sample, the step before the state left its bounds) or ``"failed"``
+    (``error`` says why)."""
     row = _base_row(variant, controller, horizon)
-    start = time.perf_counter()
-    try:
-        cfg = variant.config(horizon=horizon)
-        row["horizon"] = cfg.simulation.duration
-        row["noise_variance"] = cfg.simulation.noise_variance
-        row["seed"] = cfg.simulation.seed
-        model = build_variant_model(cfg.mujoco, variant.overrides)
-        law = cfg.build_controller(controller)
-        act = actuator_id(model, cfg.mujoco.actuator)
-        qpos = None  # the actuated joint's qpos slot (MujocoPlant requires a joint actuator)
-        if mujoco.mjtTrn(int(model.actuator_trntype[act])) in (
-                mujoco.mjtTrn.mjTRN_JOINT, mujoco.mjtTrn.mjTRN_JOINTINPARENT):
-            joint = int(model.actuator_trnid[act, 0])
-            qpos = int(model.jnt_qposadr[joint])
-            row["actuated_joint"] = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
-        seen = {"steps": 0, "first": None, "force": 0.0, "travel": 0.0}
-
-        def observe(_model: mujoco.MjModel, data: mujoco.MjData, _k: int) -> None:
-            if data.ncon > 0:
-                seen["steps"] += 1
-                if seen["first"] is None:
-                    seen["first"] = float(data.time)
-            seen["force"] = max(seen["force"], abs(float(data.actuator_force[act])))
-            if qpos is not None:
-                seen["travel"] = max(seen["travel"], abs(float(data.qpos[qpos])))
-
-        try:
-            traj = rollout_mujoco(cfg, law, model=model, on_step=observe, engine="callback",
-                                  control_limit=variant.voltage_limit)
-        except DivergenceError as exc:
-            traj = exc.trajectory
-        transient = TRANSIENT if cfg.simulation.duration > TRANSIENT else (
-            cfg.simulation.duration / 2)
-        metrics = compute_metrics(traj, transient=transient,
-                                  sample_period=cfg.printed_step)
-        row.update({
-            "status": "bounded" if traj.success else "diverged",
-            "bounded": bool(traj.success),
-            "t_diverged": None if traj.success else float(traj.t[-1]),
-            "message": traj.message, "t_reached": float(traj.t[-1]),
-            "iae": _finite(metrics["iae"]), "iae_sum": _finite(metrics["iae_sum"]),
-            "max_error_after_transient": _finite(metrics["max_error_after_transient"]),
-            "transient": transient, "max_control": _finite(metrics["max_control"]),
-            "max_actuator_force": seen["force"],
-            "max_actuated_travel": seen["travel"] if qpos is not None else None,
-            "contacts": seen["steps"] > 0,
-            "contact_steps": seen["steps"], "first_contact": seen["first"],
-        })
-    except Exception as exc:  # a failing run is recorded; the table goes on
-        row["error"] = f"{type(exc).__name__}: {exc}"
-        row["message"] = row["error"]
-    row["wall_time"] = round(time.perf_counter() - start, 3)
+    row["wall_time"] = record.get("wall_time_s") or 0.0
+    if record["status"] == "failed":
+        row["error"] = row["message"] = record["error"]
+        return row
+    metrics, bounded = record["metrics"], record["status"] == "ok"
+    row.update(record["measures"])
+    row.update({
+        "status": "bounded" if bounded else "diverged", "bounded": bounded,
+        "t_diverged": None if bounded else metrics["t_end"], "t_reached": metrics["t_end"],
+        "iae": metrics["iae"], "iae_sum": metrics["iae_sum"],
+        "max_error_after_transient": metrics["max_error_after_transient"],
+        "transient": metrics["transient"], "max_control": metrics["max_control"],
+    })
     return row
 
 
-def _run_job(job: tuple[Variant, str, float | None]) -> dict:
-    variant, controller, horizon = job
-    return run_variant(variant, controller, horizon=horizon)
+def run_variant(variant: Variant, controller: str, *, horizon: float | None = None) -> dict:
+    """One (variant, controller) pair run here, as the table runs it; its row. Never
+    raises for a failing run."""
+    record = run_physics(physics_payload(variant, controller, horizon=horizon))
+    return physics_row(variant, controller, horizon, record)
 
 
 # --------------------------------------------------------------------------- output
-
-
-
-
 
 
 def _status(row: Mapping) -> str:
@@ -315,12 +195,13 @@ def _status(row: Mapping) -> str:
     return f"failed: {row['error']}"
 
 
-def _contacts(row: Mapping) -> str:
-    if row["contacts"] is None:
+def _events(row: Mapping, key: str) -> str:
+    """The contacts or joint-limit cell: no, or yes from when and for how many steps."""
+    if row[f"{key}s"] is None:
         return "—"
-    if not row["contacts"]:
+    if not row[f"{key}s"]:
         return "no"
-    return f"yes (from t = {row['first_contact']:.2f} s, {row['contact_steps']} steps)"
+    return f"yes (from t = {row[f'first_{key}']:.2f} s, {row[f'{key}_steps']} steps)"
 
 
 def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str:
@@ -328,8 +209,9 @@ def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str
     transient = next((r["transient"] for r in rows if r["transient"] is not None), TRANSIENT)
     head = ["robot", "variant", "what changed", "controller", "bounded", "horizon (s)",
             r"IAE $\int\|e\|dt$", rf"max $\|e\|$, t ≥ {transient:g} s", r"max $\|u\|$ (law)",
-            r"max $\|$actuator force$\|$", r"max $\|q\|$ actuated joint", "contacts"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+            r"max $\|$actuator force$\|$", r"max $\|q\|$ actuated joint", "contacts",
+            "joint limits"]
+    lines = md_head(head)
     previous = None
     for r in rows:
         first = (r["robot"], r["variant"]) != previous  # "what changed" once per variant
@@ -337,8 +219,9 @@ def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str
         cells = [r["robot"], r["variant"], r["changed"] if first else "″", CONTROLLER_NAMES.get(
             r["controller"], r["controller"]), _status(r), fmt(r["horizon"]), fmt(r["iae"]),
             fmt(r["max_error_after_transient"]), fmt(r["max_control"]),
-            fmt(r["max_actuator_force"]), fmt(r["max_actuated_travel"]), _contacts(r)]
-        lines.append("| " + " | ".join(md_cell(c) for c in cells) + " |")
+            fmt(r["max_actuator_force"]), fmt(r["max_actuated_travel"]), _events(r, "contact"),
+            _events(r, "limit")]
+        lines.append(md_row(cells))
     notes = [
         "",
         "How to read it:",
@@ -354,19 +237,22 @@ def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str
         "(Ex. 1: |x_1| <= pi/2, |x_2| <= 100; Ex. 3: |x_i| <= 1000) with a finite control; "
         "IAE and max |u| of a diverged run are those of its partial run up to divergence.",
         "* max |u| is the law's output (before any actuator limit; for voltage_limit, the "
-        "clipped voltage). max |actuator force| is MuJoCo's data.actuator_force after each "
+        "clipped voltage). max |actuator force| is MuJoCo's data.actuator_force in each "
         "physics step: the force the cart or the joint really received.",
         "* max |q| actuated joint: the position of the joint the actuator drives, after each "
         "step: for the cart-pole the cart (cart_slide, m), which Ex. 1's laws never "
         "control and which drifts tens of metres in 20 s on the shipped 50 m rail (hence the "
         "end-stop variants); for the arm the shoulder (rad), i.e. x_1. Not part of x and not "
         "bounded.",
-        "* contacts: data.ncon > 0 after some physics step (with the first time and the "
+        "* contacts: data.ncon > 0 in some physics step; joint limits: an active joint-limit "
+        "constraint in some step (each with the end time of the first such step and the "
         "number of such steps).",
         "* Limits: force_limit uses the cart actuator's forcerange and torque_limit the arm "
         "actuator's ctrlrange (MuJoCo clamps ctrl = motor torque; the motor state x_3 the "
-        "law sees is not clamped). voltage_limit clips the law's output (SaturatedLaw), "
-        "applied through rollout_mujoco's control_limit.",
+        "law sees is not clamped). voltage_limit clips the law's output "
+        "(simulation.control_limit).",
+        "* Every run is a sweep run on the compiled MuJoCo engine (the same numbers as the "
+        "control-callback engine).",
         "* Noise: seeded (simulation.seed), added to the measured x_1 the law sees; the "
         "IAE uses the true x_1.",
     ]
@@ -380,18 +266,9 @@ _CSV_FIELDS = ("robot", "experiment", "variant", "changed", "overrides", "contro
                "status", "bounded", "t_diverged", "horizon", "t_reached", "iae", "iae_sum",
                "max_error_after_transient", "transient", "max_control", "max_actuator_force",
                "actuated_joint", "max_actuated_travel",
-               "contacts", "contact_steps", "first_contact", "noise_variance", "seed",
+               "contacts", "contact_steps", "first_contact", "limits", "limit_steps",
+               "first_limit", "noise_variance", "seed",
                "voltage_limit", "model_used_by_law", "wall_time", "error", "message")
-
-
-def _csv(rows: Sequence[Mapping]) -> str:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=_CSV_FIELDS, extrasaction="ignore",
-                            lineterminator="\n")
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({k: ("" if v is None else v) for k, v in r.items()})
-    return buf.getvalue()
 
 
 def plot_physics_table(rows: Sequence[Mapping], *, title: str):
@@ -462,10 +339,6 @@ def _cell_frame(ax, x: float, y: float):
 # --------------------------------------------------------------------------- driver
 
 
-def quick_variants() -> tuple[Variant, ...]:
-    return tuple(v for v in VARIANTS if v.quick)
-
-
 def write_physics_table(
     out_dir: str | Path,
     *,
@@ -473,10 +346,11 @@ def write_physics_table(
     progress: bool = True,
     controllers: Sequence[str] = CONTROLLERS,
     variants: Sequence[Variant] | None = None,
-    workers: int = 1,
+    workers: int | None = None,
+    pool: str = "threads",
 ) -> dict:
-    """Run every (variant, controller) pair on MuJoCo and write the table, figure and
-    manifest into ``out_dir``.
+    """Run every (variant, controller) pair on MuJoCo, as sweep runs, and write the table,
+    figure and manifest into ``out_dir``.
 
     Args:
         out_dir: output folder (created; files replaced atomically).
@@ -486,94 +360,90 @@ def write_physics_table(
         controllers: which controllers; each runs on the variants whose experiment has it
             (IAFC: Ex. 1 only).
         variants: the variants to run (default :data:`VARIANTS`).
-        workers: runs in parallel in this many processes (MuJoCo's control callback is
-            process-global, so parallel runs need processes, not threads).
+        workers, pool: the sweep executor's (:func:`fuzzyctl.sweep.execute`): default
+            threads on every CPU this process may use; 0 runs in this thread.
 
     Returns:
-        ``{"rows": [...], "files": [...], "out_dir": ..., "elapsed_s": ...}``.
+        ``{"rows": [...], "files": [...], "out_dir": ..., "elapsed_s": ...,
+        "executor": ...}``.
 
     Raises:
-        ConfigError: an unknown controller or a ``workers`` < 1.
+        ConfigError: an unknown controller or pool, or ``workers`` < 0.
     """
     unknown = [c for c in controllers if c not in CONTROLLERS]
     if unknown:
         raise ConfigError(f"unknown controller {unknown[0]!r}; available: "
                           f"{', '.join(CONTROLLERS)}")
-    if workers < 1:
-        raise ConfigError(f"workers must be >= 1, got {workers}")
+    if workers is not None and workers < 0:
+        raise ConfigError(f"workers must be >= 0, got {workers}")
     start = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if variants is None:
         variants = quick_variants() if quick else VARIANTS
     horizon = QUICK_HORIZON if quick else None
-    available = {name: load_experiment(name).available_controllers()
-                 for name in {v.experiment for v in variants}}
-    jobs = [(v, c, horizon) for v in variants for c in controllers
-            if c in available[v.experiment]]
+    files_data = {name: read_experiment_data(name) for name in {v.experiment for v in variants}}
+    available = {name: build_config(data).available_controllers()
+                 for name, data in files_data.items()}
+    jobs = [(v, c) for v in variants for c in controllers if c in available[v.experiment]]
+    payloads = [physics_payload(v, c, horizon=horizon, data=files_data[v.experiment])
+                for v, c in jobs]
+    rows: dict[str, dict] = {}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    by_id = {_job_id(v, c): (v, c) for v, c in jobs}
+    bar = progress_bar(total=len(payloads), desc="physics table", enabled=progress,
+                       unit="run")
 
-    bar = progress_bar(total=len(jobs), desc="physics table", enabled=progress, unit="run")
-    rows: list[dict] = []
-    try:
-        if workers == 1:
-            for job in jobs:
-                bar.set_postfix_str(f"{job[0].robot}/{job[0].name}/{job[1]}")
-                rows.append(_run_job(job))
-                bar.update(1)
-        else:
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-                futures = [pool.submit(_run_job, job) for job in jobs]
-                for job, future in zip(jobs, futures, strict=True):
-                    try:
-                        rows.append(future.result())
-                    except Exception as exc:  # the worker process itself died
-                        rows.append(_lost_row(job, exc))
-                    bar.update(1)
-    finally:
-        bar.close()
+    def on_result(record: dict) -> None:
+        variant, controller = by_id[record["id"]]
+        rows[record["id"]] = physics_row(variant, controller, horizon, record)
+        bar.set_postfix_str(record["id"], refresh=False)
+        bar.update()
+
+    with bar:
+        executor = execute(payloads, on_result, workers=workers, pool=pool, fn=run_physics)
+    table = [rows[_job_id(v, c)] for v, c in jobs]
 
     title = "Controllers on MuJoCo physics variants: IAE"
     if quick:
         title += f" (QUICK: {QUICK_HORIZON:g} s)"
     files = [
         write_text(out / "physics_table.md", "# Physics variants: AFBC, IAFC and ideal "
-                   "backstepping on MuJoCo\n\n" + format_physics_table(rows, quick=quick)),
-        write_text(out / "physics_table.csv", _csv(rows)),
-        write_json(out / "physics_table.json", {"quick": quick, "rows": rows}),
+                   "backstepping on MuJoCo\n\n" + format_physics_table(table, quick=quick)),
+        write_text(out / "physics_table.csv", csv_text(table, _CSV_FIELDS)),
+        write_json(out / "physics_table.json", {"quick": quick, "rows": table}),
     ]
     from fuzzyctl.plots import save_figure
 
-    files.append(save_figure(plot_physics_table(rows, title=title), out / "physics_table.png"))
+    files.append(save_figure(plot_physics_table(table, title=title), out / "physics_table.png"))
     elapsed = time.perf_counter() - start
     manifest = {
         "metadata": run_metadata(),
         "quick": quick,
         "elapsed_s": round(elapsed, 3),
-        "workers": workers,
+        "executor": executor,
         "controllers": list(controllers),
         "horizon_override": horizon,
         "transient": TRANSIENT,
+        "experiment_files": files_data,
         "variants": [{
             "robot": v.robot, "name": v.name, "experiment": v.experiment,
             "changed": v.changed, "overrides": v.overrides.to_data(),
             "settings": list(v.settings), "voltage_limit": v.voltage_limit,
+            "config_overrides": list(v.config_overrides(horizon=horizon)),
             "config": _config_data(v, horizon),
         } for v in variants],
         "runs": [{k: r[k] for k in ("robot", "variant", "controller", "status", "seed",
                                     "noise_variance", "horizon", "wall_time")}
-                 for r in rows],
+                 for r in table],
         "files": sorted(p.name for p in files) + ["manifest.json"],
     }
     files.append(write_json(out / "manifest.json", manifest))
-    return {"out_dir": str(out), "rows": rows, "files": sorted(p.name for p in files),
-            "elapsed_s": elapsed}
+    return {"out_dir": str(out), "rows": table, "files": sorted(p.name for p in files),
+            "elapsed_s": elapsed, "executor": executor}
 
 
-def _lost_row(job: tuple[Variant, str, float | None], exc: BaseException) -> dict:
-    row = _base_row(*job)
-    row["error"] = row["message"] = f"worker lost: {type(exc).__name__}: {exc}"
-    return row
+def _job_id(variant: Variant, controller: str) -> str:
+    return f"{variant.robot}-{variant.name}-{controller}"
 
 
 def _config_data(variant: Variant, horizon: float | None) -> dict | str:
