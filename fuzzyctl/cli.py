@@ -2,14 +2,21 @@
 
 Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (see
 :mod:`fuzzyctl.results`); ``reproduce`` is what the README's main command runs.
+
+Exit status: 0 done; 1 a run did not succeed (diverged, or a sweep run failed); 2 a bad
+input, refused with one line naming it and what to do (``--debug`` adds the traceback);
+70 an internal error (a bug: one line, ``--debug`` for the traceback); 130 interrupted
+(Ctrl-C; a run folder being written is left marked incomplete).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 import time
+import traceback
 from pathlib import Path
 
 from fuzzyctl.errors import FuzzyctlError
@@ -33,13 +40,35 @@ EPILOG = """examples:
 """
 
 
+#: Exit status of a bad input, an internal error, and Ctrl-C (see the module docstring).
+EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 2, 70, 130, 141
+
+
+def _debug_option(default: object) -> argparse.ArgumentParser:
+    """A parent parser with ``--debug`` (on the main parser and on every subcommand)."""
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument("--debug", action="store_true", default=default,
+                        help="on an error, show the Python traceback too")
+    return parent
+
+
+class _SubParsers(argparse._SubParsersAction):
+    """Subparsers that all take ``--debug`` (after the subcommand as well as before)."""
+
+    def add_parser(self, name: str, **kwargs) -> argparse.ArgumentParser:
+        kwargs["parents"] = [*kwargs.get("parents", ()), _debug_option(argparse.SUPPRESS)]
+        return super().add_parser(name, **kwargs)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fuzzyctl",
         description="Adaptive fuzzy backstepping control (Ho, Wong & Rad 2008) on analytic "
         "plants and MuJoCo physics.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+        parents=[_debug_option(False)],
     )
+    parser.register("action", "parsers", _SubParsers)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("list", help="list experiments, models and controllers",
@@ -143,13 +172,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = load_experiment(args.experiment, tuple(args.overrides))
     config = with_cli_settings(config, seed=args.seed, duration=args.duration, step=args.step)
     backend = args.backend or config.default_backend
-    if backend == "mujoco" and config.mujoco is not None:
-        from fuzzyctl.robot_spec import validate_mujoco
-
-        validate_mujoco(config)  # before a results folder exists
-    elif backend == "analytic":
-        config.build_plant()  # a MuJoCo-only spec says so here
-    record = run_experiment(config, backend=backend, controller=args.controller,
+    record = run_experiment(  # checks everything before it makes the results folder
+config, backend=backend, controller=args.controller,
                             out=args.out, video=not args.no_video, progress=True,
                             argv=sys.argv, engine=args.engine)
     m = record.metrics
@@ -188,12 +212,35 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (see the module docstring)."""
     args = _parser().parse_args(argv)
     try:
         return args.func(args)
+    except KeyboardInterrupt:
+        return _fail(args, "interrupted", EXIT_INTERRUPTED)
+    except BrokenPipeError:  # `fuzzyctl list | head`: the reader left; say nothing
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except FuzzyctlError as exc:
-        print(f"fuzzyctl: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(args, f"error: {exc}", EXIT_BAD_INPUT)
+    except MemoryError:
+        return _fail(args, "error: out of memory; shorten the run (--duration) or lengthen "
+                     "its step (--step)", EXIT_BAD_INPUT)
+    except OSError as exc:  # e.g. a disk that filled up while writing
+        where = f": {exc.filename}" if exc.filename else ""
+        return _fail(args, f"error: {exc.strerror or exc}{where}", EXIT_BAD_INPUT)
+    except Exception as exc:  # noqa: BLE001  (one line; --debug shows the traceback)
+        return _fail(args, f"internal error: {type(exc).__name__}: {exc} (a bug in fuzzyctl; "
+                     "rerun with --debug and report the traceback)", EXIT_INTERNAL)
+
+
+def _fail(args: argparse.Namespace, message: str, code: int) -> int:
+    """Print ``fuzzyctl: <message>`` on one line (and the traceback with --debug)."""
+    if getattr(args, "debug", False):
+        traceback.print_exc()
+    print("fuzzyctl: " + " ".join(message.split()), file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -3,15 +3,21 @@
 ``from_data(cls, data)`` builds a frozen dataclass from a dict, recursively: an unknown key
 is an error naming it and the allowed keys; a value of the wrong type is an error naming
 the key, the expected type and what came. ``apply_overrides`` edits nested dicts from
-``section.key=value`` strings (values parsed as TOML).
+``section.key=value`` strings (values parsed as TOML). Every number must be finite: NaN
+and infinity are refused where they are read, with the key named (results are JSON, and a
+non-finite constant is never what was meant). ``read_toml`` reads a TOML file and turns
+every way it can be unreadable into a :class:`ConfigError` naming the file.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
 import tomllib
 import types
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
 from fuzzyctl.errors import ConfigError
@@ -66,6 +72,9 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} must be a finite number, got {value!r}; give a finite "
+                              "one (where no limit is meant, a large one such as 1e6)")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -127,16 +136,58 @@ def to_data(obj: Any) -> Any:
     return obj
 
 
+def parse_toml(text: str, where: str) -> dict[str, Any]:
+    """Parse TOML ``text`` (from ``where``, named in the error).
+
+    Raises:
+        ConfigError: invalid TOML, or nested too deeply for the parser.
+    """
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(_too_deep(where)) from None
+
+
+def _too_deep(where: str) -> str:
+    return (f"{where}: nested too deeply to read (thousands of levels of arrays or tables); "
+            "flatten it")
+
+
+def read_toml(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and parse the TOML file ``path``.
+
+    Raises:
+        ConfigError: the file cannot be read, is not UTF-8 text, or is not valid TOML.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}: "
+                          f"{exc.object[exc.start:exc.start + 1]!r}); save it as UTF-8") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read {path}: {exc.strerror or exc}") from None
+    return parse_toml(text, str(path))
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """``"afbc.steps.1.k=5"`` -> (["afbc", "steps", "1", "k"], 5); the value is TOML."""
     if "=" not in text:
         raise ConfigError(f"an override must look like section.key=value, got {text!r}")
     key, raw = text.split("=", 1)
+    path = key.strip().split(".")
+    if not all(part.strip() for part in path):
+        raise ConfigError(f"--set {text!r}: the key {key.strip()!r} has an empty part; write "
+                          "section.key=value")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw.strip()  # a bare word is a string
-    return key.strip().split("."), value
+    except RecursionError:
+        raise ConfigError(_too_deep(f"--set {key.strip()}")) from None
+    return path, value
 
 
 def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
@@ -147,16 +198,24 @@ def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
     for text in overrides:
         path, value = parse_override(text)
         node: Any = data
-        for i, part in enumerate(path[:-1]):
+        for i, part in enumerate(path):
+            if not isinstance(node, list | dict):
+                parent = ".".join(path[:i])
+                raise ConfigError(
+                    f"--set {'.'.join(path)}: {parent} is a value ({node!r}), not a table, so "
+                    f"it has no key {part!r}; set {parent}=... itself"
+                )
+            last = i == len(path) - 1
             if isinstance(node, list):
-                node = node[_index(part, node, path[: i + 1])]
+                index = _index(part, node, path[: i + 1])
+                if last:
+                    node[index] = value
+                else:
+                    node = node[index]
+            elif last:
+                node[part] = value
             else:
                 node = node.setdefault(part, {})
-        last = path[-1]
-        if isinstance(node, list):
-            node[_index(last, node, path)] = value
-        else:
-            node[last] = value
     return data
 
 

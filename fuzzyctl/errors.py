@@ -20,6 +20,11 @@ class ModelError(FuzzyctlError, ValueError):
     """An MJCF model, joint or actuator cannot be used; the message lists what exists."""
 
 
+class ResultsError(FuzzyctlError, ValueError):
+    """A results folder or file cannot be used (missing, incomplete, unreadable, or not
+    writable); the message names it and says what to do."""
+
+
 class DivergenceError(FuzzyctlError, RuntimeError):
     """A rollout left its bounds or produced non-finite values.
 

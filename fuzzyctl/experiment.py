@@ -13,14 +13,14 @@ relative ``mujoco.model`` path in a file is read relative to that file's folder.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from fuzzyctl.config import apply_overrides, from_data
+from fuzzyctl.config import apply_overrides, from_data, read_toml
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.core.reference import SineSum
 from fuzzyctl.errors import ConfigError
@@ -172,6 +172,46 @@ class ExperimentConfig:
             )
         if self.plant is not None:
             self.build_plant()  # validates plant_params
+        seeds = {"simulation.seed": self.simulation.seed}
+        if self.iafc is not None:
+            seeds["iafc.seed"] = self.iafc.seed
+        for where, seed in seeds.items():
+            if seed < 0:
+                raise ConfigError(f"{where} (--seed) must be >= 0 (numpy's random generator "
+                                  f"takes no negative seed), got {seed}; give e.g. {-seed}")
+
+    def check_run(self, backend: str, controller: str | None = None) -> None:
+        """Every check of a run on ``backend`` that can be made before it starts, so that a
+        results folder is only made for a run that can run: the controller, the plant and
+        x0 (analytic: their orders; MuJoCo: :func:`fuzzyctl.robot_spec.validate_mujoco`),
+        and the memory its trajectory will take.
+
+        Raises:
+            ConfigError, ModelError: the message names what to change.
+        """
+        law = self.build_controller(controller)
+        if backend == "mujoco":
+            from fuzzyctl.robot_spec import validate_mujoco  # (it imports this module)
+
+            mujoco_plant = validate_mujoco(self)
+            order, step = mujoco_plant.order, mujoco_plant.timestep
+            extra = mujoco_plant.model.nq + 3  # qpos, contacts, limits, actuator force
+        else:
+            plant = self.build_plant()
+            order, step, extra = plant.order, self.simulation.step, 0
+            if len(self.x0) != order:
+                raise ConfigError(
+                    f"x0 has {len(self.x0)} {'entry' if len(self.x0) == 1 else 'entries'} "
+                    f"{list(self.x0)}, the {self.plant} plant "
+                    f"has {order} states; give x0 = [{', '.join(plant.state_names)}]"
+                )
+        if law.order != order:
+            raise ConfigError(
+                f"the {controller or self.controller} controller is designed for order "
+                f"{law.order}, the {backend} plant of {self.name!r} has order {order}; use "
+                "another controller or plant"
+            )
+        _check_memory(self.simulation.duration, step, 5 + 2 * order + law.n_adapted + extra)
 
     def build_plant(self) -> StrictFeedbackPlant:
         """The analytic plant.
@@ -236,6 +276,46 @@ class ExperimentConfig:
         return "analytic" if self.plant is not None else "mujoco"
 
 
+def _check_memory(duration: float, step: float, floats_per_sample: int) -> None:
+    """Refuse a horizon whose trajectory cannot fit in the memory available now.
+
+    The estimate counts the trajectory twice (the simulator's log and the saved copy).
+    """
+    samples = int(round(duration / step)) + 1
+    need = 2 * 8 * samples * floats_per_sample
+    available = _available_memory()
+    if available is not None and need > available:
+        raise ConfigError(
+            f"simulation.duration {duration:g} s at a step of {step:g} s is {samples:.3g} "
+            f"samples, whose trajectory needs about {_bytes(need)} of memory; "
+            f"{_bytes(available)} is available: shorten the duration (--duration) or "
+            "lengthen the step (--step)"
+        )
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux: MemAvailable), or None."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _bytes(count: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if count < 1024 or unit == "TiB":
+            return f"{count:.3g} {unit}"
+        count /= 1024
+    raise AssertionError  # unreachable
+
+
 def experiments_dir() -> Path:
     """The folder of the shipped experiment files (wheel or checkout)."""
     found = data_dir("fuzzyctl._experiments", "experiments", "*.toml")
@@ -280,10 +360,7 @@ def read_experiment_data(name_or_path: str | Path, *, derive: bool = True) -> di
         ModelError: the model to derive it from cannot be loaded or does not fit.
     """
     path = experiment_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path)
     mujoco_table = data.get("mujoco")
     model = mujoco_table.get("model") if isinstance(mujoco_table, dict) else None
     if isinstance(model, str) and is_model_path(model) and not model.startswith(PACKAGE_SCHEME):

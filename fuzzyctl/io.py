@@ -1,4 +1,5 @@
-"""Atomic file writes: a reader sees the old file or the complete new one, never a part."""
+"""Atomic file writes (a reader sees the old file or the complete new one, never a part),
+output folders checked before anything is written, and JSON read with a message."""
 
 from __future__ import annotations
 
@@ -8,6 +9,9 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
+
+from fuzzyctl.errors import ResultsError
 
 
 @contextlib.contextmanager
@@ -42,3 +46,50 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 def write_json(path: str | os.PathLike, data) -> Path:
     """Write JSON atomically (sorted keys, indented, NaN refused)."""
     return write_text(path, json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+def writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
+    """Create folder ``path`` (and its parents) if needed and check that files can be
+    written in it; nothing is left behind by the check.
+
+    Raises:
+        ResultsError: ``path`` (or a parent) is a file, or the folder is not writable; the
+            message names ``what`` (the option it came from).
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".fuzzyctl-write-check.")
+        os.close(fd)
+        os.unlink(probe)
+    except FileExistsError:
+        raise ResultsError(f"{what} {path} is a file, not a folder; give a folder "
+                           "(it is created if missing)") from None
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        if isinstance(exc, NotADirectoryError):
+            reason = "a part of it is a file, not a folder"
+        raise ResultsError(f"{what} {path}: cannot write there ({reason}); give a folder "
+                           "you can write to") from None
+    return path
+
+
+def read_json(path: str | os.PathLike) -> Any:
+    """The JSON data in ``path``.
+
+    Raises:
+        ResultsError: the file cannot be read, is not UTF-8, or is not valid JSON (the
+            message names the file and where it breaks; the caller says what to do).
+    """
+    path = Path(path)
+    try:
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise ResultsError(f"cannot read {path} ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ResultsError(f"{path} is not UTF-8 text (byte {exc.start})") from None
+    except json.JSONDecodeError as exc:
+        raise ResultsError(f"{path} is not valid JSON ({exc.msg}: line {exc.lineno} column "
+                           f"{exc.colno}); the file is damaged") from None
+    except RecursionError:
+        raise ResultsError(f"{path} is nested too deeply to read") from None

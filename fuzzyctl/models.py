@@ -15,13 +15,15 @@ next to it, as MuJoCo always resolves them.
 
 MuJoCo names are resolved here, once (``joint_id``, ``actuator_id``), so that no caller
 writes ``qpos[1]``: a wrong name raises :class:`~fuzzyctl.errors.ModelError` listing the
-names the model has.
+names the model has. ``#k`` names the k-th joint or actuator (0-based, MuJoCo's id), so an
+unnamed one can be chosen too: lists show it as ``#k`` (:func:`element_labels`).
 """
 
 from __future__ import annotations
 
 import importlib.util
 import os
+import re
 from pathlib import Path
 
 import mujoco
@@ -141,17 +143,38 @@ def load_model(name_or_path: str | os.PathLike[str]) -> mujoco.MjModel:
         raise ModelError(f"MuJoCo cannot compile {path}: {error}") from error
 
 
-def _names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
-    return [mujoco.mj_id2name(model, obj, i) or f"<unnamed #{i}>" for i in range(count)]
+_INDEX = re.compile(r"#(\d+)")
+
+
+def element_labels(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
+    """How each of the ``count`` elements of type ``obj`` is addressed: its name, or
+    ``#k`` (its index) when it has none."""
+    return [element_label(model, obj, i) for i in range(count)]
+
+
+def element_label(model: mujoco.MjModel, obj: mujoco.mjtObj, index: int) -> str:
+    """The name of element ``index`` of type ``obj``, or ``#index`` when it has none."""
+    return mujoco.mj_id2name(model, obj, index) or f"#{index}"
 
 
 def _resolve(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int, kind: str, name: str) -> int:
     index = mujoco.mj_name2id(model, obj, name)
-    if index < 0:
-        raise ModelError(
-            f"model has no {kind} named {name!r}; its {kind}s are {_names(model, obj, count)}"
-        )
-    return index
+    if index >= 0:
+        return index
+    if count == 0:
+        raise ModelError(f"model has no {kind}s at all, so none named {name!r}; add one")
+    labels = element_labels(model, obj, count)
+    by_index = _INDEX.fullmatch(name.strip())
+    if by_index is not None:
+        index = int(by_index.group(1))
+        if index < count:
+            return index
+        raise ModelError(f"model has no {kind} {name!r}: it has {count} {kind}s, #0.."
+                         f"#{count - 1} ({labels})")
+    raise ModelError(
+        f"model has no {kind} named {name!r}; its {kind}s are {labels} (name one, or give "
+        f"'#k' for the k-th)"
+    )
 
 
 def joint_id(model: mujoco.MjModel, name: str) -> int:

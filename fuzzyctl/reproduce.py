@@ -96,21 +96,34 @@ def keep_previous(out: Path, names: tuple[str, ...]) -> Path | None:
 
 def render_run(run_dir: Path, *, fps: int = 30, width: int = 640, height: int = 480,
                output: Path | None = None) -> Path:
-    """Render ``video.mp4`` for a saved MuJoCo run folder."""
-    from fuzzyctl.errors import ConfigError
+    """Render ``video.mp4`` for a saved MuJoCo run folder.
+
+    Raises:
+        ResultsError: the folder is not a complete run (:func:`fuzzyctl.results.
+            require_complete`), or its config.json or trajectory.npz cannot be read.
+        ConfigError: the experiment has no [mujoco] table.
+    """
+    from fuzzyctl.errors import ConfigError, ResultsError
+    from fuzzyctl.io import read_json, writable_dir
     from fuzzyctl.mujoco_plant import configured_model
     from fuzzyctl.render import render_video
+    from fuzzyctl.results import require_complete
 
-    run_dir = Path(run_dir)
+    run_dir = require_complete(run_dir)
     for name in ("config.json", "trajectory.npz"):
         if not (run_dir / name).exists():
-            raise ConfigError(f"{run_dir} is not a run folder: {name} is missing")
-    import json
-
-    config = from_data(ExperimentConfig, json.loads((run_dir / "config.json").read_text()))
+            raise ResultsError(f"{run_dir} is not a run folder: {name} is missing")
+    try:
+        config = from_data(ExperimentConfig, read_json(run_dir / "config.json"))
+    except ResultsError as exc:
+        raise ResultsError(f"{exc}: run the experiment again") from None
+    except ConfigError as exc:
+        raise ResultsError(f"{run_dir / 'config.json'} does not describe an experiment ({exc}); "
+                           "run the experiment again") from None
     if config.mujoco is None:
         raise ConfigError(f"{run_dir}: the experiment has no [mujoco] table to render")
     traj = Trajectory.load(run_dir / "trajectory.npz")
+    path = Path(output) if output is not None else run_dir / "video.mp4"
+    writable_dir(path.parent, "--output")
     return render_video(traj, configured_model(config.mujoco), joint=config.mujoco.joint,
-                        path=output or run_dir / "video.mp4", fps=fps, width=width,
-                        height=height, progress=True)
+                        path=path, fps=fps, width=width, height=height, progress=True)

@@ -3,16 +3,28 @@
 Each run folder holds the resolved config, the seed, package versions and git revision
 (``manifest.json``), the trajectory (``trajectory.npz``), metrics (``metrics.json``),
 plots (PNG) and, for MuJoCo runs, a video (MP4). Every file is written atomically.
+
+A folder is complete or visibly not: it is created holding an ``INCOMPLETE`` file, which
+is removed last, after ``manifest.json`` is written. A run stopped by Ctrl-C or an error
+keeps the file, saying why; one killed outright keeps it as it was made. A folder is
+complete when it has ``manifest.json`` and no ``INCOMPLETE`` (:func:`require_complete`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import os
 import re
+from collections.abc import Iterator
 from pathlib import Path
 
+from fuzzyctl.errors import ResultsError
+from fuzzyctl.io import writable_dir, write_text
+
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+#: The marker of a run folder whose run has not finished (its text says why).
+INCOMPLETE = "INCOMPLETE"
 
 
 def safe_name(text: str) -> str:
@@ -20,16 +32,22 @@ def safe_name(text: str) -> str:
     return _SAFE.sub("-", text).strip("-") or "run"
 
 
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+
+
 def new_run_dir(root: str | os.PathLike, experiment: str, label: str) -> Path:
-    """Create and return a fresh ``root/experiment/<UTC time>-<label>[-k]`` folder.
+    """Create and return a fresh, empty ``root/experiment/<UTC time>-<label>[-k]`` folder
+    (:func:`run_folder` marks it incomplete while the run writes it).
 
     The folder is created with ``exist_ok=False``: two runs never share (or overwrite) a
     folder, even when started in the same second.
+
+    Raises:
+        ResultsError: ``root`` is a file or cannot be written to.
     """
-    base = Path(root) / safe_name(experiment)
-    base.mkdir(parents=True, exist_ok=True)
-    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
-    stem = f"{stamp}-{safe_name(label)}"
+    base = writable_dir(writable_dir(root) / safe_name(experiment))
+    stem = f"{_now()}-{safe_name(label)}"
     for k in range(1, 10_000):
         candidate = base / (stem if k == 1 else f"{stem}-{k}")
         try:
@@ -37,4 +55,56 @@ def new_run_dir(root: str | os.PathLike, experiment: str, label: str) -> Path:
         except FileExistsError:
             continue
         return candidate
-    raise RuntimeError(f"could not create a new run folder under {base}")
+    raise ResultsError(f"could not create a new run folder under {base}")
+
+
+def mark_incomplete(run_dir: Path, reason: str) -> None:
+    """(Re)write ``run_dir``'s INCOMPLETE marker with ``reason``."""
+    write_text(run_dir / INCOMPLETE, f"this run did not finish: {reason}\n")
+
+
+@contextlib.contextmanager
+def marked_incomplete(folder: Path) -> Iterator[Path]:
+    """Mark ``folder`` incomplete for the block: unmarked when it ends normally; Ctrl-C or
+    an error leaves the marker saying so, a kill leaves it as it was made."""
+    mark_incomplete(folder, f"started at {_now()} by process {os.getpid()}; still running, "
+                            "or killed")
+    try:
+        yield folder
+    except KeyboardInterrupt:
+        mark_incomplete(folder, f"interrupted (Ctrl-C) at {_now()}")
+        raise
+    except BaseException as exc:
+        mark_incomplete(folder, f"stopped at {_now()} by {type(exc).__name__}: {exc}")
+        raise
+    (folder / INCOMPLETE).unlink()
+
+
+@contextlib.contextmanager
+def run_folder(root: str | os.PathLike, experiment: str, label: str) -> Iterator[Path]:
+    """A :func:`new_run_dir`, :func:`marked_incomplete` while the block writes it."""
+    with marked_incomplete(new_run_dir(root, experiment, label)) as run_dir:
+        yield run_dir
+
+
+def require_complete(run_dir: str | os.PathLike) -> Path:
+    """``run_dir`` if it is a complete run folder.
+
+    Raises:
+        ResultsError: not a folder, marked incomplete, or without ``manifest.json``.
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ResultsError(f"{run_dir} is not a run folder (no such folder); give a "
+                           "results/<experiment>/<run-id> folder")
+    marker = run_dir / INCOMPLETE
+    if marker.exists():
+        try:
+            why = marker.read_text(errors="replace").strip()
+        except OSError:
+            why = "this run did not finish"
+        raise ResultsError(f"{run_dir} is incomplete ({why}); run the experiment again")
+    if not (run_dir / "manifest.json").exists():
+        raise ResultsError(f"{run_dir} is incomplete (no manifest.json: the run did not "
+                           "finish, or it is not a run folder); run the experiment again")
+    return run_dir
