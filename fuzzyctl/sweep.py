@@ -45,13 +45,14 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from fuzzyctl.config import apply_overrides, from_data
-from fuzzyctl.errors import ConfigError, FuzzyctlError
-from fuzzyctl.io import write_json, write_text
+from fuzzyctl.errors import ConfigError, FuzzyctlError, ResultsError
+from fuzzyctl.io import read_json, writable_dir, write_json, write_text
+from fuzzyctl.results import marked_incomplete
 from fuzzyctl.sweep_plots import plot_heatmap, plot_iae_boxplot, write_plots
 from fuzzyctl.sweep_spec import (
     FIXED_COLUMNS,
@@ -323,7 +324,11 @@ def _run_dask(payloads: Sequence[dict], on_result: OnResult, scheduler: str) -> 
         from dask.distributed import as_completed as dask_completed
     except ImportError:
         raise ConfigError("--scheduler needs Dask: pip install 'dask[distributed]'") from None
-    with Client(scheduler) as client:
+    try:
+        client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(_unreachable(scheduler, exc)) from None
+    with client:
         try:
             versions = client.run(_worker_versions)
         except Exception as exc:  # noqa: BLE001  (typically fuzzyctl missing on a worker)
@@ -345,6 +350,38 @@ def _run_dask(payloads: Sequence[dict], on_result: OnResult, scheduler: str) -> 
             client.cancel(list(futures))
             raise
     return {"kind": "dask", "scheduler": scheduler, "workers": versions}
+
+
+#: Seconds to wait for a Dask scheduler before giving up (Dask's own default is 30).
+DASK_CONNECT_TIMEOUT = 5.0
+
+
+def _unreachable(scheduler: str, exc: BaseException) -> str:
+    return (f"cannot reach the Dask scheduler at {scheduler} within {DASK_CONNECT_TIMEOUT:g} s "
+            f"({type(exc).__name__}: {exc}); start it (`dask scheduler`) or fix --scheduler")
+
+
+def _reach_scheduler(scheduler: str) -> None:
+    """Fail fast (before anything is written) when nothing listens at a ``tcp://host:port``
+    scheduler address; other address kinds are left to Dask's own connection."""
+    import socket
+    from urllib.parse import urlsplit
+
+    address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
+    parts = urlsplit(address)
+    if parts.scheme != "tcp":
+        return
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise ConfigError(f"--scheduler {scheduler!r} is not an address like "
+                          f"tcp://host:8786 ({exc})") from None
+    if not host or port is None:
+        raise ConfigError(f"--scheduler {scheduler!r} is not an address like tcp://host:8786")
+    try:
+        socket.create_connection((host, port), timeout=DASK_CONNECT_TIMEOUT).close()
+    except OSError as exc:
+        raise ConfigError(_unreachable(scheduler, exc)) from None
 
 
 def _worker_versions() -> dict:
@@ -399,16 +436,30 @@ class SweepResult:
     executed: int
     skipped: int
     files: list[str]
+    #: run id -> why its record was refused on resume (the run was run again).
+    invalid: dict[str, str] = field(default_factory=dict)
 
 
 def _read_record(path: Path, run: Run) -> dict | None:
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError):
+    """The record of ``run`` saved at ``path``, or None when there is none.
+
+    Raises:
+        ResultsError: a record that is unreadable or not this run's (the message says why).
+    """
+    if not path.exists():
         return None
-    if (record.get("id") != run.id or record.get("overrides") != list(run.overrides)
-            or record.get("status") not in STATUSES):
-        return None
+    record = read_json(path)
+    if not isinstance(record, dict):
+        kind = {list: "array", str: "string", bool: "boolean", type(None): "null"}.get(
+            type(record), "number")
+        raise ResultsError(f"not a record: a JSON {kind}, not an object")
+    if record.get("id") != run.id or record.get("overrides") != list(run.overrides):
+        raise ResultsError("recorded for other settings than this sweep's run "
+                           f"(id {record.get('id')!r}, overrides {record.get('overrides')!r})")
+    if record.get("status") not in STATUSES:
+        raise ResultsError(f"status {record.get('status')!r} is none of {list(STATUSES)}")
+    if not isinstance(record.get("metrics", {}), dict):
+        raise ResultsError(f"its metrics are not a JSON object: {record['metrics']!r}")
     return record
 
 
@@ -435,16 +486,18 @@ def run_sweep(
 
     out = Path(out)
     runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    for stale in runs_dir.glob(".*.tmp"):  # a write cut short by a kill (io.atomic_path)
-        stale.unlink(missing_ok=True)
     if workers is not None and workers < 0:
         raise ConfigError(f"workers must be >= 0, got {workers}")
     if limit is not None and limit < 0:
         raise ConfigError(f"limit must be >= 0, got {limit}")
     records: dict[str, dict] = {}
+    invalid: dict[str, str] = {}  # resumed records refused: their runs run again
     for run in sweep.runs:
-        record = _read_record(runs_dir / f"{run.id}.json", run)
+        try:
+            record = _read_record(runs_dir / f"{run.id}.json", run)
+        except ResultsError as exc:
+            invalid[run.id] = str(exc)
+            continue
         if record is not None and not (retry_failed and record["status"] == "failed"):
             records[run.id] = record
     skipped = len(records)
@@ -455,6 +508,11 @@ def run_sweep(
                  "controller": r.controller,
                  "overrides": list(r.overrides), "transient": sweep.spec.transient}
                 for r in todo]
+    if payloads and scheduler:
+        _reach_scheduler(scheduler)  # before anything is written
+    writable_dir(writable_dir(out) / "runs")
+    for stale in runs_dir.glob(".*.tmp"):  # a write cut short by a kill (io.atomic_path)
+        stale.unlink(missing_ok=True)
     bar = progress_bar(total=len(todo), desc=f"sweep {sweep.name}", enabled=progress,
                        unit="run")
     failures = 0
@@ -467,17 +525,19 @@ def run_sweep(
         bar.set_postfix_str(f"{failures} not ok", refresh=False)
         bar.update()
 
-    started = time.perf_counter()
-    with bar:
-        executor = execute(payloads, on_result, workers=workers, pool=pool,
-                           scheduler=scheduler)
-    elapsed = time.perf_counter() - started
-    rows = table_rows(sweep, records)
-    write_text(out / "sweep.csv", rows_to_csv(sweep, rows))
-    files = ["sweep.csv", *write_plots(sweep, rows, out)]
-    counts = {s: sum(r["status"] == s for r in rows) for s in (*STATUSES, "pending")}
-    _write_manifest(sweep, out, counts, executor, elapsed, len(todo), files, argv)
-    return SweepResult(out, rows, counts, len(todo), skipped, [*files, "manifest.json"])
+    with marked_incomplete(out):  # until the table and manifest are written
+        started = time.perf_counter()
+        with bar:
+            executor = execute(payloads, on_result, workers=workers, pool=pool,
+                               scheduler=scheduler)
+        elapsed = time.perf_counter() - started
+        rows = table_rows(sweep, records)
+        write_text(out / "sweep.csv", rows_to_csv(sweep, rows))
+        files = ["sweep.csv", *write_plots(sweep, rows, out)]
+        counts = {s: sum(r["status"] == s for r in rows) for s in (*STATUSES, "pending")}
+        _write_manifest(sweep, out, counts, executor, elapsed, len(todo), files, argv)
+    return SweepResult(out, rows, counts, len(todo), skipped, [*files, "manifest.json"],
+                       invalid)
 
 
 def _cpus() -> int:
@@ -589,6 +649,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     result = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                        limit=args.limit, retry_failed=args.retry_failed, argv=sys.argv)
     c = result.counts
+    for run_id, why in list(result.invalid.items())[:10]:
+        print(f"  bad record {run_id}.json ({why}): run again")
+    if len(result.invalid) > 10:
+        print(f"  ... and {len(result.invalid) - 10} more bad records, run again")
     print(f"  ran {result.executed}, skipped {result.skipped} already done: {c['ok']} ok, "
           f"{c['diverged']} diverged, {c['failed']} failed, {c['pending']} pending")
     failed = [row for row in result.rows if row["status"] == "failed"]

@@ -101,7 +101,8 @@ class Trajectory:
             raise ResultsError(f"no trajectory file {path}") from None
         except (OSError, EOFError, ValueError, KeyError, TypeError, AttributeError,
                 zipfile.BadZipFile, zlib.error) as exc:
-            why = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            why = str(exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)
+            why = why.split(". ")[0]  # numpy's advice on pickles does not apply
             raise ResultsError(f"{path} is not a readable trajectory (empty, truncated or "
                                f"not one: {type(exc).__name__}: {why}); run the experiment "
                                "again") from None
