@@ -1,25 +1,26 @@
-"""Performance measures of a trajectory (paper Sec. 6: IAE)."""
+"""Performance measures of a trajectory (paper Sec. 6: IAE), and its verdict."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
 from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.verdict import trapezoid, verdict
 
 #: max |e| is taken after this time (s): the transient excluded (every study uses it).
 TRANSIENT = 5.0
 
-
-def _trapezoid(values: np.ndarray, t: np.ndarray) -> float:
-    if len(t) < 2:
-        return 0.0
-    return float(np.sum((values[1:] + values[:-1]) * np.diff(t)) / 2)
+#: The verdict's fields every metrics dict carries (:func:`fuzzyctl.verdict.verdict`).
+VERDICT_FIELDS = ("success", "status", "summary", "failed", "saturation_fraction",
+                  "chattering_hz", "warnings")
 
 
 def compute_metrics(
     traj: Trajectory, *, transient: float = TRANSIENT, sample_period: float = 0.01
-) -> dict[str, float | None]:
-    """IAE two ways, and bounds of error and control.
+) -> dict[str, Any]:
+    """IAE two ways, bounds of error and control, and the run's verdict.
 
     * ``iae``: integral of |x_1 - y_m| dt (trapezoid), the paper's definition.
     * ``iae_sum``: sum of |e_k| over samples every ``sample_period`` s (the paper's 0.01 s
@@ -27,6 +28,11 @@ def compute_metrics(
       point 6). Taken on that fixed grid so it does not change with the integration step.
     * ``max_error_after_transient``: max |e| for t >= ``transient`` s (None if none).
     * ``max_control``: max |u|; ``control_energy``: integral of u^2 dt.
+    * the verdict (:func:`fuzzyctl.verdict.verdict`, with ``traj.meta["bounds"]`` when
+      present): ``success`` (True only if the run tracked: "completed" is not enough),
+      ``status`` ("tracked" / "failed"), ``summary`` ("failed: <criterion> at t = ... s"),
+      ``failed`` (each failed criterion with its time), ``saturation_fraction``,
+      ``chattering_hz`` and ``warnings``.
     """
     e = np.abs(traj.error)
     # the sample nearest to each point of the sample_period grid (exact when it divides)
@@ -34,15 +40,15 @@ def compute_metrics(
     on_grid = np.unique(np.clip(np.searchsorted(traj.t, np.asarray(grid) - 1e-9), 0,
                                 max(len(traj.t) - 1, 0)))
     late = traj.t >= transient
-    u = np.nan_to_num(traj.u, nan=0.0)
+    judged = verdict(traj)
     return {
-        "iae": _trapezoid(e, traj.t),
+        "iae": trapezoid(e, traj.t),
         "iae_sum": float(np.sum(e[on_grid])) if len(e) else 0.0,
         "max_error_after_transient": float(np.max(e[late])) if np.any(late) else None,
-        "max_control": float(np.max(np.abs(u))) if len(u) else 0.0,
-        "control_energy": _trapezoid(u * u, traj.t),
+        "max_control": judged["max_control"],
+        "control_energy": judged["control_energy"],
         "rms_error": float(np.sqrt(np.mean(e * e))) if len(e) else None,
         "duration": float(traj.t[-1]) if len(traj.t) else 0.0,
         "transient": float(transient),
         "sample_period": float(sample_period),
-    }
+    } | {key: judged[key] for key in VERDICT_FIELDS}

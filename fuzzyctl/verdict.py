@@ -16,7 +16,9 @@ Criteria (each reported with the time ``t`` at which it first failed):
 criterion               fails when
 ======================  ===============================================================
 ``non_finite``          a state (x, or any qpos) is NaN or inf
-``stopped_early``       the run stopped before its horizon (``traj.success`` False)
+``stopped_early``       the run stopped before its horizon (``traj.success`` False), at
+                        its last sample; a hard stop that names its criterion in
+                        ``traj.meta["stop"]`` ({criterion, t, detail}) is reported as that
 ``outside_bounds``      x_1 outside the model-derived bounds of the controlled joint:
                         its range (widened by :data:`LIMIT_TOLERANCE` of its width for
                         MuJoCo's soft limits) if limited, and for a hinge that gravity
@@ -76,6 +78,8 @@ CHATTER_WARNING_HZ = 10.0
 few rad/s gives about one)."""
 GRAVITY_SAMPLES = 73
 """Hinge angles (over one turn) at which gravity's torque is sampled to find upright."""
+UPRIGHT_BISECTIONS = 48
+"""Bisections of the sampled interval where gravity's torque changes sign (to round-off)."""
 
 Bounds = dict[str, Any]
 
@@ -107,28 +111,31 @@ def upright_angle(model: mujoco.MjModel, joint: str | int) -> float | None:
     jid = joint if isinstance(joint, int) else joint_id(model, joint)
     qadr, dof = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
     data = mujoco.MjData(model)
+
+    def torque(q: float) -> float:
+        mujoco.mj_resetData(model, data)
+        data.qpos[qadr] = q
+        mujoco.mj_forward(model, data)
+        return -float(data.qfrc_bias[dof])
+
     q0 = float(model.qpos0[qadr])
     angles = q0 + np.linspace(-math.pi, math.pi, GRAVITY_SAMPLES)
-    torque = np.empty(GRAVITY_SAMPLES)
     with control_callback(None):
-        for i, q in enumerate(angles):
-            mujoco.mj_resetData(model, data)
-            data.qpos[qadr] = q
-            mujoco.mj_forward(model, data)
-            torque[i] = -float(data.qfrc_bias[dof])
-    scale = float(np.max(np.abs(torque)))
-    if scale <= 1e-9:
-        return None
-    tops = []
-    for i in range(GRAVITY_SAMPLES - 1):
-        a, b = torque[i], torque[i + 1]
-        if a <= 0.0 < b or (a < 0.0 <= b):
-            frac = -a / (b - a)
-            tops.append(float(angles[i] + frac * (angles[i + 1] - angles[i])))
+        sampled = [torque(q) for q in angles]
+        if max(abs(v) for v in sampled) <= 1e-9:
+            return None
+        tops = []
+        for i in range(GRAVITY_SAMPLES - 1):
+            lo, hi = float(angles[i]), float(angles[i + 1])
+            if not (sampled[i] <= 0.0 < sampled[i + 1]):
+                continue
+            for _ in range(UPRIGHT_BISECTIONS):  # the crossing, to round-off
+                mid = (lo + hi) / 2
+                lo, hi = (mid, hi) if torque(mid) <= 0.0 else (lo, mid)
+            tops.append((lo + hi) / 2)
     if not tops:
         return None
-    # the top nearest the joint's zero, wrapped to (q0 - pi, q0 + pi]
-    return min(tops, key=lambda top: abs(_wrap(top - q0)))
+    return min(tops, key=lambda top: abs(_wrap(top - q0)))  # the top nearest the zero
 
 
 def _wrap(angle: float) -> float:
@@ -439,8 +446,13 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
             failed.append(_failure("non_finite", t[k], "state " + np.array2string(
                 np.asarray(traj.x[k]), precision=4)))
     if not traj.success:
-        failed.append(_failure("stopped_early", t[-1] if len(t) else 0.0,
-                               traj.message or "the run stopped before its horizon"))
+        stop = traj.meta.get("stop")
+        if isinstance(stop, Mapping) and {"criterion", "t"} <= set(stop):
+            failed.append(_failure(str(stop["criterion"]), float(stop["t"]),
+                                   str(stop.get("detail", traj.message))))
+        else:
+            failed.append(_failure("stopped_early", t[-1] if len(t) else 0.0,
+                                   traj.message or "the run stopped before its horizon"))
     passive_ranges: dict[str, list[float | None]] = {}
     if bounds is not None and len(t):
         checked.append("outside_bounds")
