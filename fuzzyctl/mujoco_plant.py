@@ -235,6 +235,11 @@ class MujocoPlant:
         return self._qpos, self._qvel, self._ctrl
 
     @property
+    def joint_id(self) -> int:
+        """The controlled joint's id."""
+        return self._joint
+
+    @property
     def actuator_id(self) -> int:
         """The actuator's id (its row of ``data.actuator_force``)."""
         return self._actuator

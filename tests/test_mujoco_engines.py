@@ -299,3 +299,30 @@ def test_the_same_source_runs_as_plain_python_for_debugging():
     m = rollout_mujoco(cfg, cfg.build_controller())
     np.testing.assert_allclose(analytic, a.x[-1], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(mujoco_x, m.x[-1], rtol=1e-12, atol=1e-15)
+
+
+def test_a_joint_leaving_the_model_bounds_stops_both_engines_where_it_left():
+    """A hard stop on qpos outside the bounds (here a 1 cm rail for the cart): both engines
+    stop after the step that left them, at the sample an unbounded run first exceeds it."""
+    from fuzzyctl.runner import mujoco_plant, mujoco_settings
+    from fuzzyctl.sim.mujoco import simulate_mujoco
+    from fuzzyctl.verdict import model_bounds
+
+    cfg = load_experiment("ex1_pendulum")
+    plant = mujoco_plant(cfg)
+    cart = int(plant.model.jnt_qposadr[plant.model.joint("cart_slide").id])
+    free = rollout_mujoco(cfg, cfg.build_controller(), duration=DURATION)
+    first = int(np.argmax(np.abs(free.qpos[:, cart]) > 0.01))
+    assert first > 0
+    bounds = model_bounds(plant.model, "pole_hinge", "cart_force")
+    bounds["qpos_low"][cart], bounds["qpos_high"][cart] = -0.01, 0.01
+    settings = dataclasses.replace(mujoco_settings(cfg, duration=DURATION), bounds=bounds)
+    errors = []
+    for engine in engines.ENGINES:
+        with pytest.raises(DivergenceError, match="outside_bounds: joint 'cart_slide'") as info:
+            simulate_mujoco(plant, cfg.build_controller(), cfg.reference, np.array(cfg.x0),
+                            settings, engine=engine)
+        errors.append(info.value)
+    _same_partial(*errors)
+    assert len(errors[0].trajectory) == first  # samples 0..first-1; x at `first` left
+    np.testing.assert_array_equal(errors[0].trajectory.x, free.x[:first])

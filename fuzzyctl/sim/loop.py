@@ -26,7 +26,7 @@ from fuzzyctl.plants.motor import motor_step
 from fuzzyctl.trajectory import Trajectory
 
 # Status codes of the compiled loops.
-OK, BAD_CONTROL, BAD_STATE, BAD_ADAPTIVE, WARNED, NOT_CALLED = 0, 1, 2, 3, 4, 5
+OK, BAD_CONTROL, BAD_STATE, BAD_ADAPTIVE, WARNED, NOT_CALLED, OUTSIDE_MODEL = 0, 1, 2, 3, 4, 5, 6
 RUNNING = -1  # a chunk ended before the horizon
 
 # Slots of LoopState.held.

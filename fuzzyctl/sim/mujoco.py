@@ -77,6 +77,7 @@ from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.verdict import bound_arrays, model_bounds
 
 StepObserver = Callable[[mujoco.MjModel, mujoco.MjData, int], None]
 
@@ -234,6 +235,8 @@ class MujocoSettings:
         state_bound: |x_i| above this stops the run (one number, or one per state).
         input_disturbance: added to u in the actuator: to the force without a motor, to
             the armature voltage with one (Ex. 1: 0.01 sin 5t N on the cart).
+        bounds: the joints' bounds (:func:`fuzzyctl.verdict.model_bounds` data); the run
+            stops when a joint leaves them. None: derived from the model.
     """
 
     duration: float
@@ -245,6 +248,7 @@ class MujocoSettings:
     control_limit: float | None = None
     state_bound: float | tuple[float, ...] = 1e3
     input_disturbance: SineSum = field(default_factory=SineSum)
+    bounds: dict | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration) and self.duration > 0):
@@ -308,6 +312,20 @@ def _layout_matches() -> bool:
     view = np.ctypeslib.as_array((ctypes.c_int * _N_COUNTS).from_address(address))
     expected = [data.ncon, data.ne, data.nf, data.nl, data.nefc]
     return view.tolist() == expected and data.ncon > 0 and data.nl == 1
+
+
+@njit(**INLINE)
+def _outside_kernel(qpos, low, high):
+    """The first qpos address outside [low, high] (the model's bounds), else -1."""
+    for i in range(low.shape[0]):
+        if not (low[i] <= qpos[i] <= high[i]):
+            return i
+    return -1
+
+
+@njit(**JIT)
+def _outside(qpos, low, high):
+    return _outside_kernel(qpos, low, high)
 
 
 @njit(**INLINE)
@@ -460,7 +478,7 @@ def _write_context(data: mujoco.MjData, plant: MujocoPlant, disturbance: Signal)
 
 
 def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, counts, force, jq, jv, ic,
-              actuator, staged, law, plan, st, log, phys, k0, k1):
+              actuator, staged, law, plan, st, log, phys, low, high, k0, k1):
     """Physics steps k0..k1 - 1 of the compiled engine. Returns (status, k): RUNNING at
     the end of the chunk, OK at the horizon, else the failing step."""
     warned = st.warned
@@ -493,6 +511,8 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, counts, force, j
                                  plan, st)
         if status != loop.OK:
             return status, k
+        if _outside_kernel(qpos, low, high) >= 0:
+            return loop.OUTSIDE_MODEL, k
     return loop.RUNNING, min(k1, plan.steps + 1) - 1
 
 
@@ -580,6 +600,9 @@ def simulate_mujoco(
                          reference_order(law) + 1, alphas, torque0, len(data.warning))
     log = loop.new_log(steps, plant.order, st.adaptive.shape[0])
     phys = _physics_log(steps, plant.model.nq)
+    bounds = settings.bounds if settings.bounds is not None else model_bounds(
+        plant.model, plant.joint_id, plant.actuator_id, motor=plant.motor is not None)
+    low, high = bound_arrays(bounds)
     meta = {
         "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
         "actuator": plant.actuator, "timestep": h,
@@ -587,15 +610,16 @@ def simulate_mujoco(
         "control_period": plan.substeps * h, "motor": plant.motor is not None,
         "noise_variance": settings.noise_variance, "noise_period": plan.noise_steps * h,
         "seed": seed, "duration": steps * h, "control_limit": settings.control_limit,
+        "bounds": bounds,
     } | dict(meta or {}) | {"engine": engine}
     bar = progress_bar(total=steps, desc="mujoco", enabled=progress)
     try:
         if engine == "compiled":
             status, last, before = _run_compiled(plant, data, kernel, plan, st, log, phys,
-                                                 staged, bar)
+                                                 low, high, staged, bar)
         else:
             status, last, before = _run_callback(plant, data, law, kernel, plan, st, log,
-                                                 phys, on_step, bar)
+                                                 phys, low, high, on_step, bar)
     finally:
         bar.close()
 
@@ -622,9 +646,21 @@ def simulate_mujoco(
         x = plant.state(data, st.held[loop.TORQUE_NEXT])
         message = (f"state {np.array2string(x, precision=3)} left |x| <= "
                    f"{plan.state_bound} at t = {t_next:.3f} s")
+    elif status == loop.OUTSIDE_MODEL:
+        message = _outside_message(bounds, data.qpos, t_next)
     else:
         message = f"adaptive state became non-finite at t = {t_next:.3f} s"
     raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
+
+
+def _outside_message(bounds: dict, qpos: np.ndarray, t: float) -> str:
+    """Which joint left the model's bounds (:func:`fuzzyctl.verdict.model_bounds`)."""
+    low, high = bound_arrays(bounds)
+    i = int(_outside(qpos, low, high))
+    joint = next((j for j in bounds["joints"] if j["qpos"] == i), {"name": f"qpos[{i}]",
+                                                                   "source": ""})
+    return (f"failed: outside_bounds: joint {joint['name']!r} q = {qpos[i]:.4g} left "
+            f"[{low[i]:.4g}, {high[i]:.4g}] ({joint['source']}) at t = {t:.3f} s")
 
 
 def _limit(value: float | None) -> float:
@@ -639,7 +675,7 @@ def _chunk(plan: loop.LoopPlan) -> int:
     return max(1, int(round(1.0 / plan.h)))
 
 
-def _run_compiled(plant, data, kernel, plan, st, log, phys, staged, bar):
+def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, staged, bar):
     warnings = data.warning.number
     before = _warning_counts(data)
     counts = _counts_view(data)
@@ -652,7 +688,8 @@ def _run_compiled(plant, data, kernel, plan, st, log, phys, staged, bar):
     def run(k0: int, k1: int):
         return compiled(plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
                         data.userdata, warnings, counts, data.actuator_force, jq, jv, ic,
-                        plant.actuator_id, staged, kernel, plan, st, log, phys, k0, k1)
+                        plant.actuator_id, staged, kernel, plan, st, log, phys, low, high,
+                        k0, k1)
 
     k, chunk = 0, _chunk(plan)
     with control_callback(_native["callback"].ctypes if staged else None):
@@ -664,7 +701,7 @@ def _run_compiled(plant, data, kernel, plan, st, log, phys, staged, bar):
             k = last + 1
 
 
-def _run_callback(plant, data, law, kernel, plan, st, log, phys, on_step, bar):
+def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, on_step, bar):
     closed = _ClosedLoop(plant, data, law, plan, st, log, kernel, phys.qpos)
     counts, actuator = _counts_view(data), plant.actuator_id
     with control_callback(closed) as previous:
@@ -692,6 +729,8 @@ def _run_callback(plant, data, law, kernel, plan, st, log, phys, on_step, bar):
                 return loop.BAD_STATE, k, warnings
             if not np.all(np.isfinite(st.adaptive_next)):
                 return loop.BAD_ADAPTIVE, k, warnings
+            if _outside(data.qpos, low, high) >= 0:
+                return loop.OUTSIDE_MODEL, k, warnings
             if on_step is not None:
                 on_step(plant.model, data, k)
             bar.update(1)
