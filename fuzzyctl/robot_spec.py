@@ -53,6 +53,14 @@ control or noise period that is not a whole number of physics steps, a horizon s
 than one step; an x0 or an ``[afbc]`` of the wrong order; and an actuator that pushes the
 joint the negative way at x0 (d q''/d u <= 0: the paper's Assumption 4.2 needs g > 0; the
 message gives the gear override that flips it).
+
+What :func:`check_spec` reports beside (warnings, not refusals): every degree of freedom
+outside the controller's state (driven by its actuator, like a cart, or passive), what
+drives it and what bounds it (its range, contacts, or nothing); the verdict's bounds of
+x_1 (:func:`fuzzyctl.verdict.model_bounds`); an x0, a reference or another joint's start
+outside a joint's range, with the unit the model file used (MJCF ranges are degrees unless
+``<compiler angle="radian">``; the compiled model is radians); and the loop gain of one
+control period (:func:`loop_gain`) when it is large enough to chatter.
 """
 
 from __future__ import annotations
@@ -79,10 +87,11 @@ from fuzzyctl.experiment import (
     read_experiment_data,
 )
 from fuzzyctl.laws.afbc import StepDesign
-from fuzzyctl.models import joint_id, model_path
+from fuzzyctl.models import joint_id, load_spec, model_path
 from fuzzyctl.mujoco_plant import MujocoPlant
-from fuzzyctl.sim.analytic import whole_steps
+from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.verdict import model_bounds
 
 HINGE_RANGE = math.pi / 2
 """Half-range (rad) of x_1's memberships for an unlimited hinge."""
@@ -98,6 +107,11 @@ MEMBERSHIP_COUNT = 5
 """Gaussians per fuzzy input (the paper presets' reading of Fig. 2)."""
 HOLD_SAMPLES = 21
 """Joint positions over the x_1 range at which the holding torque is evaluated."""
+
+CHATTER_LOOP_GAIN = 1.0
+"""``fuzzyctl check`` warns when the loop gain of one control period (:func:`loop_gain`)
+exceeds this: an error in x_n is then more than corrected in one period, so u changes
+sign every period (chatter); above 2 the error grows each period."""
 
 GAMMA_POWER = 1
 """p in psi/(4 gamma^p): 1, as every example of the paper prints it (open point 1)."""
@@ -537,9 +551,240 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
              if afbc_is_complete(raw_afbc) else "derived ranges")
     lines.append(f"  {label}: " + "; ".join(
         f"x_{j + 1} {r.describe()}" for j, r in enumerate(ranges)))
+    degree = file_uses_degrees(mj.model)
+    bounds = model_bounds(model, plant.joint, plant.actuator, motor=plant.motor is not None)
+    x1 = bounds["x1"]
+    lines.append(f"verdict bounds of x_1: [{_bound(x1['low'])}, {_bound(x1['high'])}] "
+                 f"{pos_unit} ({x1['source']}); angles in the model file are in "
+                 f"{'degrees' if degree else 'radians'}")
+    others = _dof_lines(model, bounds, degree)
+    lines.append("degrees of freedom outside the controller's state:"
+                 + (" none" if not others else ""))
+    lines += [f"  {line}" for line, _ in others]
+    chatter = loop_gain(config, plant, substeps)
+    lines.append(f"loop gain of one control period at x0: {chatter.describe()}")
     lines.append(f"ok: run it with `fuzzyctl run {name_or_path} --backend mujoco`")
-    return SpecReport(path, config, model_path(mj.model), tuple(lines),
-                      tuple(_warnings(config, plant, limits, file_step)))
+    warnings = _warnings(config, plant, limits, file_step)
+    warnings += _range_warnings(config, plant, bounds, degree)
+    warnings += [warning for _, warning in others if warning]
+    if chatter.value > CHATTER_LOOP_GAIN:
+        warnings.append(chatter.warning())
+    return SpecReport(path, config, model_path(mj.model), tuple(lines), tuple(warnings))
+
+
+def _bound(value: float | None) -> str:
+    return "unbounded" if value is None else f"{value:.4g}"
+
+
+def file_uses_degrees(model: str | Path) -> bool:
+    """Whether the MJCF file gives angles (a hinge's ``range``, ...) in degrees: MJCF's
+    default, unless its ``<compiler>`` says ``angle="radian"``. The compiled model is in
+    radians either way."""
+    return bool(load_spec(model).compiler.degree)
+
+
+def _range_text(kind: str, lo: float, hi: float, degree: bool) -> str:
+    """A compiled range with what the file wrote: ``[-0.01745, 0.01745] rad (range="-1 1"
+    in the file, in degrees: ...)``."""
+    if kind != "hinge":
+        return f"[{lo:.6g}, {hi:.6g}] m"
+    if degree:
+        return (f"[{lo:.6g}, {hi:.6g}] rad (the model file's range=\"{math.degrees(lo):.6g} "
+                f"{math.degrees(hi):.6g}\" is in degrees: its <compiler> has no "
+                "angle=\"radian\")")
+    return f"[{lo:.6g}, {hi:.6g}] rad (the model file gives radians: angle=\"radian\")"
+
+
+def _subtree(model: mujoco.MjModel, body: int) -> set[int]:
+    out = {body}
+    for b in range(body + 1, model.nbody):
+        if int(model.body_parentid[b]) in out:
+            out.add(b)
+    return out
+
+
+def _touches(model: mujoco.MjModel, body: int) -> list[str]:
+    """Geoms outside the subtree of ``body`` that its geoms can collide with: contype /
+    conaffinity masks and explicit <pair>s, not its (non-world) parent body; none when the
+    model disables contacts. Whether they ever meet is geometry: "can", not "will"."""
+    if model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT):
+        return []
+    inside = _subtree(model, body)
+    parent = int(model.body_parentid[body])
+    filtered = {parent} if parent != 0 and not (
+        model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)) else set()
+    mine = [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in inside]
+    names = []
+    for g2 in range(model.ngeom):
+        if int(model.geom_bodyid[g2]) in inside | filtered:
+            continue
+        for g1 in mine:
+            if (model.geom_contype[g1] & model.geom_conaffinity[g2]
+                    or model.geom_contype[g2] & model.geom_conaffinity[g1]):
+                names.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g2)
+                             or f"geom #{g2}")
+                break
+    for g1, g2 in zip(model.pair_geom1, model.pair_geom2, strict=True):
+        for a, b in ((g1, g2), (g2, g1)):
+            if int(model.geom_bodyid[a]) in inside and int(model.geom_bodyid[b]) not in inside:
+                names.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(b))
+                             or f"geom #{b}")
+    return sorted(set(names))
+
+
+def _dof_lines(model: mujoco.MjModel, bounds: Mapping[str, Any], degree: bool
+               ) -> list[tuple[str, str | None]]:
+    """One line per joint outside the controller's state (what it is, what drives and what
+    bounds it), each with a warning when nothing bounds it."""
+    actuated: dict[int, list[str]] = {}
+    for a in range(model.nu):
+        if int(model.actuator_trntype[a]) in (int(mujoco.mjtTrn.mjTRN_JOINT),
+                                             int(mujoco.mjtTrn.mjTRN_JOINTINPARENT)):
+            actuated.setdefault(int(model.actuator_trnid[a, 0]), []).append(
+                mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"#{a}")
+    controller = (bounds.get("actuator") or {}).get("name")
+    out: list[tuple[str, str | None]] = []
+    for jid, j in enumerate(bounds["joints"]):
+        if j["role"] == "controlled":
+            continue
+        dofs = {"hinge": 1, "slide": 1, "ball": 3, "free": 6}[j["kind"]]
+        if j["role"] == "driven":
+            what = (f"driven by the controller's actuator {controller!r}, but not in its "
+                    "state (the law does not see it)")
+        else:
+            others = actuated.get(jid, [])
+            what = ("passive: no actuator drives it" if not others else
+                    f"passive for the controller: actuator(s) {', '.join(others)} of the model "
+                    "drive it, the run leaves their ctrl at 0")
+        bounded = []
+        if j["range"] is not None and j["kind"] in ("hinge", "slide"):
+            bounded.append("its range " + _range_text(j["kind"], *j["range"], degree) + (
+                "" if j["enforced"] else " (NOT enforced: the model disables joint limits)"))
+        elif j["range"] is not None:
+            bounded.append(f"a {j['kind']} limit {_fmt(j['range'])}")
+        body = int(model.jnt_bodyid[jid])
+        touches = _touches(model, body)
+        if touches:
+            bounded.append("contacts it can make with " + ", ".join(touches[:5])
+                           + (" ..." if len(touches) > 5 else ""))
+        line = (f"joint {j['name']!r} ({j['kind']}, {dofs} DOF, qpos[{j['qpos']}]): {what}; "
+                f"bounded by " + ("; ".join(bounded) if bounded else "nothing"))
+        warning = None
+        if not bounded:
+            warning = (f"joint {j['name']!r} ({j['role']}) has no range and touches nothing: "
+                       "it is free to move anywhere, no verdict criterion can fail it, and "
+                       "the law does not see it; give it a range (or end stops) if its "
+                       "travel matters")
+        out.append((line, warning))
+    return out
+
+
+def _range_warnings(config: ExperimentConfig, plant: MujocoPlant, bounds: Mapping[str, Any],
+                    degree: bool) -> list[str]:
+    """x0, the reference and the other joints' start (qpos0) against the joints' ranges
+    and the verdict's bounds, with the unit the model file used."""
+    model = plant.model
+    out = []
+    x0 = float(config.x0[0])
+    t = np.linspace(0.0, config.simulation.duration, 2001)
+    y = config.reference(t)
+    for j in bounds["joints"]:
+        if j["range"] is None or j["kind"] not in ("hinge", "slide"):
+            continue
+        lo, hi = j["range"]
+        unit = "rad" if j["kind"] == "hinge" else "m"
+        text = _range_text(j["kind"], lo, hi, degree)
+        if j["role"] == "controlled":
+            if not lo <= x0 <= hi:
+                hint = ""
+                if degree and j["kind"] == "hinge" and (
+                        math.degrees(lo) <= x0 <= math.degrees(hi)):
+                    hint = ("; x0 lies inside the range read as radians: add "
+                            "angle=\"radian\" to the file's <compiler> if it meant them")
+                out.append(f"x0[0] = {x0:g} {unit} is outside joint {j['name']!r}'s range "
+                           f"{text}: the joint starts past its limit{hint}")
+            if y.min() < lo or y.max() > hi:
+                out.append(f"the reference spans [{y.min():.3g}, {y.max():.3g}], beyond the "
+                           f"joint's range {text}: the limit will stop the joint")
+            continue
+        q0 = float(model.qpos0[j["qpos"]])
+        if not lo <= q0 <= hi:
+            out.append(f"joint {j['name']!r} starts at its qpos0 = {q0:g} {unit}, outside its "
+                       f"range {text}")
+    x1 = bounds["x1"]
+    low = -math.inf if x1["low"] is None else x1["low"]
+    high = math.inf if x1["high"] is None else x1["high"]
+    if not low <= x0 <= high:
+        out.append(f"x0[0] = {x0:g} is outside the verdict's bounds of x_1 "
+                   f"[{_bound(x1['low'])}, {_bound(x1['high'])}] ({x1['source']}): the run "
+                   "fails at t = 0")
+    if y.min() < low or y.max() > high:
+        out.append(f"the reference spans [{y.min():.3g}, {y.max():.3g}], beyond the "
+                   f"verdict's bounds of x_1 [{_bound(x1['low'])}, {_bound(x1['high'])}] "
+                   f"({x1['source']}): tracking it fails the run")
+    return out
+
+
+@dataclass(frozen=True)
+class LoopGain:
+    """The loop gain of one control period (:func:`loop_gain`) and its parts."""
+
+    value: float
+    period: float
+    plant_gain: float
+    law_gain: float
+    state: str
+    plant_text: str
+
+    def describe(self) -> str:
+        verdict = ("> 1: u will change sign every period (chatter)" if self.value > 1 else
+                   "< 1: no chattering expected from it")
+        return (f"lambda = {self.plant_text} x |du/d{self.state}| = {self.plant_gain:.4g} x "
+                f"{self.law_gain:.4g} = {self.value:.3g} ({verdict})")
+
+    def warning(self) -> str:
+        grows = (" and above 2 the error grows every period: the run diverges or, with an "
+                 "actuator limit, bangs between its ends" if self.value > 2 else "")
+        limit = CHATTER_LOOP_GAIN * self.period / self.value
+        return (f"the loop gain of one control period is lambda = {self.value:.3g} > "
+                f"{CHATTER_LOOP_GAIN:g} ({self.plant_text} x |du/d{self.state}|, at x0 with "
+                f"the initial adaptive state): one period of u moves {self.state} by lambda "
+                "times the error the law answers, so each period overshoots and u changes "
+                f"sign every period (chatter){grows}. Shorten the control period below "
+                f"{limit:.3g} s (mujoco.control_period / mujoco.timestep) or lower the last "
+                "step's gains; adaptation raises the gain further during the run")
+
+
+def loop_gain(config: ExperimentConfig, plant: MujocoPlant, substeps: int) -> LoopGain:
+    """How far one control period of u moves the last state against the law's answer.
+
+    Over a period T (u held), the last state x_n moves by P du per du of the command:
+    P = T g with g = d q''/d u (:func:`input_gain`) without a motor, and with the motor
+    M tau' + H tau = u - K_m q' (exact over T) P = (1 - exp(-T H / M)) / H. The law
+    answers a change of x_n with du/dx_n, measured by central differences at x0 with the
+    initial adaptive state. lambda = P |du/dx_n|: the share of an error in x_n one period
+    removes. Above 1 each period overshoots (u flips sign each period); above 2 it grows.
+    """
+    period = substeps * plant.timestep
+    x0 = np.asarray(config.x0, dtype=float)
+    if plant.motor is None:
+        g = abs(input_gain(plant, x0))
+        plant_gain, text = period * g, f"T g = {period:g} s x {g:.4g}"
+        state = "x_2"
+    else:
+        m, h = plant.motor.inductance, plant.motor.resistance
+        plant_gain = (-math.expm1(-period * h / m) / h) if h > 0 else period / m
+        text, state = f"(1 - exp(-T H/M))/H with T = {period:g} s", "x_3"
+    law = config.build_controller()
+    adaptive = np.asarray(law.initial_adaptive_state(), dtype=float)
+    ref = config.reference.derivatives(0.0, reference_order(law))
+    step = 1e-6 * max(1.0, abs(float(x0[-1])))
+    up, down = x0.copy(), x0.copy()
+    up[-1] += step
+    down[-1] -= step
+    law_gain = abs(float(law(0.0, up, adaptive, ref).u) - float(law(0.0, down, adaptive, ref).u)
+                   ) / (2 * step)
+    return LoopGain(plant_gain * law_gain, period, plant_gain, law_gain, state, text)
 
 
 def _given_keys(table: Mapping) -> set[str]:
@@ -569,14 +814,6 @@ def _warnings(config: ExperimentConfig, plant: MujocoPlant,
     if plant.motor is None and dyn != mujoco.mjtDyn.mjDYN_NONE:
         out.append(f"actuator {plant.actuator!r} has activation dynamics ({dyn.name}): a state "
                    "the law does not see")
-    jid = joint_id(model, plant.joint)
-    if model.jnt_limited[jid]:
-        lo, hi = (float(v) for v in model.jnt_range[jid])
-        t = np.linspace(0.0, config.simulation.duration, 2001)
-        y = config.reference(t)
-        if y.min() < lo or y.max() > hi:
-            out.append(f"the reference spans [{y.min():.3g}, {y.max():.3g}], beyond the joint's "
-                       f"range [{lo:g}, {hi:g}]: the limit will stop the joint")
     if abs(file_step - plant.timestep) > 1e-12:
         out.append(f"mujoco.timestep {plant.timestep:g} s replaces the model file's "
                    f"{file_step:g} s")

@@ -132,7 +132,8 @@ def upright_angle(model: mujoco.MjModel, joint: str | int) -> float | None:
             for _ in range(UPRIGHT_BISECTIONS):  # the crossing, to round-off
                 mid = (lo + hi) / 2
                 lo, hi = (mid, hi) if torque(mid) <= 0.0 else (lo, mid)
-            tops.append((lo + hi) / 2)
+            top = (lo + hi) / 2
+            tops.append(0.0 if abs(top) < 1e-12 else top)
     if not tops:
         return None
     return min(tops, key=lambda top: abs(_wrap(top - q0)))  # the top nearest the zero
@@ -186,8 +187,9 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
     Returns:
         ``joint`` (name), ``x1`` ({low, high, source}: the controlled joint's bound, None
         for unbounded), ``joints`` (one entry per joint: name, kind, qpos address, dof
-        address, role "controlled" / "driven" / "passive", limited, range, low, high,
-        margin, source), ``qpos_low`` / ``qpos_high`` (per qpos, None = unbounded),
+        address, role "controlled" / "driven" / "passive", limited, enforced (False when
+        the model disables limits), range, low, high, margin, source), ``qpos_low`` /
+        ``qpos_high`` (per qpos, None = unbounded),
         ``actuator`` (name, command, ctrlrange, forcerange_over_gear) and the
         tolerances used. No inf or NaN anywhere: unbounded is None.
     """
@@ -197,6 +199,7 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
     high = [None] * model.nq
     joints = []
     x1: dict[str, Any] = {}
+    unenforced = bool(model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_LIMIT))
     for j in range(model.njnt):
         kind = _KINDS[int(model.jnt_type[j])]
         qadr, dof = int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j])
@@ -207,6 +210,7 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
             "role": role, "limited": limited, "range": None, "low": None, "high": None,
             "margin": float(model.jnt_margin[j]), "source": "unlimited: nothing bounds it"}
         lo, hi = -math.inf, math.inf
+        entry["enforced"] = limited and not unenforced
         if limited and kind in ("hinge", "slide"):
             r_lo, r_hi = (float(v) for v in model.jnt_range[j])
             tol = LIMIT_TOLERANCE * (r_hi - r_lo)
@@ -214,7 +218,9 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
             entry["range"] = [r_lo, r_hi]
             entry["source"] = (f"its range [{r_lo:.4g}, {r_hi:.4g}] "
                                f"{'rad' if kind == 'hinge' else 'm'} "
-                               f"+ {LIMIT_TOLERANCE:g} of its width")
+                               f"+ {LIMIT_TOLERANCE:g} of its width"
+                               + (" (not enforced: the model disables limits)"
+                                  if unenforced else ""))
         elif limited:
             entry["range"] = [float(v) for v in model.jnt_range[j]]
             entry["source"] = f"a {kind} joint's angle limit (not checked per qpos)"

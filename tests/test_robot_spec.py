@@ -30,8 +30,10 @@ from fuzzyctl.robot_spec import (
     check_spec,
     complete_experiment_data,
     default_afbc,
+    loop_gain,
+    validate_mujoco,
 )
-from fuzzyctl.sim.mujoco import rollout_mujoco
+from fuzzyctl.runner import rollout_mujoco
 from fuzzyctl.trajectory import Trajectory
 
 ROBOT_XML = """
@@ -182,10 +184,10 @@ def test_without_a_mujoco_table_nothing_can_be_derived(tmp_path):
      r"model has no actuator named 'thrust'; its actuators are \['tau', 'push'\]"),
     (['joint = "ball"'], ModelError,
      r"joint 'ball' is a ball joint; x_1 needs a single-degree-of-freedom hinge or slide "
-     r"joint: one of \['hinge', 'slide'\]"),
+     r"joint; the model's are \['hinge', 'slide'\]"),
     (['actuator = "push"'], ModelError,
-     r"actuator 'push' drives joint 'slide'; it must drive joint 'hinge' or a joint of one "
-     r"of its parent bodies: one of \['tau'\]"),
+     r"actuator 'push' drives joint 'slide'; the actuator must drive joint 'hinge' or a "
+     r"joint of one of its parent bodies; the actuators that do: \['tau'\]"),
     (["control_period = 0.0125"], ConfigError,
      r"mujoco\.control_period 0\.0125 must be a whole multiple \(>= 1\) of the step 0\.005"),
     (["timestep = 0.0"], ConfigError, r"mujoco\.timestep must be finite and > 0, got 0\.0"),
@@ -215,6 +217,173 @@ def test_check_warns_when_the_reference_leaves_the_joints_range(spec):
     assert any(re.search(r"the reference spans \[0, 0\.3\], beyond the joint's range "
                          r"\[-0\.0174533, 0\.0174533\]", w) for w in report.warnings)
     assert "warnings:" in report.text()
+
+
+ACROBOT_XML = """
+<mujoco model="tmp_acrobot">
+  {compiler}
+  <option timestep="0.01"/>
+  <worldbody>
+    <body name="upper">
+      <joint name="shoulder" type="hinge" axis="0 -1 0" {shoulder}/>
+      <geom type="capsule" fromto="0 0 0 0 0 -0.5" size="0.02" mass="0.5" contype="0"
+            conaffinity="0"/>
+      <body name="lower" pos="0 0 -0.5">
+        <joint name="elbow" type="hinge" axis="0 -1 0"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.5" size="0.02" mass="0.5" contype="0"
+              conaffinity="0"/>
+      </body>
+    </body>
+    <body name="sled" pos="0 1 0">
+      <joint name="rail" type="slide" axis="1 0 0" {rail}/>
+      <geom type="box" size="0.1 0.1 0.1" mass="1" contype="2" conaffinity="0"/>
+    </body>
+    <geom name="stop" type="box" pos="2 1 0" size="0.05 0.2 0.2" contype="0" conaffinity="2"/>
+  </worldbody>
+  <actuator><motor name="elbow_motor" joint="elbow"/></actuator>
+</mujoco>
+"""
+
+ACROBOT_SPEC = """
+name = "tmp_acrobot"
+x0 = [0.1, 0.0]
+[reference]
+amplitudes = [0.2]
+frequencies = [1.0]
+[simulation]
+duration = 2.0
+[mujoco]
+model = "acrobot.xml"
+joint = "elbow"
+actuator = "elbow_motor"
+timestep = 0.01
+"""
+
+
+def _acrobot(tmp_path, *, compiler='<compiler angle="radian"/>', shoulder="", rail="",
+             spec=ACROBOT_SPEC):
+    (tmp_path / "acrobot.xml").write_text(ACROBOT_XML.format(
+        compiler=compiler, shoulder=shoulder, rail=rail))
+    path = tmp_path / "acrobot.toml"
+    path.write_text(spec)
+    return path
+
+
+def test_check_names_the_passive_shoulder_and_that_nothing_bounds_it(tmp_path):
+    report = check_spec(_acrobot(tmp_path))
+    text = report.text()
+    assert ("joint 'shoulder' (hinge, 1 DOF, qpos[0]): passive: no actuator drives it; "
+            "bounded by nothing") in text
+    # the sled's box (contype 2) meets the stop (conaffinity 2): an end stop bounds it
+    assert ("joint 'rail' (slide, 1 DOF, qpos[2]): passive: no actuator drives it; bounded "
+            "by contacts it can make with stop") in text
+    assert [w for w in report.warnings if "has no range and touches nothing" in w] == [
+        "joint 'shoulder' (passive) has no range and touches nothing: it is free to move "
+        "anywhere, no verdict criterion can fail it, and the law does not see it; give it "
+        "a range (or end stops) if its travel matters"]
+
+
+def test_check_gives_a_passive_joints_range_in_the_unit_the_file_used(tmp_path):
+    # no angle="radian": range="-45 45" is degrees, +-pi/4 = +-0.785398 rad compiled
+    report = check_spec(_acrobot(tmp_path, compiler="", shoulder='range="-45 45"'))
+    assert ("joint 'shoulder' (hinge, 1 DOF, qpos[0]): passive: no actuator drives it; "
+            "bounded by its range [-0.785398, 0.785398] rad (the model file's "
+            'range="-45 45" is in degrees: its <compiler> has no angle="radian")') in report.text()
+    assert "angles in the model file are in degrees" in report.text()
+    report = check_spec(_acrobot(tmp_path, shoulder='range="-0.5 0.5"'))
+    assert ("bounded by its range [-0.5, 0.5] rad (the model file gives radians: "
+            'angle="radian")') in report.text()
+
+
+def test_check_flags_an_x0_outside_the_joints_range_with_its_unit(spec):
+    xml = spec.parent / "robot.xml"  # without angle="radian", range="-1 1" is in degrees
+    xml.write_text(ROBOT_XML.replace('<compiler angle="radian"/>', ""))
+    warnings = check_spec(spec).warnings
+    assert ("x0[0] = 0.1 rad is outside joint 'hinge''s range [-0.0174533, 0.0174533] rad "
+            '(the model file\'s range="-1 1" is in degrees: its <compiler> has no '
+            'angle="radian"): the joint starts past its limit; x0 lies inside the range read '
+            'as radians: add angle="radian" to the file\'s <compiler> if it meant them'
+            ) in warnings
+    xml.write_text(ROBOT_XML)  # radians: x0 = 0.1 is inside [-1, 1]
+    assert not any("x0[0]" in w for w in check_spec(spec).warnings)
+
+
+def test_check_flags_another_joint_that_starts_outside_its_range(tmp_path):
+    report = check_spec(_acrobot(tmp_path, rail='range="0.5 1"'))
+    assert ("joint 'rail' starts at its qpos0 = 0 m, outside its range [0.5, 1] m"
+            in report.warnings)
+
+
+def test_check_flags_x0_and_reference_beyond_the_verdicts_bounds():
+    # dm_control's pendulum is upright at q = 0: the verdict bounds it by +-pi/2
+    report = check_spec("robots/dmc_pendulum", ("x0=[2.0, 0.0]", "reference.amplitudes=[2.0]"))
+    assert "verdict bounds of x_1: [-1.571, 1.571] rad (gravity tips it: upright at 0 rad" \
+        in report.text()
+    assert any(w.startswith("x0[0] = 2 is outside the verdict's bounds of x_1 [-1.571, "
+                            "1.571]") and w.endswith("the run fails at t = 0")
+               for w in report.warnings)
+    assert any(w.startswith("the reference spans [-2, 2], beyond the verdict's bounds")
+               for w in report.warnings)
+
+
+GAIN_XML = """
+<mujoco>
+  <compiler angle="radian"/>
+  <option timestep="0.01" gravity="0 0 0"/>
+  <worldbody>
+    <body name="link">
+      <joint name="hinge" type="hinge" axis="0 1 0"/>
+      <inertial pos="0 0 -0.1" mass="0.1" diaginertia="1e-6 1e-6 1e-6"/>
+    </body>
+  </worldbody>
+  <actuator><motor name="tau" joint="hinge" gear="{gear}"/></actuator>
+</mujoco>
+"""
+
+GAIN_SPEC = """
+name = "tmp_gain"
+x0 = [0.0, 0.0]
+[reference]
+amplitudes = [0.1]
+frequencies = [1.0]
+[simulation]
+duration = 1.0
+[afbc]
+gamma_power = 1
+[[afbc.steps]]
+k = 8.0
+fuzzy = false
+[[afbc.steps]]
+k = 4.0
+fuzzy = false
+[mujoco]
+model = "gain.xml"
+joint = "hinge"
+actuator = "tau"
+timestep = 0.01
+"""
+
+
+@pytest.mark.parametrize("gear", [200.0, 0.01])
+def test_check_estimates_the_loop_gain_that_makes_u_chatter(tmp_path, gear):
+    # a known-model last step: u = -z_1 - 4 z_2, z_2 = x_2 + 8 z_1, so |du/dx_2| = 4;
+    # the input gain is gear / I with I = m L^2 + I_yy = 0.1 * 0.1^2 + 1e-6 about the hinge;
+    # one 0.01 s period: lambda = 0.01 * gear / I * 4
+    (tmp_path / "gain.xml").write_text(GAIN_XML.format(gear=gear))
+    (tmp_path / "gain.toml").write_text(GAIN_SPEC)
+    report = check_spec(tmp_path / "gain.toml")
+    expected = 0.01 * gear / (0.1 * 0.1**2 + 1e-6) * 4.0
+    gain = loop_gain(report.config, validate_mujoco(report.config), 1)
+    assert gain.law_gain == pytest.approx(4.0, rel=1e-6)
+    assert gain.value == pytest.approx(expected, rel=1e-6)
+    assert any(x.startswith("loop gain of one control period at x0: lambda = T g = 0.01 s x ")
+               and f"= {expected:.3g} (" in x for x in report.lines)
+    chatter = [w for w in report.warnings if w.startswith("the loop gain of one control")]
+    if gear == 200.0:  # lambda ~ 8000: u flips every period
+        assert len(chatter) == 1 and "above 2 the error grows" in chatter[0]
+        assert f"below {0.01 / expected:.3g} s" in chatter[0]
+    else:  # lambda ~ 0.4
+        assert chatter == []
 
 
 def test_a_mujoco_only_spec_refuses_the_analytic_backend_and_the_ideal_controller(spec):
