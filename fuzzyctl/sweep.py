@@ -103,11 +103,12 @@ Measure = Callable[[Any, Any], dict]
 class _CallbackGuard:
     """Who may step MuJoCo while others do: its control callback is one per process.
 
-    A run that installs a callback (the callback engine; the compiled engine's staged
-    input disturbance, which installs a compiled one) runs alone ("exclusive"). Compiled
-    runs without one, and their model compiles, only ever suspend the callback (set it to
-    None and back), so they run together ("shared"), never beside an exclusive run.
-    Exclusive runs waiting go first. Analytic runs take neither.
+    A run that installs a callback (the callback engine; the compiled engine's staged input
+    disturbance, which installs a compiled one: ``userdata_needed > 0``) runs alone
+    ("exclusive"). Compiled runs without one, and their model compiles, only ever suspend
+    the callback (set it to None and back), so they run together ("shared"), never beside
+    an exclusive run. Exclusive runs waiting go first. Analytic runs take neither. Each
+    side yields the seconds it waited.
     """
 
     def __init__(self) -> None:
@@ -117,26 +118,28 @@ class _CallbackGuard:
         self._waiting = 0  # exclusive runs waiting
 
     @contextmanager
-    def shared(self) -> Iterator[None]:
+    def shared(self) -> Iterator[float]:
+        start = time.perf_counter()
         with self._cond:
             self._cond.wait_for(lambda: not self._exclusive and not self._waiting)
             self._shared += 1
         try:
-            yield
+            yield time.perf_counter() - start
         finally:
             with self._cond:
                 self._shared -= 1
                 self._cond.notify_all()
 
     @contextmanager
-    def exclusive(self) -> Iterator[None]:
+    def exclusive(self) -> Iterator[float]:
+        start = time.perf_counter()
         with self._cond:
             self._waiting += 1
             self._cond.wait_for(lambda: not self._exclusive and not self._shared)
             self._waiting -= 1
             self._exclusive = True
         try:
-            yield
+            yield time.perf_counter() - start
         finally:
             with self._cond:
                 self._exclusive = False
@@ -148,12 +151,14 @@ _MUJOCO_GUARD = _CallbackGuard()
 
 def _guard(config, backend: str, engine: str | None):
     """The :class:`_CallbackGuard` side a run needs (a null context off MuJoCo)."""
-    if backend != "mujoco":
-        return nullcontext()
+    if backend != "mujoco" or config.mujoco is None:
+        return nullcontext(0.0)
     import numba
 
+    from fuzzyctl.sim.mujoco import userdata_needed
+
     mj = config.mujoco
-    staged = mj is not None and mj.motor is None and bool(mj.input_disturbance.amplitudes)
+    staged = userdata_needed(mj.motor, mj.input_disturbance) > 0
     if engine == "callback" or staged or numba.config.DISABLE_JIT:
         return _MUJOCO_GUARD.exclusive()
     return _MUJOCO_GUARD.shared()
@@ -164,7 +169,8 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
 
     ``payload``: id, experiment_data, backend, controller, overrides, transient; optional
     engine and sample_period (the grid of the sum of |e_k|, default 0.01 s). Returns the
-    run's record: status ("ok", "diverged", "failed"), error, metrics, wall time, and with
+    run's record: status ("ok", "diverged", "failed"), error, metrics, wall time (not
+    counting ``waited_s``, the time it waited for the MuJoCo callback), and with
     ``measure`` its ``measures``. Safe to call from several threads at once.
     """
     from fuzzyctl.experiment import ExperimentConfig
@@ -173,13 +179,13 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
 
     record = {k: payload[k] for k in ("id", "controller", "backend")}
     record["overrides"] = list(payload["overrides"])
-    started = time.perf_counter()
+    started, waited = time.perf_counter(), 0.0
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             config = from_data(ExperimentConfig,
                                apply_overrides(payload["experiment_data"], payload["overrides"]))
-            with _guard(config, payload["backend"], payload.get("engine")):
+            with _guard(config, payload["backend"], payload.get("engine")) as waited:
                 traj = rollout(config, backend=payload["backend"],
                                controller=payload["controller"],
                                engine=payload.get("engine"))
@@ -197,7 +203,9 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
         record |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                    "traceback": traceback.format_exc(), "metrics": {}}
         record.pop("measures", None)
-    record["wall_time_s"] = round(time.perf_counter() - started, 4)
+    record["wall_time_s"] = round(time.perf_counter() - started - waited, 4)
+    if waited > 1e-3:
+        record["waited_s"] = round(waited, 4)  # for another run's MuJoCo callback
     return record
 
 
@@ -229,19 +237,20 @@ def _run_threads(payloads: Sequence[dict], on_result: OnResult, workers: int,
     compiled law and import is already warm. Results reach ``on_result`` in this thread,
     as they finish; a run function that raises is recorded as failed. Ctrl-C cancels the
     runs not started and waits for those in flight."""
-    pool = ThreadPoolExecutor(workers, thread_name_prefix="fuzzyctl-run")
-    try:
-        futures = {pool.submit(fn, p): p for p in payloads}
-        for future in as_completed(futures):
-            try:
-                record = future.result()
-            except Exception as exc:  # noqa: BLE001  (a bug outside the run's own try)
-                record = _failed(futures[future], f"{type(exc).__name__}: {exc}")
-            on_result(record)
-    except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
+    from fuzzyctl.sim.callback import control_callback
+
+    with control_callback(None):  # none from before: each run sets and restores its own
+        pool = ThreadPoolExecutor(workers, thread_name_prefix="fuzzyctl-run")
+        try:
+            futures = {pool.submit(fn, p): p for p in payloads}
+            for future in as_completed(futures):
+                try:
+                    record = future.result()
+                except Exception as exc:  # noqa: BLE001  (a bug outside the run's own try)
+                    record = _failed(futures[future], f"{type(exc).__name__}: {exc}")
+                on_result(record)
+        finally:  # on Ctrl-C: the runs not started are cancelled, those in flight end
+            pool.shutdown(wait=True, cancel_futures=True)
     return {"kind": "thread-pool", "workers": workers}
 
 

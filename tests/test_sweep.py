@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -16,7 +17,7 @@ import pytest
 from fuzzyctl.cli import main as cli_main
 from fuzzyctl.config import parse_override
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.sweep import _run_pool, execute_run, run_sweep
+from fuzzyctl.sweep import _CallbackGuard, _run_pool, execute_run, run_sweep
 from fuzzyctl.sweep_spec import load_sweep, sweeps_dir, toml_value
 
 SEED_AXIS = {"keys": ["simulation.seed", "iafc.seed"], "values": [0, 1]}
@@ -46,11 +47,15 @@ def records(out):
 
 @pytest.fixture(scope="module")
 def pool_sweep(tmp_path_factory):
-    """The small sweep on a 2-process pool (shared by the table and Dask tests)."""
+    """The small sweep on a 2-process pool (shared by the table, thread and Dask tests)."""
     out = tmp_path_factory.mktemp("pool")
     sweep = load_sweep(small_spec())
-    result = run_sweep(sweep, out, workers=2, progress=False, argv=["test"])
+    result = run_sweep(sweep, out, workers=2, progress=False, argv=["test"], pool="processes")
     return sweep, out, result
+
+
+def strip_times(rows):
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
 
 
 # ---------------------------------------------------------------- spec and expansion
@@ -246,7 +251,7 @@ def test_a_run_that_kills_its_worker_is_found_and_the_rest_complete(tmp_path):
 def test_mujoco_runs_in_worker_processes_match_this_process(tmp_path):
     sweep = load_sweep(small_spec(backend="mujoco", overrides=["simulation.duration=0.5"],
                                   grid={"mujoco.timestep": [0.01, 0.005]}))
-    run_sweep(sweep, tmp_path, workers=2, progress=False)
+    run_sweep(sweep, tmp_path, workers=2, progress=False, pool="processes")
     rows = read_table(tmp_path / "sweep.csv")
     assert [r["status"] for r in rows] == ["ok", "ok"]
     run = sweep.runs[1]
@@ -265,11 +270,83 @@ def test_dask_cluster_gives_the_process_pool_table(pool_sweep, tmp_path):
                            progress=False)
     assert result.counts["ok"] == 8
 
-    def strip(rows):
-        return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
-
-    assert strip(read_table(tmp_path / "sweep.csv")) == strip(read_table(pool_out / "sweep.csv"))
+    assert strip_times(read_table(tmp_path / "sweep.csv")) == strip_times(
+        read_table(pool_out / "sweep.csv"))
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["executor"]["kind"] == "dask" and len(manifest["executor"]["workers"]) == 2
     assert manifest["metadata"]["packages"]["distributed"]
     assert not math.isnan(float(read_table(tmp_path / "sweep.csv")[0]["iae"]))
+
+
+# ------------------------------------------------------------------------ threads
+
+
+def test_threads_give_the_process_pool_table(pool_sweep, tmp_path):
+    sweep, pool_out, _ = pool_sweep
+    result = run_sweep(sweep, tmp_path, workers=2, progress=False)  # the default pool
+    assert result.counts["ok"] == 8
+    assert strip_times(read_table(tmp_path / "sweep.csv")) == strip_times(
+        read_table(pool_out / "sweep.csv"))
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["executor"] == {"kind": "thread-pool", "workers": 2}
+
+
+@pytest.mark.parametrize("engine", ["compiled", "callback"])
+def test_mujoco_runs_on_threads_match_one_at_a_time_whatever_their_callback(tmp_path, engine):
+    # with and without Ex. 1's input disturbance: the compiled engine installs its staged
+    # callback for the runs with one; the callback engine installs one for every run
+    spec = small_spec(backend="mujoco", engine=engine, overrides=[
+        "simulation.duration=0.3", "simulation.noise_variance=1e-5"], grid={
+        "mujoco.input_disturbance": [{"amplitudes": [], "frequencies": []},
+                                     {"amplitudes": [0.01], "frequencies": [5.0]}],
+        "seed": dict(SEED_AXIS)})
+    sweep = load_sweep(spec)
+    threaded = run_sweep(sweep, tmp_path / "threads", workers=2, progress=False)
+    alone = run_sweep(sweep, tmp_path / "inline", workers=0, progress=False)
+    assert threaded.counts["ok"] == 4, [r["error"] for r in threaded.rows]
+    assert strip_times(threaded.rows) == strip_times(alone.rows)
+    iae = {(r["mujoco.input_disturbance"]["amplitudes"] == [], r["seed"]): r["iae"]
+           for r in threaded.rows}
+    assert len(set(iae.values())) == 4  # every run its own numbers
+
+
+def test_the_callback_guard_keeps_exclusive_runs_alone_and_lets_shared_ones_overlap():
+    guard = _CallbackGuard()
+    inside: list[str] = []
+    seen: list[tuple[str, ...]] = []
+    release = {name: threading.Event() for name in ("a", "b", "x", "y")}
+
+    def hold(name, side):
+        with getattr(guard, side)():
+            inside.append(name)
+            seen.append(tuple(inside))
+            release[name].wait(5)
+            inside.remove(name)
+
+    def start(name, side):
+        thread = threading.Thread(target=hold, args=(name, side))
+        thread.start()
+        return thread
+
+    def settle():
+        time.sleep(0.05)
+
+    threads = [start("a", "shared"), start("b", "shared")]
+    settle()
+    assert sorted(inside) == ["a", "b"]  # shared runs overlap
+    threads.append(start("x", "exclusive"))
+    settle()
+    threads.append(start("y", "shared"))  # arrives while x waits: x goes first
+    settle()
+    assert sorted(inside) == ["a", "b"]
+    release["a"].set()
+    release["b"].set()
+    settle()
+    assert inside == ["x"]  # alone
+    release["x"].set()
+    settle()
+    assert inside == ["y"]
+    release["y"].set()
+    for thread in threads:
+        thread.join(5)
+    assert ("x",) in seen and all(len(s) == 1 for s in seen if "x" in s)
