@@ -26,8 +26,9 @@ See :func:`frame_samples`.
 
 Speed (Mesa llvmpipe, 2 cores): about 14 frames/s at 640 x 480 with everything on. To get
 there, floor reflections are off by default (they cost about 1.5x and mirror the robot into
-the floor; ``reflection=True`` turns them on) and the shadow map is capped at
-:data:`SHADOW_SIZE` (the models ask for 4096, which doubles the render time).
+the floor; ``reflection=True`` turns them on), the shadow map is capped at
+:data:`SHADOW_SIZE` (the models ask for 4096, which doubles the render time) and
+multisampling is off (``antialias=True``: smoother edges, about 2x the time).
 :func:`render_video` also splits the frames over processes, one per CPU by default
 (``workers``): each renders contiguous blocks of frames with its own renderer and one
 llvmpipe thread; this process puts them back in order and encodes once. The pixels are the
@@ -77,6 +78,10 @@ that it stays visible around the robot when tracking is perfect."""
 SHADOW_SIZE = 1024
 """Shadow-map size (px) used at most: the models ask for 4096, which doubles the render time
 with software EGL and looks the same at video sizes."""
+
+ANTIALIAS_SAMPLES = 4
+"""Multisamples per pixel with ``antialias=True`` (MuJoCo's default ``offsamples``). Off by
+default: with software EGL 4x multisampling costs about 2x the frame time."""
 
 _ROUND = (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER))
 _BALL = (int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_ELLIPSOID))
@@ -373,7 +378,7 @@ class _Video:
 
     def __init__(self, traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float,
                  width: int, height: int, camera: str | int | None, ghost: bool,
-                 overlay: bool, plot: bool, reflection: bool):
+                 overlay: bool, plot: bool, reflection: bool, antialias: bool = False):
         _check_size(width, height)
         self.times, self._samples = frame_samples(traj.t, fps)
         _check_trajectory(traj, model)
@@ -390,9 +395,12 @@ class _Video:
         self._width, self._height = width, height
         self._camera = _resolve_camera(model, camera)
         self._ghost, self._reflection = ghost, reflection
-        if model.vis.quality.shadowsize > SHADOW_SIZE:
+        samples = ANTIALIAS_SAMPLES if antialias else 0
+        if (model.vis.quality.shadowsize > SHADOW_SIZE
+                or model.vis.quality.offsamples != samples):
             model = copy.copy(model)  # the caller's model is left alone
-            model.vis.quality.shadowsize = SHADOW_SIZE
+            model.vis.quality.shadowsize = min(model.vis.quality.shadowsize, SHADOW_SIZE)
+            model.vis.quality.offsamples = samples
         self._model = model
         self._strip = _Plot(traj, joint=joint, unit=self._track.unit, width=width,
                             height=plot_height(height)) if plot else None
@@ -593,7 +601,7 @@ def _iter_frames(traj: Trajectory, model: mujoco.MjModel, *, progress: bool,
 def render_frames(traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float = 30,
                   width: int = 640, height: int = 480, camera: str | int | None = None,
                   ghost: bool = True, overlay: bool = True, plot: bool = True,
-                  reflection: bool = False, progress: bool = False,
+                  reflection: bool = False, antialias: bool = False, progress: bool = False,
                   workers: int | None = 1) -> np.ndarray:
     """Render the video's frames into memory: uint8 array (N, H, width, 3).
 
@@ -604,14 +612,15 @@ def render_frames(traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: f
     """
     return np.stack(list(_iter_frames(
         traj, model, joint=joint, fps=fps, width=width, height=height, camera=camera,
-        ghost=ghost, overlay=overlay, plot=plot, reflection=reflection, progress=progress,
-        workers=workers)))
+        ghost=ghost, overlay=overlay, plot=plot, reflection=reflection, antialias=antialias,
+        progress=progress, workers=workers)))
 
 
 def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
                  path: str | os.PathLike, fps: float = 30, width: int = 640, height: int = 480,
                  camera: str | int | None = None, ghost: bool = True, overlay: bool = True,
-                 plot: bool = True, reflection: bool = False, progress: bool = False,
+                 plot: bool = True, reflection: bool = False, antialias: bool = False,
+                 progress: bool = False,
                  workers: int | None = None) -> Path:
     """Render ``traj`` on ``model`` to an H.264 MP4 at ``path``, written atomically.
 
@@ -628,6 +637,7 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
         overlay: write time, x_1, y_m and the error e = x_1 - y_m in the frame.
         plot: add the strip plot of x_1 (and noisy y) and y_m with a time cursor below.
         reflection: draw floor reflections (about 1.5x slower with software EGL).
+        antialias: 4x multisampling, smoother edges (about 2x slower with software EGL).
         progress: show a progress bar (on a terminal).
         workers: processes rendering frames (None = every CPU, 1 = this process only).
             Each renders contiguous blocks of frames with its own renderer ('spawn'ed:
@@ -660,7 +670,8 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
     path = Path(path)
     frames = _iter_frames(traj, model, joint=joint, fps=fps, width=width, height=height,
                           camera=camera, ghost=ghost, overlay=overlay, plot=plot,
-                          reflection=reflection, progress=progress, workers=workers)
+                          reflection=reflection, antialias=antialias, progress=progress,
+                          workers=workers)
     with contextlib.closing(frames):  # renderer and workers released even if writing fails
         # The first frame before ffmpeg starts: bad input or no GL raises here, not inside
         # the writer (whose exit would report ffmpeg's complaint about an empty stream).

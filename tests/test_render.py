@@ -195,6 +195,17 @@ def test_overlay_and_plot_are_drawn(pole_frames, cartpole, pole_swing):
     assert changed(strip[0], strip[-1]).sum() > 50  # the time cursor moved
 
 
+def test_antialiasing_smooths_edges_only_and_leaves_the_model_alone(pole_frames, cartpole,
+                                                                   pole_swing):
+    samples = cartpole.vis.quality.offsamples
+    smooth = render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=W,
+                           height=H, antialias=True, **VIEW_ONLY)
+    assert cartpole.vis.quality.offsamples == samples
+    edges = changed(pole_frames[0], smooth[0])
+    assert 0 < edges.sum() < 0.05 * edges.size  # a few edge pixels, not the scene
+    assert mean_abs(pole_frames[0], smooth[0]) < 1
+
+
 def test_recorded_qpos_is_used(cartpole):
     # Same pole angle; the recorded cart position differs, and the side camera follows it.
     upright = trajectory(np.zeros(3), np.zeros(3), step=0.1)
