@@ -563,6 +563,11 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
     lines += [f"  {line}" for line, _ in others]
     chatter = loop_gain(config, plant, substeps)
     lines.append(f"loop gain of one control period at x0: {chatter.describe()}")
+    sigma = math.sqrt(config.simulation.noise_variance)
+    if sigma > 0:
+        slope = abs(law_slope(config, 0))
+        lines.append(f"measurement noise: each noise sample moves u by about |du/dx_1| sigma = "
+                     f"{slope:.4g} x {sigma:.4g} = {slope * sigma:.3g} at x0")
     lines.append(f"ok: run it with `fuzzyctl run {name_or_path} --backend mujoco`")
     warnings = _warnings(config, plant, limits, file_step)
     warnings += _range_warnings(config, plant, bounds, degree)
@@ -738,7 +743,8 @@ class LoopGain:
 
     def describe(self) -> str:
         verdict = ("> 1: u will change sign every period (chatter)" if self.value > 1 else
-                   "< 1: no chattering expected from it")
+                   "< 1 at x0: no chattering expected from this loop; adaptation and noise "
+                   "can still raise it, the run's chattering_hz says")
         return (f"lambda = {self.plant_text} x |du/d{self.state}| = {self.plant_gain:.4g} x "
                 f"{self.law_gain:.4g} = {self.value:.3g} ({verdict})")
 
@@ -775,16 +781,23 @@ def loop_gain(config: ExperimentConfig, plant: MujocoPlant, substeps: int) -> Lo
         m, h = plant.motor.inductance, plant.motor.resistance
         plant_gain = (-math.expm1(-period * h / m) / h) if h > 0 else period / m
         text, state = f"(1 - exp(-T H/M))/H with T = {period:g} s", "x_3"
+    law_gain = abs(law_slope(config, len(x0) - 1))
+    return LoopGain(plant_gain * law_gain, period, plant_gain, law_gain, state, text)
+
+
+def law_slope(config: ExperimentConfig, i: int) -> float:
+    """du/dx_{i+1} of the experiment's controller at x0, t = 0, with its initial adaptive
+    state (central differences)."""
     law = config.build_controller()
+    x0 = np.asarray(config.x0, dtype=float)
     adaptive = np.asarray(law.initial_adaptive_state(), dtype=float)
     ref = config.reference.derivatives(0.0, reference_order(law))
-    step = 1e-6 * max(1.0, abs(float(x0[-1])))
+    step = 1e-6 * max(1.0, abs(float(x0[i])))
     up, down = x0.copy(), x0.copy()
-    up[-1] += step
-    down[-1] -= step
-    law_gain = abs(float(law(0.0, up, adaptive, ref).u) - float(law(0.0, down, adaptive, ref).u)
-                   ) / (2 * step)
-    return LoopGain(plant_gain * law_gain, period, plant_gain, law_gain, state, text)
+    up[i] += step
+    down[i] -= step
+    return (float(law(0.0, up, adaptive, ref).u) - float(law(0.0, down, adaptive, ref).u)
+            ) / (2 * step)
 
 
 def _given_keys(table: Mapping) -> set[str]:

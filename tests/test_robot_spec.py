@@ -30,6 +30,7 @@ from fuzzyctl.robot_spec import (
     check_spec,
     complete_experiment_data,
     default_afbc,
+    law_slope,
     loop_gain,
     validate_mujoco,
 )
@@ -384,6 +385,17 @@ def test_check_estimates_the_loop_gain_that_makes_u_chatter(tmp_path, gear):
         assert f"below {0.01 / expected:.3g} s" in chatter[0]
     else:  # lambda ~ 0.4
         assert chatter == []
+
+
+def test_check_estimates_how_far_noise_moves_u(tmp_path):
+    # u = -z_1 - 4 z_2 with z_2 = x_2 + 8 z_1: du/dx_1 = -1 - 4 * 8 = -33; sigma = 0.1
+    (tmp_path / "gain.xml").write_text(GAIN_XML.format(gear=1.0))
+    (tmp_path / "gain.toml").write_text(GAIN_SPEC.replace(
+        "duration = 1.0", "duration = 1.0\nnoise_variance = 0.01"))
+    report = check_spec(tmp_path / "gain.toml")
+    assert law_slope(report.config, 0) == pytest.approx(-33.0, rel=1e-6)
+    assert ("measurement noise: each noise sample moves u by about |du/dx_1| sigma = 33 x 0.1 "
+            "= 3.3 at x0") in report.lines
 
 
 def test_a_mujoco_only_spec_refuses_the_analytic_backend_and_the_ideal_controller(spec):

@@ -246,6 +246,35 @@ def test_failures_sorted_and_summary_counts_the_rest():
     assert v["summary"] == "failed: on_limit at t = 1.200 s (+1 more)"
 
 
+def test_a_hard_stop_that_names_its_criterion_is_reported_as_it():
+    stop = {"criterion": "outside_bounds", "t": 3.01, "detail": "joint 'hinge' left"}
+    v = verdict(_traj(3.0, success=False, message="failed: outside_bounds ...",
+                      meta={"duration": 20.0, "stop": stop}))
+    assert v["failed"] == [{"criterion": "outside_bounds", "t": 3.01,
+                            "detail": "joint 'hinge' left"}]
+    assert v["summary"] == "failed: outside_bounds at t = 3.010 s"
+
+
+def test_an_unbounded_passive_joint_that_moves_is_named_in_a_warning():
+    # the acrobot's case: a passive joint with no range swings; no criterion can judge it
+    traj = _traj()
+    swing = 5.9 * traj.t / 10.0
+    traj.qpos = np.column_stack([np.zeros(len(swing)), np.zeros(len(swing)), swing])
+    v = verdict(traj, _bounds())
+    assert v["success"] is True
+    assert v["passive_ranges"]["free_hinge"] == pytest.approx([0.0, 5.9])
+    assert ("passive joint 'free_hinge' moved over [0, 5.9] rad: nothing in the model bounds "
+            "it and the controller does not see it, so no criterion judges it") in v["warnings"]
+
+
+def test_limits_disabled_by_the_model_are_marked_not_enforced():
+    model = _pole(slide='range="-1 1"')
+    assert _joint(model_bounds(model, "hinge"), "slider")["enforced"] is True
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    slider = _joint(model_bounds(model, "hinge"), "slider")
+    assert slider["enforced"] is False and "not enforced" in slider["source"]
+
+
 def test_saturation_fraction_at_ctrlrange_and_control_limit():
     # u = 3 (the ctrlrange's end) for t < 4 s, 1 after: 400 of 1001 samples
     v = verdict(_traj(u=lambda t: np.where(t < 4.0 - 1e-9, 3.0, 1.0)), _bounds())
