@@ -236,8 +236,8 @@ def analytic_one(label, name, model_name, phi, quick, repeats) -> dict:
     import control
 
     from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.runner import compiled_model
     from fuzzyctl.sim.analytic import simulate
-    from fuzzyctl.sim.mujoco import compiled_model
 
     cfg = load_experiment(name)
     # noise off on both sides: python-control's continuous solver cannot take a sampled
@@ -339,7 +339,7 @@ def mujoco_loop(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
 
 def mujoco_one(label, name, controller, quick, repeats) -> dict:
     from fuzzyctl.experiment import load_experiment
-    from fuzzyctl.sim.mujoco import compiled_model, rollout_mujoco
+    from fuzzyctl.runner import compiled_model, rollout_mujoco
 
     cfg = load_experiment(name)
     law = cfg.build_controller(controller)
@@ -405,31 +405,37 @@ def shipped_sweep():
 
 def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], None]) -> dict:
     from fuzzyctl.experiment import load_experiment
-    from fuzzyctl.sim.mujoco import compiled_model
+    from fuzzyctl.runner import compiled_model
     from fuzzyctl.sweep import run_sweep
 
     sweep, note = shipped_sweep()
     limit = 12 if quick else None
     counts = sorted({1, workers})
-    seconds: dict[str, list[float]] = {str(w): [] for w in counts}
-    inside: dict[str, float] = {}
+    pools = ("threads", "processes")  # the default first; the same runs on both
+    seconds: dict[str, dict[str, list[float]]] = {p: {str(w): [] for w in counts}
+                                                  for p in pools}
+    inside: dict[str, dict[str, float]] = {p: {} for p in pools}
     results: dict = {}
+    order = [(p, w) for p in pools for w in counts]
     for r in range(repeats):
-        for w in (counts if r % 2 == 0 else counts[::-1]):
+        for pool, w in (order if r % 2 == 0 else order[::-1]):
             with tempfile.TemporaryDirectory() as out:
                 start = time.perf_counter()
-                result = run_sweep(sweep, out, workers=w, limit=limit, progress=False)
-                seconds[str(w)].append(time.perf_counter() - start)
+                result = run_sweep(sweep, out, workers=w, limit=limit, progress=False,
+                                   pool=pool)
+                seconds[pool][str(w)].append(time.perf_counter() - start)
             if result.counts.get("failed", 0):  # diverged runs are results, not errors
                 raise RuntimeError(f"sweep runs failed: {result.counts}")
-            results[str(w)] = result
-            inside[str(w)] = sum(float(row.get("wall_time_s") or 0.0) for row in result.rows)
+            results[(pool, str(w))] = result
+            inside[pool][str(w)] = sum(float(row.get("wall_time_s") or 0.0)
+                                       for row in result.rows)
     base = load_experiment(sweep.experiment_file)
     h = base.mujoco.physics_step
-    rows = results[str(workers)].rows
+    rows = results[("threads", str(workers))].rows
     physics_steps = int(sum(round(float(row["t_end"]) / h) for row in rows))
     runs = len(rows)
-    best = {k: min(v) for k, v in seconds.items()}
+    best_by_pool = {p: {k: min(v) for k, v in seconds[p].items()} for p in pools}
+    best = best_by_pool["threads"]
     steps_per_s = {k: physics_steps / v for k, v in best.items()}
 
     # open loop: the same number of runs x steps on the base model (scaled pole variants
@@ -450,8 +456,11 @@ def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], No
     open_steps_per_s = {k: runs * per_run / v for k, v in open_best.items()}
     fraction = steps_per_s[str(workers)] / open_steps_per_s[str(workers)]
     speedup = best["1"] / best[str(workers)]
-    log(f"  sweep: {steps_per_s[str(workers)]:.0f} steps/s on {workers} workers "
-        f"({fraction:.1%} of open loop), {speedup:.2f}x over 1 worker")
+    processes = best_by_pool["processes"]
+    log(f"  sweep: {steps_per_s[str(workers)]:.0f} steps/s on {workers} threads "
+        f"({fraction:.1%} of open loop), {speedup:.2f}x over 1; processes: "
+        f"{physics_steps / processes[str(workers)]:.0f} steps/s, "
+        f"{processes['1'] / processes[str(workers)]:.2f}x over 1")
     summary = [
         goal(f"sweep ex1_pole_mujoco: steps/s on {workers} workers / open-loop "
              f"mujoco.rollout ({workers} threads)", fraction, f"{fraction:.1%}", ">= 50 %",
@@ -461,13 +470,18 @@ def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], No
     ]
     return {
         "sweep_file": str(SWEEP_FILE.relative_to(ROOT)), "note": note, "runs": runs,
-        "counts": results[str(workers)].counts,
+        "counts": results[("threads", str(workers))].counts,
         "limit": limit, "physics_steps": physics_steps, "workers": workers,
-        "repeats": repeats, "seconds": seconds, "best_s": best,
+        "pool": "threads (the default; the summary's lines)",
+        "repeats": repeats, "seconds": seconds["threads"], "best_s": best,
         "steps_per_s": steps_per_s,
-        "time_inside_runs_s": inside,
-        "steps_per_s_inside_runs_one_core": {k: physics_steps / v for k, v in inside.items()
-                                             if v > 0},
+        "time_inside_runs_s": inside["threads"],
+        "steps_per_s_inside_runs_one_core": {k: physics_steps / v
+                                             for k, v in inside["threads"].items() if v > 0},
+        "processes": {"seconds": seconds["processes"], "best_s": processes,
+                      "steps_per_s": {k: physics_steps / v for k, v in processes.items()},
+                      "time_inside_runs_s": inside["processes"],
+                      "speedup": processes["1"] / processes[str(workers)]},
         "open_loop": {"what": "mujoco.rollout.rollout, zero control, base model, one MjData "
                               "per thread", "best_s": open_best,
                       "steps_per_s": open_steps_per_s},
@@ -485,7 +499,7 @@ t0 = time.perf_counter()
 import dataclasses
 from fuzzyctl.experiment import load_experiment
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.sim.mujoco import rollout_mujoco
+from fuzzyctl.runner import rollout_mujoco
 sys.path.insert(0, sys.argv[1])
 from bench import phi_law
 t1 = time.perf_counter()
@@ -526,7 +540,7 @@ _WARM_CHILD = r"""
 import time
 t0 = time.perf_counter()
 from fuzzyctl.experiment import load_experiment
-from fuzzyctl.sim.mujoco import rollout_mujoco
+from fuzzyctl.runner import rollout_mujoco
 t1 = time.perf_counter()
 cfg = load_experiment("ex1_pendulum")
 rollout_mujoco(cfg, cfg.build_controller("afbc"), duration=0.1)
@@ -719,16 +733,20 @@ def report(results: dict) -> None:
     s = results.get("sweep")
     if s and "best_s" in s:
         w = str(s["workers"])
-        rows = [[f"fuzzyctl sweep, {k} worker(s)", f"{s['best_s'][k]:.2f} s",
-                 f"{s['steps_per_s'][k]:.0f}",
+        shown = [("threads", s), *([("processes", s["processes"])] if "processes" in s else [])]
+        rows = [[f"fuzzyctl sweep, {k} {pool}", f"{p['best_s'][k]:.2f} s",
+                 f"{p['steps_per_s'][k]:.0f}",
                  f"{s['open_loop']['steps_per_s'][k]:.0f}",
-                 f"{s['steps_per_s'][k] / s['open_loop']['steps_per_s'][k]:.1%}"]
-                for k in s["best_s"]]
+                 f"{p['steps_per_s'][k] / s['open_loop']['steps_per_s'][k]:.1%}"]
+                for pool, p in shown for k in p["best_s"]]
         table(f"sweep {s['sweep_file']}: {s['runs']} runs, {s['physics_steps']} physics steps",
               ["", "wall time", "physics steps/s", "open loop (same threads)", "fraction"],
               rows)
-        print(f"  1 -> {w} workers: {s['speedup']:.2f}x; time inside the runs (sum of "
+        print(f"  1 -> {w} threads: {s['speedup']:.2f}x; time inside the runs (sum of "
               f"wall_time_s): {s['time_inside_runs_s'][w]:.2f} s")
+        if "processes" in s:
+            print(f"  1 -> {w} processes: {s['processes']['speedup']:.2f}x; inside the runs "
+                  f"{s['processes']['time_inside_runs_s'][w]:.2f} s")
         if s.get("note"):
             print(f"  note: {s['note']}")
     if "video" in results and "best_s" in results["video"]:
