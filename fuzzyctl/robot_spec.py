@@ -59,8 +59,9 @@ outside the controller's state (driven by its actuator, like a cart, or passive)
 drives it and what bounds it (its range, contacts, or nothing); the verdict's bounds of
 x_1 (:func:`fuzzyctl.verdict.model_bounds`); an x0, a reference or another joint's start
 outside a joint's range, with the unit the model file used (MJCF ranges are degrees unless
-``<compiler angle="radian">``; the compiled model is radians); and the loop gain of one
-control period (:func:`loop_gain`) when it is large enough to chatter.
+``<compiler angle="radian">``; the compiled model is radians); the loop gain of one
+control period (:func:`loop_gain`), warned about when it is large enough to chatter; and,
+with output noise, how far one noise sample moves u (:func:`law_slope`).
 """
 
 from __future__ import annotations
@@ -504,6 +505,8 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
     gear = _gear(model, aid)
     limits = actuator_limits(model, plant.actuator)
     gain = input_gain(plant, np.asarray(config.x0, dtype=float))
+    jid = joint_id(model, plant.joint)
+    degree = file_uses_degrees(mj.model)
     with control_callback(None):
         file_step = float(mujoco.MjModel.from_xml_path(str(model_path(mj.model))).opt.timestep)
     substeps = 1 if mj.control_period is None else whole_steps(
@@ -521,8 +524,8 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
         f"model: {mj.model} -> {model_path(mj.model)}",
         f"  overrides: {mj.overrides.summary()}",
         f"  joint {plant.joint!r}: {kind}, " + (
-            f"range {_fmt(model.jnt_range[joint_id(model, plant.joint)])} {pos_unit}"
-            if model.jnt_limited[joint_id(model, plant.joint)] else "unlimited"),
+            "range " + _range_text(kind, *(float(v) for v in model.jnt_range[jid]), degree)
+            if model.jnt_limited[jid] else "unlimited"),
         f"  actuator {plant.actuator!r}: drives joint {target!r}"
         + ("" if target == plant.joint else " (a parent joint)")
         + f", gear {gear:g}, limits "
@@ -551,7 +554,6 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
              if afbc_is_complete(raw_afbc) else "derived ranges")
     lines.append(f"  {label}: " + "; ".join(
         f"x_{j + 1} {r.describe()}" for j, r in enumerate(ranges)))
-    degree = file_uses_degrees(mj.model)
     bounds = model_bounds(model, plant.joint, plant.actuator, motor=plant.motor is not None)
     x1 = bounds["x1"]
     lines.append(f"verdict bounds of x_1: [{_bound(x1['low'])}, {_bound(x1['high'])}] "

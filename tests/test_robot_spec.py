@@ -299,7 +299,10 @@ def test_check_gives_a_passive_joints_range_in_the_unit_the_file_used(tmp_path):
 def test_check_flags_an_x0_outside_the_joints_range_with_its_unit(spec):
     xml = spec.parent / "robot.xml"  # without angle="radian", range="-1 1" is in degrees
     xml.write_text(ROBOT_XML.replace('<compiler angle="radian"/>', ""))
-    warnings = check_spec(spec).warnings
+    report = check_spec(spec)
+    assert ("  joint 'hinge': hinge, range [-0.0174533, 0.0174533] rad (the model file's "
+            'range="-1 1" is in degrees: its <compiler> has no angle="radian")') in report.text()
+    warnings = report.warnings
     assert ("x0[0] = 0.1 rad is outside joint 'hinge''s range [-0.0174533, 0.0174533] rad "
             '(the model file\'s range="-1 1" is in degrees: its <compiler> has no '
             'angle="radian"): the joint starts past its limit; x0 lies inside the range read '
