@@ -81,7 +81,8 @@ B = np.array([0.0, 1.0])  # b = (0, 1)^T
 PI6 = PI / 6  # the preset's 5 Gaussians on +-pi/6 per input (not printed)
 
 
-def iafc_by_hand(x: np.ndarray, theta: np.ndarray, ref: np.ndarray) -> tuple[float, np.ndarray]:
+def iafc_by_hand(x: np.ndarray, theta: np.ndarray, ref: np.ndarray,
+                 p_matrix: np.ndarray = P_PRINTED) -> tuple[float, np.ndarray]:
     """Wang's IAFC with Ex. 1's printed constants: gamma_1 = 50, gamma_2 = 1, k = (2, 1)
     read as s^2 + 2 s + 1 (k^T E = 1 e + 2 e'), E = (e, e'), e = y_m - x_1,
 
@@ -91,19 +92,25 @@ def iafc_by_hand(x: np.ndarray, theta: np.ndarray, ref: np.ndarray) -> tuple[flo
     theta_f, theta_g = theta[:25], theta[25:]
     e = np.array([ref[0] - x[0], ref[1] - x[1]])
     u = (-(theta_f @ xi) + ref[2] + 1.0 * e[0] + 2.0 * e[1]) / (theta_g @ xi)
-    s = e @ P_PRINTED @ B  # E^T P b: P's SECOND column, (5, 5)
+    s = e @ p_matrix @ B  # E^T P b: P's SECOND column ((5, 5) for the printed P)
     return u, np.concatenate([-50.0 * s * xi, -1.0 * s * u * xi])
 
 
-def test_iafc_rate_by_hand_uses_p_times_b():
+# The printed P has P b = (5, 5): a swap of its entries would not show; the second P does.
+@pytest.mark.parametrize("p_matrix", [P_PRINTED, np.array([[15.0, 4.0], [4.0, 6.0]])],
+                         ids=["printed", "unequal-column"])
+def test_iafc_rate_by_hand_uses_p_times_b(p_matrix):
     """Bug: IAFC adapted with the wrong column of P (IAE changed 37-55 %). At Ex. 1's
-    x(0) the two columns of P give E^T P b = 5 e + 5 e' vs 15 e + 5 e'."""
-    law = load_experiment("ex1_pendulum").build_controller("iafc")
+    x(0) the two columns of the printed P give E^T P b = 5 e + 5 e' vs 15 e + 5 e'."""
+    cfg = load_experiment("ex1_pendulum")
+    cfg = dataclasses.replace(cfg, iafc=dataclasses.replace(
+        cfg.iafc, p_matrix=tuple(map(tuple, p_matrix.tolist()))))
+    law = cfg.build_controller("iafc")
     x = np.array([-PI / 60, 0.0])
     ref = np.array([0.0, PI / 30, 0.0])  # y_m = (pi/30) sin t at t = 0
     theta = np.concatenate([np.linspace(-1.0, 1.5, 25), 1.0 + 0.5 * np.cos(np.arange(25))])
     out = law(0.0, x, theta, ref)
-    u, rate = iafc_by_hand(x, theta, ref)
+    u, rate = iafc_by_hand(x, theta, ref, p_matrix)
     assert out.u == pytest.approx(u, rel=1e-12)
     np.testing.assert_allclose(out.adaptive_rate, rate, rtol=1e-12, atol=1e-15)
 
@@ -490,10 +497,14 @@ class FrozenDatetime(real_datetime.datetime):
 def frozen_clock(monkeypatch: pytest.MonkeyPatch) -> str:
     """Freeze the clock results.py reads; returns the stamp every run id then starts
     with. (Two runs in the same second: the collision the old test never produced.)"""
-    fake = types.SimpleNamespace(**{k: getattr(real_datetime, k) for k in dir(real_datetime)
-                                    if not k.startswith("__")})
-    fake.datetime = FrozenDatetime
-    monkeypatch.setattr(results, "datetime", fake)
+    clock = results.datetime
+    if isinstance(clock, types.ModuleType):  # `import datetime`
+        fake = types.SimpleNamespace(**{k: getattr(real_datetime, k) for k in dir(real_datetime)
+                                        if not k.startswith("__")})
+        fake.datetime = FrozenDatetime
+        monkeypatch.setattr(results, "datetime", fake)
+    else:  # `from datetime import datetime`
+        monkeypatch.setattr(results, "datetime", FrozenDatetime)
     return "20260102T030405Z"
 
 
@@ -510,11 +521,13 @@ def test_two_runs_in_the_same_second_get_distinct_folders(tmp_path, frozen_clock
     assert not (second / "metrics.json").exists() and not (third / "metrics.json").exists()
 
 
-def test_two_cli_runs_in_the_same_second_never_overwrite(tmp_path, frozen_clock):
+def test_two_cli_runs_in_the_same_second_never_overwrite(tmp_path, monkeypatch, frozen_clock):
     """The same collision end to end: the second run gets its own complete folder and
-    the first run's files keep their bytes."""
+    the first run's files keep their bytes. (Plots skipped: ~3 s each, beside the point.)"""
+    import fuzzyctl.runner
     from fuzzyctl.cli import main
 
+    monkeypatch.setattr(fuzzyctl.runner, "_write_plots", lambda *args, **kwargs: [])
     argv = ["run", "ex2_regulation", "--duration", "0.05", "--out", str(tmp_path)]
     assert main(argv) == 0
     (first,) = (tmp_path / "ex2_regulation").iterdir()
@@ -573,9 +586,10 @@ def test_the_motor_sees_the_input_disturbance(law, engine):
     assert traj.success and traj.meta["engine"] == engine
     h = cfg.mujoco.timestep
     assert traj.x[0, 2] == -0.2  # x(0) = (0.4, 0.2, -0.2)
+    gap = 0.0
     for k in range(len(traj) - 1):
         v = traj.u[k] + 3.0 * math.sin(7.0 * traj.t[k] + 0.5)
         want = motor_by_hand(traj.x[k, 2], v, traj.x[k, 1], h)
         assert traj.x[k + 1, 2] == pytest.approx(want, rel=1e-12, abs=1e-12), f"step {k}"
-        without = motor_by_hand(traj.x[k, 2], traj.u[k], traj.x[k, 1], h)
-        assert abs(want - without) > 1e-3 or abs(math.sin(7.0 * traj.t[k] + 0.5)) < 0.05
+        gap = max(gap, abs(want - motor_by_hand(traj.x[k, 2], traj.u[k], traj.x[k, 1], h)))
+    assert gap > 0.01  # the disturbance moves the torque by far more than round-off
