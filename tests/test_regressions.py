@@ -228,6 +228,7 @@ EX1 = {
     "plant.gravity": 9.8, "plant.cart_mass": 1.0, "plant.pole_mass": 0.1,
     "plant.half_length": 0.5, "plant.disturbance_amplitude": 0.01,
     "plant.disturbance_frequency": 5.0, "paper.step": 0.01,
+    "simulation.noise_variance": 0.0,  # Ex. 1 prints no output noise
     "mujoco.input_disturbance.amplitudes": (0.01,),
     "mujoco.input_disturbance.frequencies": (5.0,),
     "iafc.gamma_f": 50.0, "iafc.gamma_g": 1.0, "iafc.k": (2.0, 1.0),
