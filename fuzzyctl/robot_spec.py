@@ -669,6 +669,10 @@ def _dof_lines(model: mujoco.MjModel, bounds: Mapping[str, Any], degree: bool
                 "" if j["enforced"] else " (NOT enforced: the model disables joint limits)"))
         elif j["range"] is not None:
             bounded.append(f"a {j['kind']} limit {_fmt(j['range'])}")
+        if "upright" in j:
+            bounded.append(f"the verdict's +-{bounds['tip_bound']:.4g} rad around upright "
+                           f"({j['upright']:.4g} rad: gravity tips it; leaving it fails the "
+                           "run)")
         body = int(model.jnt_bodyid[jid])
         touches = _touches(model, body)
         if touches:

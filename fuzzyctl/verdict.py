@@ -24,7 +24,9 @@ criterion               fails when
                         MuJoCo's soft limits) if limited, and for a hinge that gravity
                         tips the upright +- :data:`TIP_BOUND` (past horizontal: fallen)
 ``passive_outside_limits``  a joint other than the controlled one (the cart of a
-                        cart-pole, a passive shoulder) outside its range (+ tolerance)
+                        cart-pole, a passive shoulder) outside its bounds: its range (+
+                        tolerance), and upright +- :data:`TIP_BOUND` for a hinge that
+                        gravity tips (an acrobot's shoulder that fell)
 ``on_limit``            joint-limit constraints active (``traj.limits > 0``, else qpos
                         at a range end) for more than :data:`LIMIT_FRACTION` of the run
 ``contact``             more contacts than at t = 0 (``traj.contacts``: an end stop, the
@@ -180,9 +182,10 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
         actuator: the controller's actuator: the joint it drives (if not ``joint``) is
             marked ``"driven"``, its ctrlrange / forcerange give the saturation limits.
         motor: the actuator's ctrl is the motor torque x_3 (not u).
-        tip_bound: half-width around upright of the controlled joint when it is a hinge
-            that gravity tips (:func:`upright_angle` within pi/2 of its zero); None
-            leaves such a hinge bounded by its range only.
+        tip_bound: half-width around upright of every hinge that gravity tips
+            (:func:`upright_angle` within pi/2 of its zero, the other joints at their
+            zero): the controlled pole, and a passive one such as an acrobot's shoulder
+            upright at zero; None leaves such hinges bounded by their ranges only.
 
     Returns:
         ``joint`` (name), ``x1`` ({low, high, source}: the controlled joint's bound, None
@@ -224,7 +227,7 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
         elif limited:
             entry["range"] = [float(v) for v in model.jnt_range[j]]
             entry["source"] = f"a {kind} joint's angle limit (not checked per qpos)"
-        if j == jid and kind == "hinge" and tip_bound is not None:
+        if kind == "hinge" and tip_bound is not None:
             top = upright_angle(model, j)
             q0 = float(model.qpos0[qadr])
             if top is not None and abs(_wrap(top - q0)) < math.pi / 2:

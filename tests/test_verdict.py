@@ -95,6 +95,29 @@ def test_hinge_that_gravity_does_not_tip_is_unbounded(model):
     assert b["qpos_low"][1] is None and b["qpos_high"][1] is None
 
 
+def test_a_passive_hinge_that_gravity_tips_is_bounded_around_upright():
+    # an acrobot upright at zero: the passive shoulder carries the controlled elbow's link
+    model = mujoco.MjModel.from_xml_string("""
+<mujoco>
+  <worldbody>
+    <body name="upper">
+      <joint name="shoulder" type="hinge" axis="0 1 0"/>
+      <inertial pos="0 0 0.5" mass="1" diaginertia="0.01 0.01 0.01"/>
+      <body name="lower" pos="0 0 1">
+        <joint name="elbow" type="hinge" axis="0 1 0"/>
+        <inertial pos="0 0 0.5" mass="1" diaginertia="0.01 0.01 0.01"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor name="elbow" joint="elbow"/></actuator>
+</mujoco>""")
+    b = model_bounds(model, "elbow", "elbow")
+    shoulder = _joint(b, "shoulder")
+    assert shoulder["role"] == "passive"
+    assert [shoulder["low"], shoulder["high"]] == pytest.approx([-math.pi / 2, math.pi / 2])
+    assert model_bounds(model, "elbow", tip_bound=None)["qpos_high"] == [None, None]
+
+
 def test_tip_bound_none_leaves_the_hinge_unbounded():
     b = model_bounds(_pole(), "hinge", tip_bound=None)
     assert b["x1"] == {"low": None, "high": None, "source": "unlimited: nothing bounds it"}
@@ -382,6 +405,38 @@ def test_gymnasium_like_pendulum_on_its_limits_fails(tmp_path):
     else:
         assert "outside_bounds" in traj.message
     assert m["saturation_fraction"] > 0.5
+
+
+ACROBOT_SPEC = """
+name = "dmc_acrobot"
+x0 = [0.1, 0.0]
+[reference]
+amplitudes = [0.2]
+frequencies = [1.0]
+[simulation]
+duration = 5.0
+[mujoco]
+model = "pkg://dm_control/suite/acrobot.xml"
+joint = "elbow"
+actuator = "elbow"
+timestep = 0.01
+"""
+
+
+def test_acrobot_whose_passive_shoulder_falls_fails(tmp_path):
+    # dm_control's acrobot is upright at zero; the law holds the elbow, nothing holds the
+    # shoulder: it falls (the issue's run swung it over 0-5.9 rad and reported success)
+    (tmp_path / "acrobot.toml").write_text(ACROBOT_SPEC)
+    traj, m = _judged_run(load_experiment(tmp_path / "acrobot.toml"))
+    assert m["success"] is False
+    shoulder = traj.qpos[:, 0]
+    fell = np.flatnonzero(np.abs(shoulder) > math.pi / 2)
+    if traj.success:  # ran on: judged from the samples
+        f = next(f for f in m["failed"] if f["criterion"] == "passive_outside_limits")
+        assert f["t"] == pytest.approx(traj.t[fell[0]])
+    else:  # a hard stop at the bound ended it just after its last sample
+        assert "'shoulder'" in traj.message and fell.size == 0
+        assert np.abs(shoulder[-1]) > 1.4
 
 
 @pytest.mark.parametrize("name", ["ex1_pendulum", "ex3_arm_tracking"])
