@@ -333,6 +333,15 @@ def test_compute_metrics_carries_the_verdict_and_the_bounds_in_meta():
     json.dumps(m, allow_nan=False)
 
 
+def test_the_verdict_survives_a_saved_and_loaded_trajectory(tmp_path):
+    limits = (np.arange(1001) >= 100).astype(int)
+    traj = _traj(x1=lambda t: 0.2 * t, limits=limits, meta={"bounds": _bounds()})
+    traj.qpos = np.zeros((len(traj.t), 3))
+    back = Trajectory.load(traj.save(tmp_path / "run.npz"))
+    assert verdict(back) == verdict(traj)
+    assert verdict(back)["summary"] == "failed: on_limit at t = 1.200 s (+1 more)"
+
+
 # ------------------------------------------------------------------ real physics
 
 GYM_XML = """
