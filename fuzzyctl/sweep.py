@@ -16,12 +16,13 @@ the same sweep gives the same table on a process pool and on Dask; ``wall_time_s
 one column that differs), ``iae_boxplot.png``, ``heatmap.png`` and ``manifest.json``.
 
 Executors (:func:`execute`): by default a pool of ``workers`` threads in this process:
-the compiled loops release the GIL and the models (:func:`fuzzyctl.sim.mujoco.cached_model`),
+the compiled loops release the GIL and the models (:func:`fuzzyctl.runner.cached_model`),
 compiled laws and imports stay warm from run to run. MuJoCo's control callback is one per
 process, so runs that install one (the callback engine, a staged input disturbance) take
 turns with every other MuJoCo run (:class:`_CallbackGuard`). Or a local process pool
-(``pool="processes"``; 'spawn' processes, because MuJoCo and fork do not mix well; a run
-that kills its process is found and recorded), or a Dask distributed cluster
+(``pool = "processes"`` in the sweep file, or ``run_sweep(pool=...)``; 'spawn' processes,
+because MuJoCo and fork do not mix well; a run that kills its process is found and
+recorded), or a Dask distributed cluster
 (``scheduler``: its address; dask is only imported then). All call the same
 :func:`execute_run` on plain data. Dask workers must have the same fuzzyctl installed;
 they need no shared file system. One sweep per OUT folder at a time.
@@ -57,6 +58,7 @@ from fuzzyctl.sweep_plots import plot_heatmap, plot_iae_boxplot, write_plots
 from fuzzyctl.sweep_spec import (
     FIXED_COLUMNS,
     METRICS,
+    POOLS,
     RESULT_COLUMNS,
     Grid,
     GridAxis,
@@ -220,8 +222,6 @@ def _failed(payload: Mapping[str, Any], message: str) -> dict:
 
 OnResult = Callable[[dict], None]
 RunFunction = Callable[[Mapping[str, Any]], dict]
-#: Local executors: threads in this process (the default), or 'spawn'ed processes.
-POOLS = ("threads", "processes")
 
 
 def _run_inline(payloads: Sequence[dict], on_result: OnResult,
@@ -475,7 +475,7 @@ def _read_record(path: Path, run: Run) -> dict | None:
 def run_sweep(
     sweep: Sweep, out: str | os.PathLike, *, workers: int | None = None,
     scheduler: str | None = None, limit: int | None = None, retry_failed: bool = False,
-    progress: bool = True, argv: Sequence[str] | None = None, pool: str = "threads",
+    progress: bool = True, argv: Sequence[str] | None = None, pool: str | None = None,
 ) -> SweepResult:
     """Run the sweep's missing runs, then write the table, plots and manifest under ``out``.
 
@@ -489,7 +489,8 @@ def run_sweep(
         scheduler: a Dask scheduler address (``tcp://host:8786``): run there instead.
         limit: run at most this many of the missing runs (the rest stay pending).
         retry_failed: rerun the runs recorded as failed (not the diverged ones).
-        pool: "threads" or "processes" (:data:`POOLS`, :func:`execute`).
+        pool: "threads" or "processes" (:data:`POOLS`, :func:`execute`); default the
+            sweep file's ``pool`` (threads unless it says otherwise).
     """
     from fuzzyctl.progress import progress_bar
 
@@ -537,8 +538,8 @@ def run_sweep(
     with marked_incomplete(out):  # until the table and manifest are written
         started = time.perf_counter()
         with bar:
-            executor = execute(payloads, on_result, workers=workers, pool=pool,
-                               scheduler=scheduler)
+            executor = execute(payloads, on_result, workers=workers,
+                               pool=pool or sweep.spec.pool, scheduler=scheduler)
         elapsed = time.perf_counter() - started
         rows = table_rows(sweep, records)
         write_text(out / "sweep.csv", rows_to_csv(sweep, rows))

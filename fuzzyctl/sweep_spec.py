@@ -194,6 +194,11 @@ class RandomSamples:
         return cls(n, seed, tuple(axes))
 
 
+#: Local executors of a sweep (:func:`fuzzyctl.sweep.execute`).
+Pool = Literal["threads", "processes"]
+POOLS: tuple[str, ...] = get_args(Pool)
+
+
 @dataclass(frozen=True)
 class SweepSpec:
     """A sweep file, validated (unknown keys are errors naming them).
@@ -206,6 +211,10 @@ class SweepSpec:
         engine: MuJoCo runs: "compiled", "callback" or unset (compiled where it can run; see
             fuzzyctl.runner.ENGINES);
             the same numbers either way, so it is not part of a run's id.
+        pool: where local runs go (:data:`POOLS`): "threads" of the sweep's own process
+            (the default: warm, the compiled loops release the GIL) or "processes"
+            (spawned; a run that kills its process is found and recorded). The same
+            numbers either way; ``run_sweep(pool=...)`` overrides it.
         controllers: the controllers to run (default: the experiment's own).
         overrides: ``section.key=value`` strings applied to every run, before the axes.
         grid, random: the axes (see the module docstring).
@@ -218,6 +227,7 @@ class SweepSpec:
     description: str = ""
     backend: Literal["analytic", "mujoco"] = "analytic"
     engine: Literal["compiled", "callback"] | None = None
+    pool: Pool = "threads"
     controllers: tuple[str, ...] = ()
     overrides: tuple[str, ...] = ()
     grid: Grid = field(default_factory=Grid)

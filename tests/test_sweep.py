@@ -76,6 +76,7 @@ def strip_times(rows):
     ({"grid": {"afbc.steps.1.k": []}}, r"grid\.afbc\.steps\.1\.k has no values"),
     ({"heatmap": ["afbc.steps.1.k", "nope"]}, r"heatmap: 'nope' is not a grid axis"),
     ({"controllers": ["afbc", "pid"]}, r"unknown controller 'pid'"),
+    ({"pool": "fibers"}, r"pool must be one of \['threads', 'processes'\], got 'fibers'"),
     ({"experiment": "ex2_tracking", "controllers": ["iafc"], "grid": {}},
      r"experiment 'ex2_tracking' has no \[iafc\] table"),
     ({"random": {"seed": 1, "plant_params.pole_mass": {"low": 0.1, "high": 1.0}}},
@@ -250,10 +251,12 @@ def test_a_run_that_kills_its_worker_is_found_and_the_rest_complete(tmp_path):
 
 def test_mujoco_runs_in_worker_processes_match_this_process(tmp_path):
     sweep = load_sweep(small_spec(backend="mujoco", overrides=["simulation.duration=0.5"],
-                                  grid={"mujoco.timestep": [0.01, 0.005]}))
-    run_sweep(sweep, tmp_path, workers=2, progress=False, pool="processes")
+                                  grid={"mujoco.timestep": [0.01, 0.005]}, pool="processes"))
+    run_sweep(sweep, tmp_path, workers=2, progress=False)  # the pool the file names
     rows = read_table(tmp_path / "sweep.csv")
     assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert json.loads((tmp_path / "manifest.json").read_text())["executor"]["kind"] == (
+        "process-pool")
     run = sweep.runs[1]
     here = execute_run({"id": run.id, "experiment_data": sweep.experiment_data,
                         "backend": "mujoco", "controller": "afbc",
