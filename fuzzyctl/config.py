@@ -29,6 +29,19 @@ def _describe(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
 
+def _same_shape(value: Any, tp: Any) -> bool:
+    """Whether ``value`` is the kind of data ``tp`` is read from (a list for a tuple, a
+    number for a float...): then ``tp``'s complaint about it is the one to show."""
+    origin = get_origin(tp) or tp
+    if origin is tuple:
+        return isinstance(value, Sequence) and not isinstance(value, str)
+    if origin in (float, int):
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if origin is dict or dataclasses.is_dataclass(origin):
+        return isinstance(value, Mapping)
+    return False
+
+
 def _convert(value: Any, tp: Any, where: str) -> Any:
     origin = get_origin(tp)
     if tp is Any:
@@ -44,9 +57,11 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
             try:
                 return _convert(value, arg, where)
             except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: {value!r} fits none of "
-                          f"{_describe(tp)}")
+                errors.append((_same_shape(value, arg), str(exc)))
+        shaped = [text for same, text in errors if same]  # a list for a tuple type...
+        if len(errors) == 1 or len(shaped) == 1:
+            raise ConfigError((shaped or [errors[0][1]])[0])
+        raise ConfigError(f"{where}: {value!r} fits none of {_describe(tp)}")
     if origin is Literal:
         if value not in get_args(tp):
             raise ConfigError(f"{where} must be one of {list(get_args(tp))}, got {value!r}")
