@@ -193,8 +193,10 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    from fuzzyctl.io import writable_dir
     from fuzzyctl.reproduce import reproduce_all
 
+    writable_dir(args.out)  # before anything runs
     started = time.perf_counter()
     summary = reproduce_all(Path(args.out), quick=args.quick)
     print(summary["text"])
