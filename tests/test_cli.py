@@ -36,6 +36,7 @@ def test_run_writes_a_complete_results_folder(tmp_path, capsys):
     names = {p.name for p in run_dir.iterdir()}
     assert {"config.json", "manifest.json", "trajectory.npz", "metrics.json",
             "response.png"} <= names
+    assert "INCOMPLETE" not in names  # marked while it was written, unmarked last
     config = json.loads((run_dir / "config.json").read_text())
     assert config["afbc"]["steps"][1]["k"] == 5.0 and config["simulation"]["seed"] == 4
     assert config["simulation"]["duration"] == 1.0
@@ -122,3 +123,27 @@ def test_reproduce_keeps_the_previous_summaries(tmp_path):
     assert (kept / "summary.md").read_text() == "old"
     assert not (tmp_path / "paper").exists() and kept.parent == tmp_path / "previous"
     assert keep_previous(tmp_path, ("paper",)) is None  # nothing left to keep
+
+
+def test_a_run_that_breaks_midway_is_one_line_and_its_folder_stays_marked(
+        tmp_path, capsys, monkeypatch):
+    """A bug after the folder exists: exit 70, one line, the folder marked INCOMPLETE with
+    the reason, and render refuses it."""
+    import fuzzyctl.runner as runner
+    from fuzzyctl.errors import ResultsError
+    from fuzzyctl.results import require_complete
+
+    def broken_rollout(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(runner, "rollout", broken_rollout)
+    assert main(["run", "ex1_pendulum", "--duration", "0.1", "--out", str(tmp_path)]) == 70
+    err = capsys.readouterr().err
+    assert err == ("fuzzyctl: internal error: RuntimeError: boom (a bug in fuzzyctl; rerun "
+                   "with --debug and report the traceback)\n")
+    (run_dir,) = (tmp_path / "ex1_pendulum").iterdir()
+    marker = (run_dir / "INCOMPLETE").read_text()
+    assert marker.startswith("this run did not finish: stopped at ")
+    assert "RuntimeError: boom" in marker
+    with pytest.raises(ResultsError, match="is incomplete"):
+        require_complete(run_dir)
