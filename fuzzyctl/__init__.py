@@ -26,7 +26,9 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-#: Every public name, by the module that defines it (each documented there).
+#: Every public name, by the module that defines it (each documented there). A name that is
+#: also a submodule's (``fuzzyctl.verdict``, ``fuzzyctl.mujoco_plant``) is left out: importing
+#: the submodule would replace it. The verdict comes with :func:`compute_metrics`.
 _EXPORTS = {
     # experiments and plant specs
     "load_experiment": "fuzzyctl.experiment",
@@ -42,7 +44,6 @@ _EXPORTS = {
     "rollout": "fuzzyctl.runner",
     "rollout_mujoco": "fuzzyctl.runner",
     "compiled_model": "fuzzyctl.runner",
-    "mujoco_plant": "fuzzyctl.runner",
     "mujoco_settings": "fuzzyctl.runner",
     "simulate": "fuzzyctl.sim.analytic",
     "SimulationSettings": "fuzzyctl.sim.analytic",
@@ -60,7 +61,6 @@ _EXPORTS = {
     # results
     "Trajectory": "fuzzyctl.trajectory",
     "compute_metrics": "fuzzyctl.metrics",
-    "verdict": "fuzzyctl.verdict",
     "model_bounds": "fuzzyctl.verdict",
     "plot_paper_figure": "fuzzyctl.plots",
     "plot_comparison": "fuzzyctl.plots",
