@@ -172,13 +172,13 @@ class ExperimentConfig:
             )
         if self.plant is not None:
             self.build_plant()  # validates plant_params
-        seeds = {"simulation.seed": self.simulation.seed}
+        seeds = {"simulation.seed (--seed)": self.simulation.seed}
         if self.iafc is not None:
             seeds["iafc.seed"] = self.iafc.seed
         for where, seed in seeds.items():
             if seed < 0:
-                raise ConfigError(f"{where} (--seed) must be >= 0 (numpy's random generator "
-                                  f"takes no negative seed), got {seed}; give e.g. {-seed}")
+                raise ConfigError(f"{where} must be >= 0 (numpy's random generator takes no "
+                                  f"negative seed), got {seed}; give e.g. {-seed}")
 
     def check_run(self, backend: str, controller: str | None = None) -> None:
         """Every check of a run on ``backend`` that can be made before it starts, so that a

@@ -317,6 +317,21 @@ def test_ctrl_c_says_interrupted_exits_130_and_leaves_the_folder_marked(tmp_path
     assert not (run_dir / "manifest.json").exists()
 
 
+def test_ctrl_c_in_a_sweep_leaves_its_folder_marked(capsys, tmp_path, sweep_file,
+                                                    monkeypatch):
+    import fuzzyctl.sweep
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fuzzyctl.sweep, "execute", interrupted)
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(sweep_file), "--out", str(out), "--workers", "0"]) == 130
+    assert capsys.readouterr().err == "fuzzyctl: interrupted\n"
+    assert (out / INCOMPLETE).read_text().startswith("this run did not finish: interrupted")
+    assert not (out / "manifest.json").exists()
+
+
 def test_debug_adds_the_traceback(capsys, tmp_path):
     code = main(["run", "ex1_pendulum", "--seed", "-1", "--debug", "--out", str(tmp_path)])
     err = capsys.readouterr().err
