@@ -105,11 +105,12 @@ Measure = Callable[[Any, Any], dict]
 class _CallbackGuard:
     """Who may step MuJoCo while others do: its control callback is one per process.
 
-    A run that installs a callback (the callback engine; the compiled engine's staged input
-    disturbance, which installs a compiled one: ``userdata_needed > 0``) runs alone
-    ("exclusive"). Compiled runs without one, and their model compiles, only ever suspend
-    the callback (set it to None and back), so they run together ("shared"), never beside
-    an exclusive run. Exclusive runs waiting go first. Analytic runs take neither. Each
+    A run that installs a callback (the callback engine; the compiled engine when the
+    actuation changes inside a step, an input disturbance or the motor under RK4, for
+    which it installs a compiled one: ``userdata_needed > 0``) runs alone ("exclusive").
+    Compiled runs without one, and their model compiles, only ever suspend the callback
+    (set it to None and back), so they run together ("shared"), never beside an
+    exclusive run. Exclusive runs waiting go first. Analytic runs take neither. Each
     side yields the seconds it waited.
     """
 
@@ -187,14 +188,15 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
             warnings.simplefilter("always")
             config = from_data(ExperimentConfig,
                                apply_overrides(payload["experiment_data"], payload["overrides"]))
+            # the measures too may reach MuJoCo (a model from the cache, compiled on a miss)
             with _guard(config, payload["backend"], payload.get("engine")) as waited:
                 traj = rollout(config, backend=payload["backend"],
                                controller=payload["controller"],
                                engine=payload.get("engine"))
-            metrics = compute_metrics(traj, transient=payload["transient"],
-                                      sample_period=payload.get("sample_period", 0.01))
-            if measure is not None:
-                record["measures"] = measure(config, traj)
+                metrics = compute_metrics(traj, transient=payload["transient"],
+                                          sample_period=payload.get("sample_period", 0.01))
+                if measure is not None:
+                    record["measures"] = measure(config, traj)
         metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                    for k, v in metrics.items()}  # JSON-ready: NaN and inf as None
         metrics["t_end"] = metrics.pop("duration")
