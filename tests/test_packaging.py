@@ -70,7 +70,9 @@ def test_wheel_has_every_module_and_data_file(wheel):
 def test_wheel_builds_without_warnings(wheel):
     _, log = wheel
     assert "copying experiments/robots/dmc_cartpole.toml" in log  # the log is the build's
-    warnings = [line for line in log.splitlines() if re.search(r"warn|absent", line, re.I)]
+    built_files = ("copying ", "adding '")  # lines naming files, whatever their names
+    warnings = [line for line in log.splitlines() if not any(w in line for w in built_files)
+                and re.search(r"warn|absent from", line, re.I)]
     assert warnings == []
 
 
