@@ -95,7 +95,8 @@ def require_complete(run_dir: str | os.PathLike) -> Path:
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
-        raise ResultsError(f"{run_dir} is not a run folder (no such folder); give a "
+        what = "a file" if run_dir.exists() else "no such folder"
+        raise ResultsError(f"{run_dir} is not a run folder ({what}); give a "
                            "results/<experiment>/<run-id> folder")
     marker = run_dir / INCOMPLETE
     if marker.exists():
