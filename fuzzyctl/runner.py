@@ -110,12 +110,13 @@ def run_experiment(
                        engine=engine)
         manifest["wall_time_s"] = round(time.perf_counter() - started, 3)
         manifest["engine"] = traj.meta.get("engine", "compiled")  # the engine that ran
-        manifest["success"], manifest["message"] = traj.success, traj.message
         files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
         traj.save(run_dir / "trajectory.npz")
-        metrics = compute_metrics(traj)
-        metrics |= {"success": traj.success, "message": traj.message,
+        metrics = compute_metrics(traj)  # success: the verdict's (it tracked), not "completed"
+        metrics |= {"message": traj.message,
                     "n_adapted": config.build_controller(controller).n_adapted}
+        manifest |= {"success": metrics["success"], "summary": metrics["summary"],
+                     "message": traj.message}
         write_json(run_dir / "metrics.json", metrics)
         files += _write_plots(run_dir, config, controller, traj)
         if video and backend == "mujoco" and len(traj) > 1:
@@ -177,7 +178,7 @@ def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
     mj = _mujoco_table(config)
     with control_callback(None):
         spec = apply_overrides(load_spec(mj.model), mj.overrides)
-        spec.nuserdata = spec.nuserdata + userdata_needed(mj.motor, mj.input_disturbance)
+        spec.nuserdata = spec.nuserdata + _userdata(mj)
         return configured_model(mj, compile_spec(spec))
 
 
@@ -199,7 +200,7 @@ def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
     path = model_path(mj.model)
     stamp = os.stat(path).st_mtime_ns if os.path.exists(path) else None
     key = (str(path), stamp, repr(mj.overrides), mj.physics_step, mj.integrator,
-           userdata_needed(mj.motor, mj.input_disturbance))
+           _userdata(mj))
     with _MODELS_LOCK:
         model = _MODELS.get(key)
         if model is not None:
@@ -211,6 +212,10 @@ def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
         while len(_MODELS) > _MODELS_KEPT:
             _MODELS.popitem(last=False)
     return model
+
+
+def _userdata(mj: MujocoConfig) -> int:
+    return userdata_needed(mj.motor, mj.input_disturbance, mj.integrator)
 
 
 def _mujoco_table(config: ExperimentConfig) -> MujocoConfig:

@@ -199,6 +199,9 @@ def _check_once_per_step(traj, law, motor, h):
         assert seen[0] == traj.y[k]  # x_1 plus the noise
         np.testing.assert_array_equal(seen[1:], traj.x[k, 1:])
         np.testing.assert_array_equal(traj.adaptive[k + 1], adaptive + h * out.adaptive_rate)
+    if traj.meta["stages"] == "motor":
+        return  # RK4: the motor at the step's four stages (test_mujoco_rollout: round-off
+        # against the analytic RK4; extra forwards change nothing: the caller's test)
     # one exact motor step per physics step, from (tau_k, u_k, q'_k): a second step (or
     # none) inside a physics step breaks this identity (the motor is compiled into the
     # sample step, so its steps are counted through their result)
@@ -223,9 +226,10 @@ def test_law_adaptation_and_motor_advance_once_per_physics_step(integrator):
         traj = rollout_mujoco(cfg, law, duration=0.4, on_step=on_step)
         assert traj.success and len(traj) == 201
         _check_once_per_step(traj, law, motor, cfg.mujoco.timestep)
+        assert traj.meta["stages"] == ("motor" if integrator == "RK4" else "none")
         runs.append(traj)
     plain, forwarded = runs
-    for name in ("x", "y", "u", "z", "adaptive"):
+    for name in ("x", "y", "u", "z", "adaptive", "qpos"):  # x_3: the motor torque
         np.testing.assert_array_equal(getattr(plain, name), getattr(forwarded, name))
 
 

@@ -8,13 +8,17 @@ with RK4, 3 s, measured (MuJoCo 4.0.1):
   rad/s, max |u diff| 4.4e-15 N, IAE relative difference 2e-16. Round-off: the pole's
   dynamics do not depend on the cart, so MuJoCo's RK4 of (cart, pole) with ctrl held is the
   analytic RK4 of the pole. Tolerance 1e-12 (x, IAE relative) and 1e-11 (u).
-* Ex. 3 arm with the Python motor (AFBC, no noise): O(h), since the motor step is exact
-  with q' held where the analytic RK4 lets q' vary. Measured max gaps (q rad, q' rad/s,
-  tau N m; IAE relative):
-      h = 0.002:  9.2e-4, 1.4e-2, 0.67;  1.1e-3
-      h = 0.001:  4.6e-4, 6.9e-3, 0.34;  5.9e-4
-  i.e. halved with h (0.5 for each state, 0.53 for IAE). Bounds: about twice the measured
-  gap, and a ratio gap(h/2) / gap(h) within [0.4, 0.6] (IAE: < 0.75).
+* Ex. 3 arm with the Python motor, no noise, 20 s: the motor torque is integrated at
+  MuJoCo's four RK4 stages like the analytic RK4 of (q, q', tau) (fuzzyctl.sim.mujoco), so
+  the two agree to round-off wherever the loop does not amplify it. Measured max gaps
+  (q rad, q' rad/s, tau N m):
+      ideal backstepping, h = 0.002 / 0.001 / 0.0005:  2e-16, 6e-16, 3e-15
+      AFBC, h = 0.0005:  1e-16, 1e-15, 5e-14
+      AFBC, h = 0.001:   2e-11, 3e-10, 6e-5 (u: 6e-3 V, at t = 14.4 s, where z crosses 0)
+      AFBC, h = 0.002:   6e-5, 1e-3, 0.34 (u: 15 V)
+  AFBC's robust term at h = 0.002 is a chattering held-u loop (the increment of u turns
+  at 44 % of the steps once it tracks: test below), which amplifies the last bit of a
+  difference in operation order; at h = 0.0005 it does not. Tolerance 1e-12 (q, q', tau).
 """
 
 from __future__ import annotations
@@ -91,19 +95,39 @@ def test_cartpole_input_disturbance_reaches_the_cart():
     assert dx[0] > 1e-6
 
 
-def test_arm_with_motor_matches_the_analytic_simulator_to_first_order_in_h():
-    gaps = {}
-    for h in (0.002, 0.001):
+@pytest.mark.parametrize(("controller", "h"), [("ideal", 0.002), ("ideal", 0.001),
+                                               ("afbc", 0.0005)])
+def test_arm_with_motor_matches_the_analytic_simulator_to_round_off(controller, h):
+    cfg = _config("ex3_arm_tracking", "simulation.noise_variance=0.0", timestep=h)
+    law = cfg.build_controller(controller)
+    mj = rollout_mujoco(cfg, law, duration=20.0)
+    assert mj.meta["stages"] == "motor"
+    dx, _, _ = _gaps(mj, _analytic(cfg, law, 20.0))
+    assert np.all(dx < 1e-12), dx
+
+
+def test_afbc_at_the_coarse_step_is_a_chattering_held_u_loop():
+    """Why AFBC at h = 0.002 is not compared to round-off: once it tracks, the increment of
+    its held u turns at 44 % of the steps (a period-2 mode of the sampled robust term;
+    measured), at h = 0.0005 at 0.03 %."""
+    flips = {}
+    for h in (0.002, 0.0005):
         cfg = _config("ex3_arm_tracking", "simulation.noise_variance=0.0", timestep=h)
-        law = cfg.build_controller()
-        mj = rollout_mujoco(cfg, law, duration=DURATION)
-        gaps[h] = _gaps(mj, _analytic(cfg, law))
-    (dx2, _, diae2), (dx1, _, diae1) = gaps[0.002], gaps[0.001]
-    assert np.all(dx2 < [2e-3, 3e-2, 1.5]), dx2
-    assert diae2 < 3e-3, diae2
-    ratio = dx1 / dx2
-    assert np.all((ratio > 0.4) & (ratio < 0.6)), ratio
-    assert diae1 < 0.75 * diae2, (diae1, diae2)
+        u = rollout_mujoco(cfg, cfg.build_controller(), duration=20.0).u
+        du = np.diff(u[len(u) // 2:])  # the second half: tracking
+        flips[h] = float(np.mean(du[1:] * du[:-1] < 0))  # share of steps where u' turns
+    assert flips[0.002] > 0.3 and flips[0.0005] < 0.01, flips
+
+
+def test_the_motor_under_euler_steps_once_per_physics_step():
+    """Under Euler the motor torque is advanced once per step, exactly for u and q' held
+    (no stages): an O(h) gap to the analytic RK4, not round-off."""
+    cfg = _config("ex3_arm_tracking", "simulation.noise_variance=0.0", integrator="Euler")
+    law = cfg.build_controller("ideal")
+    mj = rollout_mujoco(cfg, law, duration=1.0)
+    assert mj.meta["stages"] == "none"
+    dx, _, _ = _gaps(mj, _analytic(cfg, law, 1.0))
+    assert dx[2] > 1e-6, dx
 
 
 def test_arm_noise_is_the_analytic_simulators_noise():

@@ -547,13 +547,14 @@ def test_two_cli_runs_in_the_same_second_never_overwrite(tmp_path, monkeypatch, 
 DISTURBANCE = SineSum(amplitudes=(3.0,), frequencies=(7.0,), phases=(0.5,))  # volts
 
 
-def ex3_with_disturbance() -> ExperimentConfig:
+def ex3_with_disturbance(integrator: str = "Euler") -> ExperimentConfig:
     """Ex. 3 on MuJoCo (motor M = 0.05, H = 0.5, K_m = 10) with an input disturbance of
     3 sin(7t + 0.5) V on the armature voltage, no noise."""
     cfg = load_experiment("ex3_arm_regulation")
     return dataclasses.replace(
         cfg, simulation=dataclasses.replace(cfg.simulation, noise_variance=0.0),
-        mujoco=dataclasses.replace(cfg.mujoco, input_disturbance=DISTURBANCE))
+        mujoco=dataclasses.replace(cfg.mujoco, input_disturbance=DISTURBANCE,
+                                   integrator=integrator))
 
 
 def motor_by_hand(tau: float, u: float, dq: float, h: float) -> float:
@@ -561,6 +562,19 @@ def motor_by_hand(tau: float, u: float, dq: float, h: float) -> float:
     tau + (tau_inf - tau)(1 - exp(-h H / M)), tau_inf = (v - K_m q') / H."""
     target = (u - 10.0 * dq) / 0.5
     return tau + (target - tau) * (1.0 - math.exp(-h * 0.5 / 0.05))
+
+
+def arm_rk4_by_hand(x: np.ndarray, voltage, t: float, h: float) -> np.ndarray:
+    """One classical RK4 step of Ex. 3 (D = 1, B = 1, N = 10, M = 0.05, H = 0.5,
+    K_m = 10): q'' = tau - q' - 10 sin q, tau' = (v(t) - 0.5 tau - 10 q') / 0.05."""
+    def f(t, x):
+        return np.array([x[1], x[2] - x[1] - 10.0 * math.sin(x[0]),
+                         (voltage(t) - 0.5 * x[2] - 10.0 * x[1]) / 0.05])
+    k1 = f(t, x)
+    k2 = f(t + h / 2, x + h / 2 * k1)
+    k3 = f(t + h / 2, x + h / 2 * k2)
+    k4 = f(t + h, x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 class ConstantVoltage:
@@ -575,16 +589,37 @@ class ConstantVoltage:
         return LawOutput(2.0, np.zeros(0), np.zeros(3))
 
 
+@pytest.mark.parametrize("engine", ["callback", "compiled"])
+def test_the_motor_at_rk4_stages_sees_the_disturbance_at_each_stage(engine):
+    """Under RK4 the motor torque is integrated at MuJoCo's four stages with the voltage
+    u + 3 sin(7 t + 0.5) at each stage's time: the whole arm follows a hand RK4 of Ex. 3.
+    (A constant 2 V on the compiled engine: the ideal law is not needed, AFBC's u is held,
+    so the check takes the recorded u.)"""
+    cfg = ex3_with_disturbance("RK4")
+    controller = ConstantVoltage() if engine == "callback" else cfg.build_controller()
+    traj = rollout_mujoco(cfg, controller, duration=0.2, engine=engine)
+    assert traj.success and traj.meta["stages"] == "motor"
+    h = cfg.mujoco.timestep
+    for k in range(len(traj) - 1):
+        def voltage(t, u=traj.u[k]):
+            return u + 3.0 * math.sin(7.0 * t + 0.5)
+        want = arm_rk4_by_hand(traj.x[k], voltage, traj.t[k], h)
+        np.testing.assert_allclose(traj.x[k + 1], want, rtol=1e-12, atol=1e-12,
+                                   err_msg=f"step {k}")
+
+
 @pytest.mark.parametrize(("law", "engine"), [("python", "callback"), ("afbc", "callback"),
                                              ("afbc", "compiled")])
 def test_the_motor_sees_the_input_disturbance(law, engine):
-    """Bug: the callback path dropped the input disturbance of a motor plant. The motor
-    torque x_3 of every step is the exact solution of Ex. 3's motor equation for the
-    voltage u + 3 sin(7 t_k + 0.5) held over the step."""
+    """Bug: the callback path dropped the input disturbance of a motor plant. Under Euler
+    (the motor advanced once per step) the motor torque x_3 of every step is the exact
+    solution of Ex. 3's motor equation for the voltage u + 3 sin(7 t_k + 0.5) held over
+    the step."""
     cfg = ex3_with_disturbance()
     controller = ConstantVoltage() if law == "python" else cfg.build_controller()
     traj = rollout_mujoco(cfg, controller, duration=0.05, engine=engine)
     assert traj.success and traj.meta["engine"] == engine
+    assert traj.meta["stages"] == "none"
     h = cfg.mujoco.timestep
     assert traj.x[0, 2] == -0.2  # x(0) = (0.4, 0.2, -0.2)
     gap = 0.0

@@ -23,26 +23,31 @@ integrator). That first call
 * every control period (k a multiple of m = control_period / h): evaluates the law once,
   holds its u, and takes one forward-Euler step of the adaptive state over the period
   (a + m h a'), committed when the next period starts, as the analytic "zoh" mode does;
-* records sample k (t, x, y, y_m, u, z, adaptive) into the Trajectory;
-* with a motor: advances the torque once by the exact :meth:`DCMotor.step` (voltage
-  u + input_disturbance(t_k) and the joint velocity held over the step) and applies the
-  END-of-step torque during the step, like MuJoCo's own ``actearly`` dcmotor.
+* records sample k (t, x, y, y_m, u, z, adaptive) into the Trajectory, and after the step
+  what the physics did (qpos, contacts, active limits, actuator force);
+* with a motor under RK4: applies the torque of the step's first stage (tau_k); under
+  Euler or the implicit integrators: advances the torque once by the exact
+  :meth:`DCMotor.step` (voltage u + input_disturbance(t_k) and the joint velocity held over
+  the step) and applies the END-of-step torque, like MuJoCo's own ``actearly`` dcmotor.
 
-Every other call (RK4 stages, any extra ``mj_forward`` between steps, e.g. for rendering)
-finds the loop disarmed and only re-applies the held command: the law's held u plus the
-input disturbance evaluated at that call's time (t_k + the stage offset: the disturbance
-is a known signal of time, as the analytic simulator's D(t)), or the held motor torque.
-So the law, the adaptive state and the motor advance exactly once per physics step (the
-law once per control period) under Euler, RK4, implicit and implicitfast alike.
+Every other call (RK4's later stages, any extra ``mj_forward`` between steps, e.g. for
+rendering) finds the loop disarmed and only sets the command of that stage
+(:func:`stage_command_kernel`): the law's held u plus the input disturbance at that
+call's time (t_k + the stage offset: a known signal of time, as the analytic simulator's
+D(t)); with a motor under RK4, the torque at that stage, tau_k + c_s h k_{s-1}, whose
+rate k_s = (u + D - H tau - K_m q'_s) / M is taken at the stage's joint velocity, so that
+tau_{k+1} = tau_k + h/6 (k_0 + 2 k_1 + 2 k_2 + k_3) is the RK4 of (q, q', tau) the
+analytic simulator integrates; after the step (an extra forward), tau_{k+1}. So the law
+and the adaptive state advance exactly once per physics step (the law once per control
+period) under Euler, RK4, implicit and implicitfast alike, and the motor once per stage
+of the integrator.
 
 Calls of the callback for another MjModel / MjData (a different model stepped inside the
 run) are handed to the callback that was installed before the rollout, if any.
 
 Equivalence with :func:`fuzzyctl.sim.analytic.simulate` in mode "zoh" with the same step: with
-ctrl held, MuJoCo's RK4 integrates the same ODE as the analytic RK4, so plants without a
-motor agree to round-off (tests/test_mujoco_rollout.py measures it). The motor layer is
-exact for q' held over a step where the analytic simulator integrates tau with q' free:
-an O(h) gap, measured there too.
+u held, MuJoCo's RK4 integrates the same ODE as the analytic RK4, the motor included, so
+the cart-pole and the arm agree to round-off (tests/test_mujoco_rollout.py measures it).
 
 A non-finite or out-of-bounds state, a non-finite adaptive state, a control that is not
 finite or exceeds ``simulation.control_bound``, or a MuJoCo warning (``data.warning``:
@@ -100,15 +105,13 @@ class _ClosedLoop:
 
     def __init__(self, plant: MujocoPlant, data: mujoco.MjData, law: ControlLaw,
                  plan: loop.LoopPlan, st: loop.LoopState, log: loop.Log, kernel,
-                 qpos: np.ndarray) -> None:
+                 qpos: np.ndarray, mode: int, context: np.ndarray) -> None:
         self.plant, self.model, self.data = plant, plant.model, data
         self.law, self.plan, self.st, self.log, self.kernel = law, plan, st, log, kernel
         self.jq, self.jv, self.ic = plant.indices
         self.previous: Callable | None = None  # the callback installed before ours
         self.armed: int | None = None
-        self.step_t = self.step_time = 0.0  # t_k and data.time at the step's first call
-        self.applied = False
-        self.staged = plan.motor.shape[0] == 0 and plan.disturbance.amplitudes.shape[0] > 0
+        self.mode, self.context = mode, context  # what changes inside a step, its state
         self.qpos = qpos  # every joint at each sample, for videos
         self.sample = _SAMPLE[uses_jet_arrays(kernel)] if kernel is not None else None
 
@@ -118,12 +121,10 @@ class _ClosedLoop:
                 self.previous(model, data)
             return
         if self.armed is None:
-            if self.applied and self.staged:  # u + D(t) at this stage's time
-                t = self.step_t + (data.time - self.step_time)
-                data.ctrl[self.ic] = staged_command(self.st.held, self.plan.disturbance, t)
+            if self.mode != NO_STAGES:  # a later stage of the step (or an extra forward)
+                self._stage(data)
             return
         k, self.armed = self.armed, None
-        self.step_t, self.step_time = k * self.plan.h, data.time
         self.qpos[k] = data.qpos
         if self.kernel is not None:
             status = self.sample(k, data.qpos, data.qvel, self.jq, self.jv, self.kernel,
@@ -132,10 +133,20 @@ class _ClosedLoop:
             status = self._python_sample(k, data)
         if status != loop.OK:
             raise _ControlDiverged(status)
-        if k == self.plan.steps:
-            return  # the last sample: recorded, nothing more to actuate
-        data.ctrl[self.ic] = _actuation(k, data.qvel[self.jv], self.plan, self.st)
-        self.applied = True
+        if k == self.plan.steps:  # the last sample: recorded, nothing more to actuate
+            if self.mode != NO_STAGES:  # the command after the last step, as compiled
+                self._stage(data)
+            return
+        command = _actuation(k, data.qvel[self.jv], self.plan, self.st)
+        if self.mode != NO_STAGES:  # this call is the step's first stage
+            _arm(self.context, k, self.plan, self.st)
+            command = stage_command(self.context, data.time, data.qvel[self.jv])
+        data.ctrl[self.ic] = command
+
+    def _stage(self, data: mujoco.MjData) -> None:
+        command = stage_command(self.context, data.time, data.qvel[self.jv])
+        if np.isfinite(command):
+            data.ctrl[self.ic] = command
 
     def _python_sample(self, k: int, data: mujoco.MjData) -> int:
         st = self.st
@@ -196,15 +207,142 @@ def _actuation(k, velocity, plan, st):
     return loop.actuation(k, velocity, plan, st)
 
 
+# ------------------------------------------------- what happens inside one physics step
+#
+# MuJoCo calls mjcb_control once per stage of its integrator (RK4: 4). Between the
+# step's start (the sample, the law) and its end, the actuator command may have to change
+# with the stage: the input disturbance D(t) at the stage's time (a force without a
+# motor), or, with the Python motor under RK4, the motor torque integrated with the same
+# four stages as the joint (tau_s = tau_k + c_s h k_{s-1}, k_s = tau'(u + D, tau_s, q'_s),
+# tau_{k+1} = tau_k + h/6 (k_0 + 2 k_1 + 2 k_2 + k_3)): the analytic simulator's RK4 of
+# (q, q', tau). Both engines keep that step's context in one array with the layout below
+# (the compiled engine in data.userdata, read by a compiled mjcb_control; the callback
+# engine in an array of its own) and run the same :func:`stage_command_kernel`.
+
+NO_STAGES, FORCE_STAGES, MOTOR_STAGES = 0, 1, 2
+_MODE_NAMES = ("none", "force", "motor")
+# slots of the context, counted from its END
+_UD_MAGIC, _UD_DATA, _UD_ARMED, _UD_APPLIED, _UD_U, _UD_STEP_T, _UD_STEP_TIME = 1, 2, 3, 4, 5, 6, 7
+_UD_CTRL, _UD_TERMS, _UD_OFFSET, _UD_MODE, _UD_DOF, _UD_TAU, _UD_KSUM = 8, 9, 10, 11, 12, 13, 14
+_UD_KPREV, _UD_STAGE, _UD_KM, _UD_RES, _UD_IND, _UD_H = 15, 16, 17, 18, 19, 20
+_UD_HEADER = 20
+_MAGIC = 6.02214076e23 * 1.380649e-23  # an unlikely userdata value
+_RK4_C = (0.0, 0.5, 0.5, 1.0)  # stage offsets
+_RK4_W = (1.0, 2.0, 2.0, 1.0)  # stage weights (/ 6)
+
+
+def stage_mode(motor: object | None, disturbance: SineSum, integrator: str) -> int:
+    """What changes inside a step: the force with an input disturbance (no motor); the
+    motor torque at RK4's stages (a motor under RK4); else nothing (NO_STAGES: the motor,
+    under Euler or the implicit integrators, is advanced once per step, exactly for u and
+    q' held: :func:`fuzzyctl.plants.motor.motor_step`)."""
+    if motor is not None:
+        return MOTOR_STAGES if integrator == "RK4" else NO_STAGES
+    return FORCE_STAGES if disturbance.amplitudes else NO_STAGES
+
+
+def context_size(mode: int, terms: int) -> int:
+    """Slots of a step's context with a disturbance of ``terms`` sines (0 for NO_STAGES)."""
+    return 0 if mode == NO_STAGES else _UD_HEADER + 3 * terms
+
+
+def userdata_needed(motor: object | None, disturbance: SineSum, integrator: str) -> int:
+    """userdata slots the compiled engine needs (its compiled mjcb_control keeps the step's
+    context there): :func:`context_size` of :func:`stage_mode`."""
+    return context_size(stage_mode(motor, disturbance, integrator), len(disturbance.amplitudes))
+
+
+def write_context(ud: np.ndarray, mode: int, plant: MujocoPlant, disturbance: Signal,
+                  h: float, address: int = 0) -> None:
+    """Fill a step's context (module comment above) for a run: mode, ctrl and dof index,
+    motor constants, step, disturbance; ``address``: the MjData it belongs to."""
+    end, count = ud.shape[0], disturbance.amplitudes.shape[0]
+    ud[:] = 0.0
+    ud[end - _UD_MAGIC] = _MAGIC
+    ud.view(np.int64)[end - _UD_DATA] = address
+    ud[end - _UD_CTRL] = plant.indices[2]
+    ud[end - _UD_DOF] = plant.indices[1]
+    ud[end - _UD_MODE] = mode
+    ud[end - _UD_H] = h
+    if plant.motor is not None:
+        motor = plant.motor
+        ud[end - _UD_KM], ud[end - _UD_RES] = motor.back_emf, motor.resistance
+        ud[end - _UD_IND] = motor.inductance
+    ud[end - _UD_TERMS] = count
+    ud[end - _UD_OFFSET] = disturbance.offset
+    lo = end - _UD_HEADER - 3 * count
+    ud[lo:lo + count] = disturbance.amplitudes
+    ud[lo + count:lo + 2 * count] = disturbance.frequencies
+    ud[lo + 2 * count:lo + 3 * count] = disturbance.phases
+
+
 @njit(**INLINE)
-def staged_command_kernel(held, disturbance, t):
-    return held[loop.U] + signal_value(disturbance, t)
+def arm_kernel(ud, k, plan, st):
+    """Before the step from t_k: its held u, t_k and tau_k; the next call is its first."""
+    end = ud.shape[0]
+    ud[end - _UD_U] = st.held[loop.U]
+    ud[end - _UD_STEP_T] = k * plan.h
+    ud[end - _UD_TAU] = st.held[loop.TORQUE]
+    ud[end - _UD_APPLIED] = 1.0
+    ud[end - _UD_ARMED] = 1.0
+
+
+@njit(**INLINE)
+def stage_command_kernel(ud, now, velocity):
+    """The actuator command at a call of mjcb_control at time ``now`` with the joint
+    velocity q' of that stage, or NaN to leave ctrl as it is (nothing armed yet)."""
+    end = ud.shape[0]
+    if ud[end - _UD_ARMED] != 0.0:  # the step's first call, at its start state
+        ud[end - _UD_ARMED] = 0.0
+        ud[end - _UD_STEP_TIME] = now
+        ud[end - _UD_STAGE] = 0.0
+        ud[end - _UD_KSUM] = 0.0
+    if ud[end - _UD_APPLIED] == 0.0:
+        return np.nan
+    t = ud[end - _UD_STEP_T] + (now - ud[end - _UD_STEP_TIME])
+    count = int(ud[end - _UD_TERMS])
+    lo = end - _UD_HEADER - 3 * count
+    sig = Signal(ud[lo:lo + count], ud[lo + count:lo + 2 * count],
+                 ud[lo + 2 * count:lo + 3 * count], ud[end - _UD_OFFSET])
+    drive = ud[end - _UD_U] + signal_value(sig, t)
+    if ud[end - _UD_MODE] != MOTOR_STAGES:
+        return drive
+    stage, h, tau_k = int(ud[end - _UD_STAGE]), ud[end - _UD_H], ud[end - _UD_TAU]
+    if stage >= 4:  # a call after the step (an extra mj_forward): tau_{k+1}
+        return tau_k + h / 6.0 * ud[end - _UD_KSUM]
+    tau = tau_k + _RK4_C[stage] * h * ud[end - _UD_KPREV] if stage > 0 else tau_k
+    rate = (drive - ud[end - _UD_RES] * tau - ud[end - _UD_KM] * velocity) / ud[end - _UD_IND]
+    ud[end - _UD_KSUM] += _RK4_W[stage] * rate
+    ud[end - _UD_KPREV] = rate
+    ud[end - _UD_STAGE] = stage + 1
+    return tau
+
+
+@njit(**INLINE)
+def stages_end_kernel(ud, st):
+    """After an RK4 step with the motor at its stages: tau_{k+1} into st, or False when
+    mjcb_control did not see the step's four stages."""
+    end = ud.shape[0]
+    if ud[end - _UD_STAGE] != 4.0:
+        return False
+    st.held[loop.TORQUE_NEXT] = ud[end - _UD_TAU] + ud[end - _UD_H] / 6.0 * ud[end - _UD_KSUM]
+    return True
 
 
 @njit(**JIT)
-def staged_command(held, disturbance, t):
-    """The held u plus the input disturbance at an RK4 stage's time t."""
-    return staged_command_kernel(held, disturbance, t)
+def _arm(ud, k, plan, st):
+    arm_kernel(ud, k, plan, st)
+
+
+@njit(**JIT)
+def stage_command(ud, now, velocity):
+    """:func:`stage_command_kernel`, for the callback engine."""
+    return stage_command_kernel(ud, now, velocity)
+
+
+@njit(**JIT)
+def _stages_end(ud, st):
+    return stages_end_kernel(ud, st)
 
 
 def _warning_counts(data: mujoco.MjData) -> list[int]:
@@ -372,6 +510,7 @@ def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum,
 # ------------------------------------------------------------------ the compiled engine
 
 _MJ_STATE_TIME = 1 << 0  # mjtState bits (mjtype.h); checked against the bindings
+_MJ_STATE_QVEL = 1 << 2
 _MJ_STATE_CTRL = 1 << 6
 _MJ_STATE_USERDATA = 1 << 12
 _mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
@@ -383,11 +522,6 @@ _mj_set_state = types.ExternalFunction(
     "mj_setState", types.void(types.intp, types.intp, types.intp, types.intc))
 _native: dict = {}
 
-# userdata slots of the staged-disturbance callback, counted from the END of userdata
-_UD_MAGIC, _UD_DATA, _UD_ARMED, _UD_APPLIED, _UD_U, _UD_STEP_T, _UD_STEP_TIME = 1, 2, 3, 4, 5, 6, 7
-_UD_CTRL, _UD_TERMS, _UD_OFFSET = 8, 9, 10
-_UD_HEADER = 10
-_MAGIC = 6.02214076e23 * 1.380649e-23  # an unlikely userdata value
 
 
 class CompiledEngineUnavailableError(FuzzyctlError, RuntimeError):
@@ -411,7 +545,8 @@ def _mujoco_library() -> str:
 def _ensure_native() -> dict:
     """Link libmujoco for the compiled code (once per process); the staged callback."""
     if not _native:
-        for name, bit in (("mjSTATE_TIME", _MJ_STATE_TIME), ("mjSTATE_CTRL", _MJ_STATE_CTRL),
+        for name, bit in (("mjSTATE_TIME", _MJ_STATE_TIME), ("mjSTATE_QVEL", _MJ_STATE_QVEL),
+                          ("mjSTATE_CTRL", _MJ_STATE_CTRL),
                           ("mjSTATE_USERDATA", _MJ_STATE_USERDATA)):
             if int(getattr(mujoco.mjtState, name)) != bit:
                 raise CompiledEngineUnavailableError(
@@ -423,62 +558,29 @@ def _ensure_native() -> dict:
 
 
 def _staged_callback(m, d):
-    """mjcb_control of the compiled engine when an input disturbance without a motor is
-    re-applied at every RK4 stage: u + D(t) at each call's time, as the callback engine
-    does (:func:`staged_command`). Its state (held u, step time, disturbance) is in the
-    run's own ``data.userdata``; calls for any other MjData are ignored."""
+    """mjcb_control of the compiled engine when the command changes inside a step
+    (:func:`stage_mode`): :func:`stage_command_kernel` at each call, as the callback
+    engine runs it. The step's context is in the run's own ``data.userdata``; calls for any
+    other MjData are ignored."""
     size = _mj_state_size(m, _MJ_STATE_USERDATA)
     if size < _UD_HEADER:
         return
+    nv = _mj_state_size(m, _MJ_STATE_QVEL)
     nu = _mj_state_size(m, _MJ_STATE_CTRL)
-    buf = np.empty(1 + nu + size)
-    _mj_get_state(m, d, buf.ctypes.data, _MJ_STATE_TIME | _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
-    bits = buf.view(np.int64)
-    end = 1 + nu + size
-    if buf[end - _UD_MAGIC] != _MAGIC or bits[end - _UD_DATA] != d:
+    buf = np.empty(1 + nv + nu + size)
+    _mj_get_state(m, d, buf.ctypes.data,
+                  _MJ_STATE_TIME | _MJ_STATE_QVEL | _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
+    ud = buf[1 + nv + nu:]
+    if ud[size - _UD_MAGIC] != _MAGIC or ud.view(np.int64)[size - _UD_DATA] != d:
         return  # another model or data: not ours
-    now = buf[0]
-    if buf[end - _UD_ARMED] != 0.0:  # the step's first call, at its start state
-        buf[end - _UD_ARMED] = 0.0
-        buf[end - _UD_STEP_TIME] = now
-    if buf[end - _UD_APPLIED] != 0.0:
-        count = int(buf[end - _UD_TERMS])
-        lo = end - _UD_HEADER - 3 * count
-        t = buf[end - _UD_STEP_T] + (now - buf[end - _UD_STEP_TIME])
-        sig = Signal(buf[lo:lo + count], buf[lo + count:lo + 2 * count],
-                     buf[lo + 2 * count:lo + 3 * count], buf[end - _UD_OFFSET])
-        held = buf[end - _UD_U:end - _UD_U + 1]
-        buf[1 + int(buf[end - _UD_CTRL])] = staged_command_kernel(held, sig, t)
-    _mj_set_state(m, d, buf[1:].ctypes.data, _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
-
-
-def userdata_needed(motor: object | None, disturbance: SineSum) -> int:
-    """userdata slots the compiled engine needs: 0 unless an input disturbance without a
-    motor (re-applied at every RK4 stage by a compiled callback that keeps its state
-    there)."""
-    if motor is not None or not disturbance.amplitudes:
-        return 0
-    return _UD_HEADER + 3 * len(disturbance.amplitudes)
-
-
-def _write_context(data: mujoco.MjData, plant: MujocoPlant, disturbance: Signal) -> None:
-    ud = data.userdata
-    bits = ud.view(np.int64)
-    end, count = ud.shape[0], disturbance.amplitudes.shape[0]
-    ud[:] = 0.0
-    ud[end - _UD_MAGIC] = _MAGIC
-    bits[end - _UD_DATA] = data._address
-    ud[end - _UD_CTRL] = plant.indices[2]
-    ud[end - _UD_TERMS] = count
-    ud[end - _UD_OFFSET] = disturbance.offset
-    lo = end - _UD_HEADER - 3 * count
-    ud[lo:lo + count] = disturbance.amplitudes
-    ud[lo + count:lo + 2 * count] = disturbance.frequencies
-    ud[lo + 2 * count:lo + 3 * count] = disturbance.phases
+    command = stage_command_kernel(ud, buf[0], buf[1 + int(ud[size - _UD_DOF])])
+    if np.isfinite(command):
+        buf[1 + nv + int(ud[size - _UD_CTRL])] = command
+    _mj_set_state(m, d, buf[1 + nv:].ctypes.data, _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
 
 
 def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, counts, force, jq, jv, ic,
-              actuator, staged, law, plan, st, log, phys, low, high, k0, k1):
+              actuator, mode, law, plan, st, log, phys, low, high, k0, k1):
     """Physics steps k0..k1 - 1 of the compiled engine. Returns (status, k): RUNNING at
     the end of the chunk, OK at the horizon, else the failing step."""
     warned = st.warned
@@ -494,15 +596,14 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, counts, force, j
             _record_kernel(k, counts, force, actuator, phys)
             return loop.OK, k
         command = _actuation(k, qvel[jv], plan, st)
-        if staged:
-            userdata[end - _UD_U] = st.held[loop.U]
-            userdata[end - _UD_STEP_T] = k * plan.h
-            userdata[end - _UD_APPLIED] = 1.0
-            userdata[end - _UD_ARMED] = 1.0
+        if mode != NO_STAGES:  # the compiled mjcb_control sets each stage's command
+            arm_kernel(userdata, k, plan, st)
         ctrl[ic] = command
         _mj_step(mptr, dptr)
         _record_kernel(k, counts, force, actuator, phys)
-        if staged and userdata[end - _UD_ARMED] != 0.0:
+        if mode != NO_STAGES and userdata[end - _UD_ARMED] != 0.0:
+            return loop.NOT_CALLED, k
+        if mode == MOTOR_STAGES and not stages_end_kernel(userdata, st):
             return loop.NOT_CALLED, k
         for w in range(warnings.shape[0]):
             if warnings[w] > warned[w]:
@@ -565,7 +666,10 @@ def simulate_mujoco(
     if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     kernel = compiled_kernel(law)
-    needed = userdata_needed(plant.motor, settings.input_disturbance)
+    integrator = mujoco.mjtIntegrator(int(plant.model.opt.integrator))
+    mode = stage_mode(plant.motor, settings.input_disturbance,
+                      "RK4" if integrator == mujoco.mjtIntegrator.mjINT_RK4 else integrator.name)
+    needed = context_size(mode, len(settings.input_disturbance.amplitudes))
     short = plant.model.nuserdata < needed
     if engine is None:
         engine = ("callback" if kernel is None or on_step is not None or short
@@ -587,7 +691,6 @@ def simulate_mujoco(
                 f"it has {plant.model.nuserdata}; build it with "
                 "fuzzyctl.runner.compiled_model")
         _ensure_native()
-    staged = engine == "compiled" and needed > 0
     x0 = np.asarray(x0, dtype=float)
     seed = int(settings.seed)
     plan = _plan(plant, law, reference, settings, seed)
@@ -606,7 +709,7 @@ def simulate_mujoco(
     meta = {
         "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
         "actuator": plant.actuator, "timestep": h,
-        "integrator": mujoco.mjtIntegrator(int(plant.model.opt.integrator)).name[5:],
+        "integrator": integrator.name[len("mjINT_"):], "stages": _MODE_NAMES[mode],
         "control_period": plan.substeps * h, "motor": plant.motor is not None,
         "noise_variance": settings.noise_variance, "noise_period": plan.noise_steps * h,
         "seed": seed, "duration": steps * h, "control_limit": settings.control_limit,
@@ -616,10 +719,10 @@ def simulate_mujoco(
     try:
         if engine == "compiled":
             status, last, before = _run_compiled(plant, data, kernel, plan, st, log, phys,
-                                                 low, high, staged, bar)
+                                                 low, high, mode, bar)
         else:
             status, last, before = _run_callback(plant, data, law, kernel, plan, st, log,
-                                                 phys, low, high, on_step, bar)
+                                                 phys, low, high, mode, on_step, bar)
     finally:
         bar.close()
 
@@ -675,24 +778,24 @@ def _chunk(plan: loop.LoopPlan) -> int:
     return max(1, int(round(1.0 / plan.h)))
 
 
-def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, staged, bar):
+def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, mode, bar):
     warnings = data.warning.number
     before = _warning_counts(data)
     counts = _counts_view(data)
     jq, jv, ic = plant.indices
-    if staged:
-        _write_context(data, plant, plan.disturbance)
+    if mode != NO_STAGES:
+        write_context(data.userdata, mode, plant, plan.disturbance, plan.h, data._address)
 
     compiled = _COMPILED[uses_jet_arrays(kernel)]
 
     def run(k0: int, k1: int):
         return compiled(plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
                         data.userdata, warnings, counts, data.actuator_force, jq, jv, ic,
-                        plant.actuator_id, staged, kernel, plan, st, log, phys, low, high,
+                        plant.actuator_id, mode, kernel, plan, st, log, phys, low, high,
                         k0, k1)
 
     k, chunk = 0, _chunk(plan)
-    with control_callback(_native["callback"].ctypes if staged else None):
+    with control_callback(_native["callback"].ctypes if mode != NO_STAGES else None):
         while True:
             status, last = run(k, k + chunk)
             bar.update(min(last + 1, plan.steps) - min(k, plan.steps))
@@ -701,8 +804,11 @@ def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, staged, b
             k = last + 1
 
 
-def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, on_step, bar):
-    closed = _ClosedLoop(plant, data, law, plan, st, log, kernel, phys.qpos)
+def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, mode, on_step, bar):
+    context = np.zeros(max(context_size(mode, plan.disturbance.amplitudes.shape[0]), 1))
+    if mode != NO_STAGES:
+        write_context(context, mode, plant, plan.disturbance, plan.h)
+    closed = _ClosedLoop(plant, data, law, plan, st, log, kernel, phys.qpos, mode, context)
     counts, actuator = _counts_view(data), plant.actuator_id
     with control_callback(closed) as previous:
         closed.previous = previous
@@ -720,6 +826,8 @@ def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, on_s
                 closed.armed = None
                 return loop.NOT_CALLED, k, warnings
             _record(k, counts, data.actuator_force, actuator, phys)
+            if mode == MOTOR_STAGES and k < plan.steps and not _stages_end(context, st):
+                return loop.NOT_CALLED, k, warnings
             if k == plan.steps:
                 return loop.OK, k, warnings
             if _new_warnings(warnings, data):
