@@ -177,12 +177,13 @@ config, backend=backend, controller=args.controller,
                             out=args.out, video=not args.no_video, progress=True,
                             argv=sys.argv, engine=args.engine)
     m = record.metrics
-    print(f"{config.name}: {'completed' if record.trajectory.success else 'DIVERGED'} "
-          f"({record.trajectory.message})")
+    print(f"{config.name}: {m['summary']} ({record.trajectory.message})")
+    for warning in m.get("warnings") or ():
+        print(f"  warning: {warning}")
     print(f"  IAE = {m['iae']:.4g}, sum|e_k| = {m['iae_sum']:.4g}, max|u| = "
           f"{m['max_control']:.4g}")
     print(f"  results: {record.path}")
-    return 0 if record.trajectory.success else 1
+    return 0 if m["success"] else 1
 
 
 def cmd_check(args: argparse.Namespace) -> int:

@@ -66,7 +66,7 @@ def test_a_diverging_run_exits_nonzero_and_keeps_the_partial_trajectory(tmp_path
     traj = Trajectory.load(run_dir / "trajectory.npz")
     assert not traj.success and 0 < traj.t[-1] < 5
     assert json.loads((run_dir / "metrics.json").read_text())["success"] is False
-    assert "DIVERGED" in capsys.readouterr().out
+    assert "ex1_pendulum: failed: stopped_early at t = " in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
@@ -147,3 +147,27 @@ def test_a_run_that_breaks_midway_is_one_line_and_its_folder_stays_marked(
     assert "RuntimeError: boom" in marker
     with pytest.raises(ResultsError, match="is incomplete"):
         require_complete(run_dir)
+
+
+def test_a_completed_run_that_did_not_track_is_no_success(tmp_path, capsys, monkeypatch):
+    """The verdict, not "completed", decides metrics.json's and the manifest's success, the
+    printed line and the exit status."""
+    import fuzzyctl.metrics
+
+    real = fuzzyctl.metrics.verdict
+
+    def did_not_track(traj, *args, **kwargs):
+        return real(traj, *args, **kwargs) | {
+            "success": False, "status": "failed",
+            "summary": "failed: on_limit at t = 0.500 s", "warnings": ["a warning"]}
+
+    monkeypatch.setattr(fuzzyctl.metrics, "verdict", did_not_track)
+    assert main(["run", "ex2_regulation", "--duration", "1", "--out", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "ex2_regulation: failed: on_limit at t = 0.500 s (completed)" in out
+    assert "  warning: a warning" in out
+    (run_dir,) = (tmp_path / "ex2_regulation").iterdir()
+    assert Trajectory.load(run_dir / "trajectory.npz").success  # it did complete
+    for name in ("metrics.json", "manifest.json"):
+        data = json.loads((run_dir / name).read_text())
+        assert data["success"] is False and data["summary"].startswith("failed: on_limit")
