@@ -42,7 +42,7 @@ from fuzzyctl.models import (
     model_path,
 )
 from fuzzyctl.plants.motor import DCMotor
-from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.variants import ModelOverrides, apply_overrides, compile_spec
 
 if TYPE_CHECKING:  # the config module builds plants from this one: no import at run time
@@ -90,7 +90,7 @@ def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) 
             f"unknown mujoco.integrator {config.integrator!r}; use one of {list(INTEGRATORS)}"
         )
     if model is None:
-        with control_callback(None):
+        with callbacks_suspended():
             spec = apply_overrides(load_spec(config.model), config.overrides)
             try:
                 model = compile_spec(spec)
@@ -293,7 +293,7 @@ class MujocoPlant:
         data.qvel[self._qvel] = x0[1]
         if self.motor is not None:
             data.ctrl[self._ctrl] = x0[2]
-        with control_callback(None):
+        with callbacks_suspended():
             mujoco.mj_forward(self.model, data)
 
     def apply(self, data: mujoco.MjData, command: float) -> None:

@@ -91,7 +91,7 @@ from fuzzyctl.laws.afbc import StepDesign
 from fuzzyctl.models import joint_id, load_spec, model_path
 from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.sim.analytic import reference_order, whole_steps
-from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.verdict import model_bounds
 
 HINGE_RANGE = math.pi / 2
@@ -192,7 +192,7 @@ def _holding_torque(plant: MujocoPlant, low: float, high: float) -> float:
     qadr, dof = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
     aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
     worst = 0.0
-    with control_callback(None):
+    with callbacks_suspended():
         for q in np.linspace(low, high, HOLD_SAMPLES):
             mujoco.mj_resetData(model, data)
             data.qpos[qadr] = q
@@ -408,7 +408,7 @@ def input_gain(plant: MujocoPlant, x0: np.ndarray) -> float:
         step = -step
     qacc = []
     plant.set_state(data, x0)
-    with control_callback(None):
+    with callbacks_suspended():
         for u in (base, base + step):
             plant.apply(data, u)
             mujoco.mj_forward(model, data)
@@ -507,7 +507,7 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
     gain = input_gain(plant, np.asarray(config.x0, dtype=float))
     jid = joint_id(model, plant.joint)
     degree = file_uses_degrees(mj.model)
-    with control_callback(None):
+    with callbacks_suspended():
         file_step = float(mujoco.MjModel.from_xml_path(str(model_path(mj.model))).opt.timestep)
     substeps = 1 if mj.control_period is None else whole_steps(
         mj.control_period, plant.timestep, "mujoco.control_period")

@@ -26,7 +26,7 @@ from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
 from fuzzyctl.provenance import run_metadata
 from fuzzyctl.results import run_folder
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.sim.mujoco import MujocoSettings, StepObserver, simulate_mujoco, userdata_needed
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.variants import apply_overrides, compile_spec
@@ -176,7 +176,7 @@ def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
     A rollout without ``model=`` takes it from a per-process cache (:func:`cached_model`),
     so sweeps and studies compile each model variant once per worker."""
     mj = _mujoco_table(config)
-    with control_callback(None):
+    with callbacks_suspended():
         spec = apply_overrides(load_spec(mj.model), mj.overrides)
         spec.nuserdata = spec.nuserdata + _userdata(mj)
         return configured_model(mj, compile_spec(spec))

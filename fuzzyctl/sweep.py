@@ -105,13 +105,13 @@ Measure = Callable[[Any, Any], dict]
 class _CallbackGuard:
     """Who may step MuJoCo while others do: its control callback is one per process.
 
-    A run that installs a callback (the callback engine; the compiled engine when the
-    actuation changes inside a step, an input disturbance or the motor under RK4, for
-    which it installs a compiled one: ``userdata_needed > 0``) runs alone ("exclusive").
-    Compiled runs without one, and their model compiles, only ever suspend the callback
-    (set it to None and back), so they run together ("shared"), never beside an
-    exclusive run. Exclusive runs waiting go first. Analytic runs take neither. Each
-    side yields the seconds it waited.
+    A run that installs a callback written in Python (the callback engine) runs alone
+    ("exclusive"). Compiled runs share the compiled engine's own callback when they need
+    it (an input disturbance, the motor under RK4: :func:`fuzzyctl.sim.callback.
+    shared_callback`, safe for every model and data), and their model compiles suspend
+    any other callback only (:func:`~fuzzyctl.sim.callback.callbacks_suspended`), so they
+    run together ("shared"), never beside an exclusive run. Exclusive runs waiting go
+    first. Analytic runs take neither. Each side yields the seconds it waited.
     """
 
     def __init__(self) -> None:
@@ -158,11 +158,10 @@ def _guard(config, backend: str, engine: str | None):
         return nullcontext(0.0)
     import numba
 
-    from fuzzyctl.sim.mujoco import userdata_needed
-
-    mj = config.mujoco
-    staged = userdata_needed(mj.motor, mj.input_disturbance) > 0
-    if engine == "callback" or staged or numba.config.DISABLE_JIT:
+    # The compiled engine's own callback (a staged disturbance, the motor at RK4's stages)
+    # is shared by the threads (fuzzyctl.sim.callback.shared_callback): only a callback in
+    # Python (the callback engine; NUMBA_DISABLE_JIT falls back to it) runs alone.
+    if engine == "callback" or numba.config.DISABLE_JIT:
         return _MUJOCO_GUARD.exclusive()
     return _MUJOCO_GUARD.shared()
 

@@ -75,7 +75,7 @@ import numpy as np
 
 from fuzzyctl.config import from_data, to_data
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.sim.callback import callbacks_suspended
 
 _UNSCALABLE_GEOMS = {
     mujoco.mjtGeom.mjGEOM_MESH: "mesh",
@@ -291,7 +291,7 @@ def _check_names(kind: str, plural: str, wanted: Sequence[str],
 
 def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
     """Compile with the control callback suspended (safe inside another rollout)."""
-    with control_callback(None):
+    with callbacks_suspended():
         try:
             return spec.compile()
         except ValueError as error:

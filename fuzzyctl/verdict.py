@@ -54,7 +54,7 @@ import mujoco
 import numpy as np
 
 from fuzzyctl.models import joint_id
-from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.trajectory import Trajectory
 
 TIP_BOUND = math.pi / 2
@@ -122,7 +122,7 @@ def upright_angle(model: mujoco.MjModel, joint: str | int) -> float | None:
 
     q0 = float(model.qpos0[qadr])
     angles = q0 + np.linspace(-math.pi, math.pi, GRAVITY_SAMPLES)
-    with control_callback(None):
+    with callbacks_suspended():
         sampled = [torque(q) for q in angles]
         if max(abs(v) for v in sampled) <= 1e-9:
             return None

@@ -326,3 +326,43 @@ def test_a_joint_leaving_the_model_bounds_stops_both_engines_where_it_left():
     _same_partial(*errors)
     assert len(errors[0].trajectory) == first  # samples 0..first-1; x at `first` left
     np.testing.assert_array_equal(errors[0].trajectory.x, free.x[:first])
+
+
+def test_compiled_runs_with_their_callback_run_together_on_threads():
+    """Two threads run staged compiled runs (the Ex. 1 input disturbance at RK4's stages,
+    the motor at its stages) side by side with one compiling a model: they share the
+    compiled callback and get the numbers they get alone; the callback from before is
+    back after."""
+    import threading
+
+    from fuzzyctl.runner import compiled_model
+
+    ex1 = load_experiment("ex1_pendulum", ("simulation.duration=1.0",))
+    arm = load_experiment("ex3_arm_tracking", ("simulation.duration=0.5",))
+    alone = {name: rollout_mujoco(cfg, cfg.build_controller())
+             for name, cfg in (("ex1", ex1), ("arm", arm))}
+    got, errors = {}, []
+
+    def run(name, cfg):
+        try:
+            for _ in range(3):
+                got[name] = rollout_mujoco(cfg, cfg.build_controller())
+                compiled_model(cfg)  # a compile beside the other thread's steps
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    def sentinel(model, data):  # somebody else's callback, installed before
+        pass
+
+    with control_callback(sentinel):
+        threads = [threading.Thread(target=run, args=item) for item in
+                   (("ex1", ex1), ("arm", arm))]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        assert mujoco.get_mjcb_control() is sentinel
+    assert not errors, errors
+    for name in alone:
+        assert got[name].meta["stages"] in ("force", "motor")
+        _same(got[name], alone[name])

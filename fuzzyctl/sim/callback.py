@@ -18,19 +18,25 @@ Compile before entering. Compiling a model (``MjSpec.compile``, ``MjModel.from_x
 ``engine error: Python exception raised``: MuJoCo runs ``mj_forward`` on the new model
 during compilation and the callback cannot be handed a model Python does not know yet.
 If you must compile (or step a model the callback is not meant for) inside the body,
-suspend the callback for that part with ``control_callback(None)``::
+suspend the callback for that part with :func:`callbacks_suspended`::
 
     with control_callback(my_callback):
         ...
-        with control_callback(None):        # no callback here; my_callback comes back
+        with callbacks_suspended():         # no callback here; my_callback comes back
             variant = spec.compile()
 
-Not thread-safe: two threads stepping MuJoCo with different callbacks would share the one
-global whatever this module does.
+:func:`control_callback` is not thread-safe: two threads stepping MuJoCo with different
+callbacks would share the one global whatever this module does. A callback that is safe
+for every model and data (compiled, it ignores the data that are not its own and never
+raises), such as the compiled engine's, is installed instead with
+:func:`shared_callback`: threads share it, it stays while any of them runs, and
+:func:`callbacks_suspended` leaves it in place (a model compiles fine under it) where it suspends
+any other callback.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -56,3 +62,47 @@ def control_callback(fn: ControlCallback | None) -> Iterator[ControlCallback | N
         yield previous
     finally:
         mujoco.set_mjcb_control(previous)
+
+
+_LOCK = threading.RLock()
+_SHARED: dict = {"fn": None, "users": 0, "previous": None}
+
+
+@contextmanager
+def shared_callback(fn: ControlCallback) -> Iterator[None]:
+    """Install ``fn``, a callback safe for every model and data, for the body; threads
+    entering with the same ``fn`` share it, and the callback from before the first comes
+    back when the last leaves.
+
+    Raises:
+        RuntimeError: another shared callback is installed.
+    """
+    with _LOCK:
+        if _SHARED["users"] == 0:
+            _SHARED["previous"] = mujoco.get_mjcb_control()
+            _SHARED["fn"] = fn
+            mujoco.set_mjcb_control(fn)
+        elif _SHARED["fn"] is not fn:
+            raise RuntimeError("another shared control callback is installed")
+        _SHARED["users"] += 1
+    try:
+        yield
+    finally:
+        with _LOCK:
+            _SHARED["users"] -= 1
+            if _SHARED["users"] == 0:
+                mujoco.set_mjcb_control(_SHARED["previous"])
+                _SHARED["fn"] = _SHARED["previous"] = None
+
+
+@contextmanager
+def callbacks_suspended() -> Iterator[None]:
+    """Around a model compilation or a forward of a model no callback is meant for: any
+    callback suspended, except a shared one (safe for every model, and other threads' runs
+    need it)."""
+    with _LOCK:
+        if _SHARED["users"] > 0:
+            yield
+        else:
+            with control_callback(None):
+                yield

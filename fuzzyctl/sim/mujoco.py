@@ -62,6 +62,7 @@ import ctypes
 import glob
 import os
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -80,7 +81,7 @@ from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import reference_order, whole_steps
-from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.sim.callback import callbacks_suspended, control_callback, shared_callback
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.verdict import bound_arrays, model_bounds
 
@@ -440,7 +441,7 @@ _PROBE = """<mujoco><worldbody><geom type="plane" size="5 5 .1"/>
 
 
 def _layout_matches() -> bool:
-    with control_callback(None):
+    with callbacks_suspended():
         model = mujoco.MjModel.from_xml_string(_PROBE)
         data = mujoco.MjData(model)
         data.qpos[0] = 0.5  # past its limit, the box and the sphere on the plane
@@ -795,7 +796,7 @@ def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, mode, bar
                         k0, k1)
 
     k, chunk = 0, _chunk(plan)
-    with control_callback(_native["callback"].ctypes if mode != NO_STAGES else None):
+    with shared_callback(_native["callback"].ctypes) if mode != NO_STAGES else nullcontext():
         while True:
             status, last = run(k, k + chunk)
             bar.update(min(last + 1, plan.steps) - min(k, plan.steps))
