@@ -326,6 +326,12 @@ def test_a_joint_leaving_the_model_bounds_stops_both_engines_where_it_left():
     _same_partial(*errors)
     assert len(errors[0].trajectory) == first  # samples 0..first-1; x at `first` left
     np.testing.assert_array_equal(errors[0].trajectory.x, free.x[:first])
+    from fuzzyctl.metrics import compute_metrics
+
+    stop = errors[0].trajectory.meta["stop"]
+    assert stop["criterion"] == "outside_bounds" and stop["t"] == pytest.approx(first * 0.01)
+    metrics = compute_metrics(errors[0].trajectory)
+    assert not metrics["success"] and "outside_bounds" in metrics["summary"]
 
 
 def test_compiled_runs_with_their_callback_run_together_on_threads():

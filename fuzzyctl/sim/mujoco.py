@@ -739,21 +739,28 @@ def simulate_mujoco(
             f"MuJoCo did not call the rollout's control callback at step {k}: mjcb_control "
             "was replaced during the run (use fuzzyctl.sim.callback.control_callback, which "
             "restores it)")
+    t_stop, criterion = t_next, "outside_bounds"
     if status == loop.BAD_CONTROL:
+        t_stop, criterion = k * h, "control_unbounded"
         message = (f"control became singular or unbounded (u = {log.u[k]:.3g}, bound "
                    f"{settings.control_bound:g}) at t = {k * h:.3f} s")
     elif status == loop.WARNED:
+        criterion = "simulation_unstable"
         new = _new_warnings(before, data)
         message = (f"MuJoCo warned {', '.join(new)} during the step to t = {t_next:.3f} s "
                    "(the simulation is unstable; MuJoCo resets the state after a bad qacc)")
     elif status == loop.BAD_STATE:
         x = plant.state(data, st.held[loop.TORQUE_NEXT])
+        if not np.all(np.isfinite(x)):
+            criterion = "non_finite"
         message = (f"state {np.array2string(x, precision=3)} left |x| <= "
                    f"{plan.state_bound} at t = {t_next:.3f} s")
     elif status == loop.OUTSIDE_MODEL:
         message = _outside_message(bounds, data.qpos, t_next)
     else:
+        criterion = "non_finite"
         message = f"adaptive state became non-finite at t = {t_next:.3f} s"
+    meta["stop"] = {"criterion": criterion, "t": t_stop, "detail": message}
     raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
 
 
