@@ -17,7 +17,7 @@ import pytest
 from fuzzyctl.cli import main as cli_main
 from fuzzyctl.config import parse_override
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.sweep import _CallbackGuard, _run_pool, execute_run, run_sweep
+from fuzzyctl.sweep import _CallbackGuard, _run_pool, execute, execute_run, run_sweep
 from fuzzyctl.sweep_spec import load_sweep, sweeps_dir, toml_value
 
 SEED_AXIS = {"keys": ["simulation.seed", "iafc.seed"], "values": [0, 1]}
@@ -311,6 +311,24 @@ def test_mujoco_runs_on_threads_match_one_at_a_time_whatever_their_callback(tmp_
     iae = {(r["mujoco.input_disturbance"]["amplitudes"] == [], r["seed"]): r["iae"]
            for r in threaded.rows}
     assert len(set(iae.values())) == 4  # every run its own numbers
+
+
+def _raises_on_b(payload):
+    """A stand-in run function with a bug for run ``b`` (outside any run's own try)."""
+    if payload["id"] == "b":
+        raise ZeroDivisionError("a bug")
+    return {"id": payload["id"], "status": "ok"}
+
+
+def test_a_run_function_that_raises_on_a_thread_is_recorded_and_the_rest_complete():
+    payloads = [{"id": name, "controller": "afbc", "backend": "analytic", "overrides": []}
+                for name in "abc"]
+    seen = []
+    executor = execute(payloads, seen.append, workers=2, fn=_raises_on_b)
+    by_id = {r["id"]: r for r in seen}
+    assert executor == {"kind": "thread-pool", "workers": 2} and set(by_id) == set("abc")
+    assert by_id["b"]["status"] == "failed" and by_id["b"]["error"] == "ZeroDivisionError: a bug"
+    assert by_id["a"]["status"] == by_id["c"]["status"] == "ok"
 
 
 def test_the_callback_guard_keeps_exclusive_runs_alone_and_lets_shared_ones_overlap():
