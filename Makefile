@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 DEV_STAMP := $(VENV)/.installed-dev
 RUFF_PATHS := fuzzyctl tests experiments benchmarks examples
 
-.PHONY: venv dev reproduce test lint bench clean lock
+.PHONY: venv dev reproduce test test-newest lint bench clean lock
 
 # The runtime lock pins setuptools too (dm_control needs it), so the editable install
 # builds offline with it (--no-build-isolation).
@@ -35,6 +35,22 @@ reproduce: $(STAMP)
 test: $(DEV_STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q
 	$(BIN)/ruff check $(RUFF_PATHS)
+
+# The other end of pyproject's ranges: the newest versions they allow, in a throwaway venv
+# (needs the index). The locks' own tests are left out: they check the locked versions.
+NEWEST := $(or $(TMPDIR),/tmp)/fuzzyctl-newest
+test-newest:
+	rm -rf $(NEWEST)
+	$(PYTHON) -m venv $(NEWEST)
+	$(NEWEST)/bin/pip install --quiet --upgrade pip
+	$(NEWEST)/bin/pip install --quiet --upgrade --upgrade-strategy eager '.[dev]'
+	$(NEWEST)/bin/pip check
+	sort -f requirements.lock requirements-dev.lock | grep -v '^setuptools' > $(NEWEST)/locked.txt
+	$(NEWEST)/bin/pip freeze --exclude-editable | grep -v -i '^fuzzyctl' | sort -f \
+		> $(NEWEST)/newest.txt
+	diff $(NEWEST)/locked.txt $(NEWEST)/newest.txt || true  # > lines: what is newer here
+	MUJOCO_GL=egl $(NEWEST)/bin/python -m pytest -q -p no:cacheprovider \
+		tests/test_examples.py tests/test_packaging.py -k 'not lock'
 
 lint: $(DEV_STAMP)
 	$(BIN)/ruff check $(RUFF_PATHS)
