@@ -166,6 +166,51 @@ def _guard(config, backend: str, engine: str | None):
     return _MUJOCO_GUARD.shared()
 
 
+_THREAD = threading.local()  # in a pool thread: pooled = True; during a run: caught
+
+
+@contextmanager
+def _run_warnings() -> Iterator[list]:
+    """Every warning the run raises, recorded. ``warnings.catch_warnings`` swaps global
+    state and is not thread-safe, so on a pool thread the pool's recorder
+    (:func:`_pool_warnings`) hands each warning to the list of the thread that raised it."""
+    if getattr(_THREAD, "pooled", False):
+        _THREAD.caught = []
+        try:
+            yield _THREAD.caught
+        finally:
+            del _THREAD.caught
+    else:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            yield caught
+
+
+@contextmanager
+def _pool_warnings() -> Iterator[None]:
+    """Around a thread pool (in the thread that drives it): every warning shown, each to
+    the run of the thread that raised it (:func:`_run_warnings`), others as before; the
+    warning filters and display come back afterwards."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        shown = warnings.showwarning
+
+        def dispatch(message, category, filename, lineno, file=None, line=None):
+            caught = getattr(_THREAD, "caught", None)
+            if caught is None:
+                return shown(message, category, filename, lineno, file, line)
+            caught.append(warnings.WarningMessage(message, category, filename, lineno, file,
+                                                  line))
+            return None
+
+        warnings.showwarning = dispatch
+        yield
+
+
+def _pooled() -> None:
+    _THREAD.pooled = True
+
+
 def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> dict:
     """Run one sweep run from plain data; never raises for the run's own errors.
 
@@ -183,8 +228,7 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
     record["overrides"] = list(payload["overrides"])
     started, waited = time.perf_counter(), 0.0
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with _run_warnings() as caught:
             config = from_data(ExperimentConfig,
                                apply_overrides(payload["experiment_data"], payload["overrides"]))
             # the measures too may reach MuJoCo (a model from the cache, compiled on a miss)
@@ -240,8 +284,9 @@ def _run_threads(payloads: Sequence[dict], on_result: OnResult, workers: int,
     runs not started and waits for those in flight."""
     from fuzzyctl.sim.callback import control_callback
 
-    with control_callback(None):  # none from before: each run sets and restores its own
-        pool = ThreadPoolExecutor(workers, thread_name_prefix="fuzzyctl-run")
+    with control_callback(None), _pool_warnings():  # none from before: each run sets its own
+        pool = ThreadPoolExecutor(workers, thread_name_prefix="fuzzyctl-run",
+                                  initializer=_pooled)
         try:
             futures = {pool.submit(fn, p): p for p in payloads}
             for future in as_completed(futures):

@@ -11,13 +11,21 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 
 import pytest
 
 from fuzzyctl.cli import main as cli_main
 from fuzzyctl.config import parse_override
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.sweep import _CallbackGuard, _run_pool, execute, execute_run, run_sweep
+from fuzzyctl.sweep import (
+    _CallbackGuard,
+    _run_pool,
+    _run_warnings,
+    execute,
+    execute_run,
+    run_sweep,
+)
 from fuzzyctl.sweep_spec import load_sweep, sweeps_dir, toml_value
 
 SEED_AXIS = {"keys": ["simulation.seed", "iafc.seed"], "values": [0, 1]}
@@ -329,6 +337,27 @@ def test_a_run_function_that_raises_on_a_thread_is_recorded_and_the_rest_complet
     assert executor == {"kind": "thread-pool", "workers": 2} and set(by_id) == set("abc")
     assert by_id["b"]["status"] == "failed" and by_id["b"]["error"] == "ZeroDivisionError: a bug"
     assert by_id["a"]["status"] == by_id["c"]["status"] == "ok"
+
+
+def _warns(payload):
+    """A stand-in run function that warns twice, naming its run, while others run too."""
+    with _run_warnings() as caught:
+        warnings.warn(f"first {payload['id']}", UserWarning, stacklevel=1)
+        time.sleep(0.05)
+        warnings.warn(f"second {payload['id']}", UserWarning, stacklevel=1)
+    return {"id": payload["id"], "status": "ok",
+            "warnings": sorted(str(w.message) for w in caught)}
+
+
+def test_runs_on_threads_record_their_own_warnings_and_leave_the_filters_as_they_were():
+    payloads = [{"id": name, "controller": "afbc", "backend": "analytic", "overrides": []}
+                for name in "abcd"]
+    filters, shown = list(warnings.filters), warnings.showwarning
+    seen = []
+    execute(payloads, seen.append, workers=2, fn=_warns)
+    assert {r["id"]: r["warnings"] for r in seen} == {
+        name: [f"first {name}", f"second {name}"] for name in "abcd"}
+    assert warnings.filters == filters and warnings.showwarning is shown
 
 
 def test_the_callback_guard_keeps_exclusive_runs_alone_and_lets_shared_ones_overlap():
