@@ -26,7 +26,7 @@ What is derived (every default is a module constant below):
   x_1     the joint's ``range`` if it is limited; else +-:data:`HINGE_RANGE` rad (hinge)
           or +-:data:`SLIDE_RANGE` m (slide) around the reference's offset
   x_2     +-:data:`HINGE_SPEED` rad/s (hinge) or +-:data:`SLIDE_SPEED` m/s (slide)
-  x_3     the actuator's ``ctrlrange`` if limited, and ``forcerange / |gear|`` if limited
+  x_3     the actuator's ``ctrlrange`` if limited, and ``forcerange / gain`` if limited
           (both: their overlap); else the largest torque that holds the joint still against
           gravity and springs over the x_1 range (``qfrc_bias - qfrc_passive`` at zero
           velocity, other joints at ``qpos0``), divided by ``|gear|``, at least
@@ -92,7 +92,7 @@ from fuzzyctl.models import joint_id, load_spec, model_path
 from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended
-from fuzzyctl.verdict import model_bounds
+from fuzzyctl.verdict import actuator_ctrl_limits, model_bounds
 
 HINGE_RANGE = math.pi / 2
 """Half-range (rad) of x_1's memberships for an unlimited hinge."""
@@ -170,18 +170,9 @@ def _gear(model: mujoco.MjModel, actuator: int) -> float:
 
 
 def actuator_limits(model: mujoco.MjModel, actuator: str) -> dict[str, tuple[float, float]]:
-    """The actuator's limits, in ctrl units: ``ctrlrange`` and ``forcerange / gear`` (each
-    only when limited)."""
-    a = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, actuator))
-    out: dict[str, tuple[float, float]] = {}
-    if model.actuator_ctrllimited[a]:
-        lo, hi = (float(v) for v in model.actuator_ctrlrange[a])
-        out["ctrlrange"] = (lo, hi)
-    if model.actuator_forcelimited[a]:
-        gear = _gear(model, a)
-        lo, hi = sorted(float(v) / gear for v in model.actuator_forcerange[a])
-        out["forcerange / gear"] = (lo, hi)
-    return out
+    """The actuator's limits, in ctrl units (:func:`fuzzyctl.verdict.actuator_ctrl_limits`)."""
+    return actuator_ctrl_limits(
+        model, int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, actuator)))
 
 
 def _holding_torque(plant: MujocoPlant, low: float, high: float) -> float:

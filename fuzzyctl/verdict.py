@@ -38,7 +38,7 @@ exceeded the fraction of the horizon; its detail gives the first touch. Analytic
 (no model, no bounds) get ``non_finite`` and ``stopped_early``.
 
 Reported beside the criteria, never changing ``success``: the saturation fraction (share
-of samples whose applied command is at the actuator's ctrlrange, its forcerange / gear,
+of samples whose applied command is at the actuator's ctrlrange, its forcerange / gain,
 or the loop's control limit), chattering (sign changes of u per second), max |u| and the
 control energy (integral of u^2 dt), with warnings above :data:`SATURATION_WARNING` and
 :data:`CHATTER_WARNING_HZ`.
@@ -157,19 +157,34 @@ def _driven_joint(model: mujoco.MjModel, actuator: str | int | None) -> tuple[in
     return None, aid
 
 
+def actuator_ctrl_limits(model: mujoco.MjModel, aid: int) -> dict[str, tuple[float, float]]:
+    """Where an actuator's command saturates, in ctrl units, each only when limited:
+    ``ctrlrange``, and ``forcerange / gain``: MuJoCo clamps the actuator force gain * ctrl
+    to forcerange before the transmission (the gear) maps it onto the joint. The second
+    only for a fixed gain without bias (a motor), where it is a limit on ctrl."""
+    out: dict[str, tuple[float, float]] = {}
+    if model.actuator_ctrllimited[aid]:
+        lo, hi = (float(v) for v in model.actuator_ctrlrange[aid])
+        out["ctrlrange"] = (lo, hi)
+    gain = float(model.actuator_gainprm[aid, 0])
+    plain = (int(model.actuator_gaintype[aid]) == int(mujoco.mjtGain.mjGAIN_FIXED)
+             and int(model.actuator_biastype[aid]) == int(mujoco.mjtBias.mjBIAS_NONE))
+    if model.actuator_forcelimited[aid] and plain and gain != 0.0:
+        lo, hi = sorted(float(v) / gain for v in model.actuator_forcerange[aid])
+        out["forcerange / gain"] = (lo, hi)
+    return out
+
+
 def _actuator_bounds(model: mujoco.MjModel, aid: int, motor: bool) -> dict[str, Any] | None:
     if aid < 0:
         return None
-    out: dict[str, Any] = {
+    limits = actuator_ctrl_limits(model, aid)
+    return {
         "name": mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, aid) or f"#{aid}",
-        "command": "x_3" if motor else "u", "ctrlrange": None, "forcerange_over_gear": None}
-    if model.actuator_ctrllimited[aid]:
-        out["ctrlrange"] = [float(v) for v in model.actuator_ctrlrange[aid]]
-    gear = float(model.actuator_gear[aid, 0])
-    if model.actuator_forcelimited[aid] and gear != 0.0:
-        out["forcerange_over_gear"] = sorted(float(v) / gear
-                                             for v in model.actuator_forcerange[aid])
-    return out
+        "command": "x_3" if motor else "u",
+        "ctrlrange": list(limits["ctrlrange"]) if "ctrlrange" in limits else None,
+        "forcerange_over_gain": (list(limits["forcerange / gain"])
+                                 if "forcerange / gain" in limits else None)}
 
 
 def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | None = None,
@@ -193,7 +208,7 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
         address, role "controlled" / "driven" / "passive", limited, enforced (False when
         the model disables limits), range, low, high, margin, source), ``qpos_low`` /
         ``qpos_high`` (per qpos, None = unbounded),
-        ``actuator`` (name, command, ctrlrange, forcerange_over_gear) and the
+        ``actuator`` (name, command, ctrlrange, forcerange_over_gain) and the
         tolerances used. No inf or NaN anywhere: unbounded is None.
     """
     jid = joint if isinstance(joint, int) else joint_id(model, joint)
@@ -377,19 +392,27 @@ def _command_limits(bounds: Mapping[str, Any] | None, control_limit: float | Non
     out = []
     act = bounds.get("actuator") if bounds is not None else None
     if act:
-        for key in ("ctrlrange", "forcerange_over_gear"):
+        for key in ("ctrlrange", "forcerange_over_gain"):
             if act.get(key) is not None:
                 out.append((act["command"], *act[key]))
     if control_limit is not None and math.isfinite(control_limit):
         out.append(("u", -float(control_limit), float(control_limit)))
+    motor = bounds.get("motor") if bounds is not None else None
+    if motor:  # the drive's voltage limit on u, its torque range on x_3 (both finite)
+        if motor.get("voltage_limit") is not None:
+            out.append(("u", -float(motor["voltage_limit"]), float(motor["voltage_limit"])))
+        low, high = motor.get("torque_range") or (None, None)
+        if low is not None and high is not None:
+            out.append(("x_3", float(low), float(high)))
     return out
 
 
 def saturation_fraction(traj: Trajectory, bounds: Mapping[str, Any] | None = None,
                         control_limit: float | None = None) -> float | None:
     """Share of samples whose applied command (u, or the motor torque x_3 when the
-    actuator's ctrl is x_3) is at a limit: the actuator's ctrlrange, its forcerange / gear
-    or ``control_limit`` on u. None when the run has no such limit."""
+    actuator's ctrl is x_3) is at a limit: the actuator's ctrlrange, its forcerange / gain,
+    ``control_limit`` on u, a motor's voltage limit (u) or torque range (x_3). None when
+    the run has no such limit."""
     limits = _command_limits(bounds, control_limit)
     if not limits or not len(traj.t):
         return None

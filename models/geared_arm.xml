@@ -13,8 +13,9 @@
   m g l_c = 9.81 (0.8 * 0.3 + 1.2 * 0.6) = 9.42 N m.
 
   Actuator `elbow_motor`: motor torque (ctrl, N m at the motor shaft) through a gear of
-  N = 20, so the joint torque is 20 ctrl; the joint torque is limited to +-40 N m
-  (forcerange), i.e. +-2 N m at the motor. A spec with a Python DC motor writes the motor
+  N = 20, so the joint torque is 20 ctrl; the motor torque is limited to +-2 N m
+  (forcerange: MuJoCo clamps the actuator force, here the motor torque, before the gear),
+  i.e. +-40 N m at the joint. A spec with a Python DC motor writes the motor
   torque x_3 to ctrl (see fuzzyctl.mujoco_plant).
 
   Contacts: no moving geom collides (contype = conaffinity = 0).
@@ -62,6 +63,6 @@
   </worldbody>
 
   <actuator>
-    <motor name="elbow_motor" joint="elbow" gear="20" forcerange="-40 40"/>
+    <motor name="elbow_motor" joint="elbow" gear="20" forcerange="-2 2"/>
   </actuator>
 </mujoco>

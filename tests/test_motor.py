@@ -224,3 +224,90 @@ def test_mujoco_arm_with_python_motor_converges_to_the_analytic_plant_at_first_o
     gap_half = np.abs(_mujoco_example3(voltages, period=0.01, h=5e-4) - reference)
     assert np.all(gap_1ms < 5e-3), gap_1ms
     assert np.all((gap_1ms / gap_half > 1.8) & (gap_1ms / gap_half < 2.2)), gap_1ms / gap_half
+
+
+# ------------------------------------------------------------------ limits of a real drive
+
+
+def test_a_drive_delivers_at_most_its_voltage_and_torque_by_hand():
+    motor = DCMotor(voltage_limit=10.0, torque_limit=5.0)
+    # 100 V asked, 10 V delivered: tau_inf = 10 / 0.5 = 20, after 0.01 s 20 (1 - e^-0.1)
+    assert motor.step(torque=0.0, voltage=100.0, velocity=0.0, dt=0.01) == pytest.approx(
+        20.0 * (1.0 - math.exp(-0.1)), rel=1e-14)
+    # settled it would be 20 N m; the current limit holds it at 5
+    assert motor.step(torque=0.0, voltage=100.0, velocity=0.0, dt=10.0) == 5.0
+    assert motor.step(torque=0.0, voltage=-100.0, velocity=0.0, dt=10.0) == -5.0
+    # the actuator's own range narrows it further
+    assert motor.kernel(0.01, (-2.0, 3.0))[4:].tolist() == [-2.0, 3.0]
+    with pytest.raises(ConfigError, match="torque range .* must contain 0"):
+        motor.kernel(0.01, (1.0, 3.0))
+    with pytest.raises(ConfigError, match="voltage_limit must be a finite number > 0"):
+        DCMotor(voltage_limit=0.0)
+
+
+def _limited_arm(integrator: str):
+    import dataclasses
+
+    from fuzzyctl.experiment import load_experiment
+
+    cfg = load_experiment("ex3_arm_tracking", ("simulation.noise_variance=0.0",))
+    motor = dataclasses.replace(cfg.mujoco.motor, voltage_limit=40.0, torque_limit=6.0)
+    return dataclasses.replace(cfg, mujoco=dataclasses.replace(
+        cfg.mujoco, motor=motor, integrator=integrator, timestep=0.001))
+
+
+@pytest.mark.parametrize("integrator", ["RK4", "Euler"])
+def test_the_arm_with_a_limited_drive_saturates_in_the_motor_state(integrator):
+    """Ex. 3 asks for more than 40 V and 6 N m at first: the motor state x_3 (what the law
+    measures) stays within +-6 N m, every step follows a hand integration of the motor
+    with the voltage clipped (RK4: each stage torque clipped too), the law's u is not
+    clipped, both engines give the same run, and the verdict counts the saturation."""
+    from fuzzyctl.metrics import compute_metrics
+    from fuzzyctl.runner import rollout_mujoco
+
+    cfg = _limited_arm(integrator)
+    law = cfg.build_controller()
+    runs = [rollout_mujoco(cfg, law, duration=2.0, engine=e) for e in ("compiled", "callback")]
+    traj = runs[0]
+    for name in ("x", "u", "actuator_force"):
+        np.testing.assert_array_equal(getattr(runs[0], name), getattr(runs[1], name))
+    assert np.max(np.abs(traj.x[:, 2])) == 6.0 and np.max(np.abs(traj.u)) > 40.0
+    h = 0.001
+
+    def clip(v, limit):
+        return min(max(v, -limit), limit)
+
+    def f(x, v):
+        return np.array([x[1], x[2] - x[1] - 10.0 * math.sin(x[0]),
+                         (clip(v, 40.0) - 0.5 * x[2] - 10.0 * x[1]) / 0.05])
+
+    for k in range(0, len(traj) - 1, 7):
+        x, v = traj.x[k], traj.u[k]
+        if integrator == "Euler":
+            want = DCMotor(voltage_limit=40.0, torque_limit=6.0).step(
+                torque=x[2], voltage=v, velocity=x[1], dt=h)
+            assert traj.x[k + 1, 2] == pytest.approx(want, rel=1e-12, abs=1e-12)
+            continue
+        ks, stage = [], x.copy()
+        for c in (0.0, 0.5, 0.5, 1.0):
+            stage = x + c * h * ks[-1] if ks else x.copy()
+            stage[2] = clip(stage[2], 6.0)
+            ks.append(f(stage, v))
+        want = x + h / 6 * (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3])
+        want[2] = clip(want[2], 6.0)
+        np.testing.assert_allclose(traj.x[k + 1], want, rtol=1e-12, atol=1e-12,
+                                   err_msg=f"step {k}")
+    metrics = compute_metrics(traj)
+    assert metrics["saturation_fraction"] > 0.01
+
+
+def test_the_motor_state_stays_inside_the_actuators_force_range():
+    """The geared arm's motor (forcerange +-2 N m at the motor shaft): x_3, the torque the
+    law measures, never exceeds what MuJoCo applies."""
+    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.runner import rollout_mujoco
+
+    cfg = load_experiment("robots/geared_arm", ("simulation.duration=3.0",))
+    traj = rollout_mujoco(cfg, cfg.build_controller())
+    assert np.max(np.abs(traj.x[:, 2])) <= 2.0
+    assert np.max(np.abs(traj.actuator_force)) <= 2.0

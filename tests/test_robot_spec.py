@@ -131,7 +131,7 @@ def test_the_motor_torque_range_comes_from_the_actuator_or_from_gravity(spec):
                            actuator="tau", motor=DCMotor())
     centres = default_afbc(configured_model(limited), limited).steps[2].memberships[2].centres
     assert centres == pytest.approx((-5.0, -2.5, 0.0, 2.5, 5.0))  # ctrlrange="-5 5"
-    geared = load_experiment("robots/geared_arm")  # forcerange +-40 N m through gear 20
+    geared = load_experiment("robots/geared_arm")  # forcerange +-2 N m (the motor's), gear 20
     assert geared.afbc.steps[2].memberships[2].centres == pytest.approx((-2, -1, 0, 1, 2))
 
 
@@ -484,7 +484,7 @@ def test_check_prints_the_derived_memberships_and_gains(capsys):
     assert "given in the spec: none (all derived)" in out
     assert "step 1: known model, alpha_1 = -8 z_1" in out
     assert "memberships x_1: centres [-2, -1, 0, 1, 2], widths [0.5, 0.5, 0.5, 0.5, 0.5]" in out
-    assert "x_3 [-2, 2] N m (the actuator's forcerange / gear)" in out
+    assert "x_3 [-2, 2] N m (the actuator's forcerange / gain)" in out
     assert "input gain at x0: d q''/d x_3 = " in out
 
 

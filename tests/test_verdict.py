@@ -149,7 +149,7 @@ def test_limited_upright_hinge_gets_the_tighter_of_range_and_tip_bound():
 def test_actuator_limits_in_bounds():
     b = model_bounds(_pole(ctrlrange='ctrlrange="-3 3"'), "hinge", "push")
     assert b["actuator"] == {"name": "push", "command": "u", "ctrlrange": [-3.0, 3.0],
-                             "forcerange_over_gear": None}
+                             "forcerange_over_gain": None}
 
 
 # ------------------------------------------------------------------ hand-built runs
@@ -307,11 +307,11 @@ def test_saturation_fraction_at_ctrlrange_and_control_limit():
     assert saturation_fraction(_traj(), None, control_limit=2.0) == 0.0
 
 
-def test_saturation_of_the_motor_torque_against_forcerange_over_gear():
+def test_saturation_of_the_motor_torque_against_forcerange_over_gain():
     traj = _traj()
     traj.x = np.column_stack([traj.x, np.where(traj.t >= 9.0, 2.0, 0.5)])
     bounds = {"actuator": {"name": "m", "command": "x_3", "ctrlrange": None,
-                           "forcerange_over_gear": [-2.0, 2.0]}}
+                           "forcerange_over_gain": [-2.0, 2.0]}}
     assert saturation_fraction(traj, bounds) == pytest.approx(101 / 1001)
 
 

@@ -44,11 +44,25 @@ from fuzzyctl.plants.analytic import OneLinkArm
 
 
 @njit(**INLINE)
+def limited_voltage(params, voltage):
+    """The armature voltage the amplifier delivers: ``voltage`` within +-its limit."""
+    return min(max(voltage, -params[3]), params[3])
+
+
+@njit(**INLINE)
+def limited_torque(params, torque):
+    """The torque the drive allows: within [params[4], params[5]] (its current limit
+    times K_m, and what the actuator applies: its ctrlrange, forcerange / gain)."""
+    return min(max(torque, params[4]), params[5])
+
+
+@njit(**INLINE)
 def motor_step(params, torque, voltage, velocity):
-    """tau one physics step later, exact for u and q' held (module docstring);
-    params = [K_m, H, 1 - exp(-h H / M)] (:meth:`DCMotor.kernel`)."""
-    target = (voltage - params[0] * velocity) / params[1]
-    return torque + (target - torque) * params[2]
+    """tau one physics step later, exact for u and q' held (module docstring), with the
+    voltage and torque limits; params = [K_m, H, 1 - exp(-h H / M), V_max, tau_min,
+    tau_max] (:meth:`DCMotor.kernel`)."""
+    target = (limited_voltage(params, voltage) - params[0] * velocity) / params[1]
+    return limited_torque(params, torque + (target - torque) * params[2])
 
 
 @njit(**JIT)
@@ -63,16 +77,28 @@ def _positive(name: str, value: float) -> None:
 
 @dataclass(frozen=True, kw_only=True)
 class DCMotor:
-    """M tau' + H tau = u - K_m q' (Example 3); tau in N m, u in V, q' in rad/s."""
+    """M tau' + H tau = u - K_m q' (Example 3); tau in N m, u in V, q' in rad/s.
+
+    Limits, as a real drive has them (None: none, the paper's model): ``voltage_limit``
+    (V): the amplifier delivers at most +-this armature voltage, u plus any input
+    disturbance; ``torque_limit`` (N m): the drive's current limit times K_m, the motor
+    torque (the state x_3 the law measures) stays within +-this. They act inside the
+    motor model, so the state saturates; the law's u is not clipped.
+    """
 
     inductance: float = 0.05  # M, armature inductance (V s / (N m))
     resistance: float = 0.5  # H, armature resistance (V / (N m))
     back_emf: float = 10.0  # K_m, back-EMF constant (V s / rad)
+    voltage_limit: float | None = None  # V_max (V)
+    torque_limit: float | None = None  # tau_max = K_m i_max (N m)
 
     def __post_init__(self) -> None:
         _positive("inductance", self.inductance)
         _positive("resistance", self.resistance)
         _positive("back_emf", self.back_emf)
+        for name in ("voltage_limit", "torque_limit"):
+            if getattr(self, name) is not None:
+                _positive(name, getattr(self, name))
 
     @classmethod
     def from_plant(cls, plant: OneLinkArm) -> DCMotor:
@@ -105,10 +131,21 @@ class DCMotor:
         return float(_motor_step(self.kernel(dt), float(torque), float(voltage),
                                  float(velocity)))
 
-    def kernel(self, dt: float) -> np.ndarray:
-        """[K_m, H, 1 - exp(-dt H / M)]: the motor over steps of ``dt`` s, for
-        :func:`motor_step`."""
-        return np.array([self.back_emf, self.resistance, -math.expm1(-dt / self.time_constant)])
+    def kernel(self, dt: float, torque_range: tuple[float, float] | None = None
+               ) -> np.ndarray:
+        """[K_m, H, 1 - exp(-dt H / M), V_max, tau_min, tau_max]: the motor over steps of
+        ``dt`` s, for :func:`motor_step`; the torque range is +-``torque_limit`` narrowed
+        to ``torque_range`` (what the actuator applies) when given; inf for none."""
+        inf = math.inf
+        volts = inf if self.voltage_limit is None else float(self.voltage_limit)
+        top = inf if self.torque_limit is None else float(self.torque_limit)
+        low, high = -top, top
+        if torque_range is not None:
+            low, high = max(low, float(torque_range[0])), min(high, float(torque_range[1]))
+        if not low <= 0.0 <= high:
+            raise ConfigError(f"the motor's torque range [{low}, {high}] must contain 0")
+        return np.array([self.back_emf, self.resistance, -math.expm1(-dt / self.time_constant),
+                         volts, low, high])
 
     def mujoco_parameters(self) -> dict[str, float]:
         """MuJoCo dcmotor parameters: K = K_m, R = H K_m, L = M K_m."""

@@ -83,7 +83,7 @@ from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended, control_callback, shared_callback
 from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.verdict import bound_arrays, model_bounds
+from fuzzyctl.verdict import actuator_ctrl_limits, bound_arrays, model_bounds
 
 StepObserver = Callable[[mujoco.MjModel, mujoco.MjData, int], None]
 
@@ -226,7 +226,8 @@ _MODE_NAMES = ("none", "force", "motor")
 _UD_MAGIC, _UD_DATA, _UD_ARMED, _UD_APPLIED, _UD_U, _UD_STEP_T, _UD_STEP_TIME = 1, 2, 3, 4, 5, 6, 7
 _UD_CTRL, _UD_TERMS, _UD_OFFSET, _UD_MODE, _UD_DOF, _UD_TAU, _UD_KSUM = 8, 9, 10, 11, 12, 13, 14
 _UD_KPREV, _UD_STAGE, _UD_KM, _UD_RES, _UD_IND, _UD_H = 15, 16, 17, 18, 19, 20
-_UD_HEADER = 20
+_UD_VMAX, _UD_TLOW, _UD_THIGH = 21, 22, 23
+_UD_HEADER = 23
 _MAGIC = 6.02214076e23 * 1.380649e-23  # an unlikely userdata value
 _RK4_C = (0.0, 0.5, 0.5, 1.0)  # stage offsets
 _RK4_W = (1.0, 2.0, 2.0, 1.0)  # stage weights (/ 6)
@@ -253,10 +254,11 @@ def userdata_needed(motor: object | None, disturbance: SineSum, integrator: str)
     return context_size(stage_mode(motor, disturbance, integrator), len(disturbance.amplitudes))
 
 
-def write_context(ud: np.ndarray, mode: int, plant: MujocoPlant, disturbance: Signal,
-                  h: float, address: int = 0) -> None:
+def write_context(ud: np.ndarray, mode: int, plant: MujocoPlant, plan: loop.LoopPlan,
+                  address: int = 0) -> None:
     """Fill a step's context (module comment above) for a run: mode, ctrl and dof index,
-    motor constants, step, disturbance; ``address``: the MjData it belongs to."""
+    motor constants and limits, step, disturbance; ``address``: the MjData it is for."""
+    disturbance, h = plan.disturbance, plan.h
     end, count = ud.shape[0], disturbance.amplitudes.shape[0]
     ud[:] = 0.0
     ud[end - _UD_MAGIC] = _MAGIC
@@ -269,6 +271,7 @@ def write_context(ud: np.ndarray, mode: int, plant: MujocoPlant, disturbance: Si
         motor = plant.motor
         ud[end - _UD_KM], ud[end - _UD_RES] = motor.back_emf, motor.resistance
         ud[end - _UD_IND] = motor.inductance
+        ud[end - _UD_VMAX], ud[end - _UD_TLOW], ud[end - _UD_THIGH] = plan.motor[3:6]
     ud[end - _UD_TERMS] = count
     ud[end - _UD_OFFSET] = disturbance.offset
     lo = end - _UD_HEADER - 3 * count
@@ -310,13 +313,21 @@ def stage_command_kernel(ud, now, velocity):
         return drive
     stage, h, tau_k = int(ud[end - _UD_STAGE]), ud[end - _UD_H], ud[end - _UD_TAU]
     if stage >= 4:  # a call after the step (an extra mj_forward): tau_{k+1}
-        return tau_k + h / 6.0 * ud[end - _UD_KSUM]
+        return _torque_within(ud, tau_k + h / 6.0 * ud[end - _UD_KSUM])
     tau = tau_k + _RK4_C[stage] * h * ud[end - _UD_KPREV] if stage > 0 else tau_k
+    tau = _torque_within(ud, tau)
+    drive = min(max(drive, -ud[end - _UD_VMAX]), ud[end - _UD_VMAX])
     rate = (drive - ud[end - _UD_RES] * tau - ud[end - _UD_KM] * velocity) / ud[end - _UD_IND]
     ud[end - _UD_KSUM] += _RK4_W[stage] * rate
     ud[end - _UD_KPREV] = rate
     ud[end - _UD_STAGE] = stage + 1
     return tau
+
+
+@njit(**INLINE)
+def _torque_within(ud, tau):
+    end = ud.shape[0]
+    return min(max(tau, ud[end - _UD_TLOW]), ud[end - _UD_THIGH])
 
 
 @njit(**INLINE)
@@ -326,7 +337,8 @@ def stages_end_kernel(ud, st):
     end = ud.shape[0]
     if ud[end - _UD_STAGE] != 4.0:
         return False
-    st.held[loop.TORQUE_NEXT] = ud[end - _UD_TAU] + ud[end - _UD_H] / 6.0 * ud[end - _UD_KSUM]
+    st.held[loop.TORQUE_NEXT] = _torque_within(
+        ud, ud[end - _UD_TAU] + ud[end - _UD_H] / 6.0 * ud[end - _UD_KSUM])
     return True
 
 
@@ -480,6 +492,17 @@ def _record(k, counts, force, actuator, phys):
     _record_kernel(k, counts, force, actuator, phys)
 
 
+def actuator_torque_range(model: mujoco.MjModel, actuator: int) -> tuple[float, float]:
+    """The motor torque (the ctrl of its torque actuator) that MuJoCo applies unclamped:
+    the intersection of the actuator's ctrl limits
+    (:func:`fuzzyctl.verdict.actuator_ctrl_limits`). The motor state is kept inside it, so
+    what the law measures (x_3) is what MuJoCo applies."""
+    low, high = -np.inf, np.inf
+    for lo, hi in actuator_ctrl_limits(model, actuator).values():
+        low, high = max(low, lo), min(high, hi)
+    return low, high
+
+
 def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum,
           settings: MujocoSettings, seed: int) -> loop.LoopPlan:
     """Check the law fits the plant, turn the periods into whole step counts.
@@ -504,7 +527,8 @@ def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum,
         noise=loop.noise_samples(seed, settings.noise_variance, steps // noise_steps + 1),
         control_bound=float(settings.control_bound), state_bound=np.ascontiguousarray(bound),
         reference=reference.kernel(), disturbance=settings.input_disturbance.kernel(),
-        motor=plant.motor.kernel(h) if plant.motor is not None else np.zeros(0),
+        motor=(plant.motor.kernel(h, actuator_torque_range(plant.model, plant.actuator_id))
+               if plant.motor is not None else np.zeros(0)),
         control_limit=_limit(settings.control_limit))
 
 
@@ -707,6 +731,11 @@ def simulate_mujoco(
     bounds = settings.bounds if settings.bounds is not None else model_bounds(
         plant.model, plant.joint_id, plant.actuator_id, motor=plant.motor is not None)
     low, high = bound_arrays(bounds)
+    if plant.motor is not None:  # where the motor saturates (verdict: saturation fraction)
+        volts, t_low, t_high = (float(v) for v in plan.motor[3:6])
+        bounds = bounds | {"motor": {
+            "voltage_limit": volts if np.isfinite(volts) else None,
+            "torque_range": [v if np.isfinite(v) else None for v in (t_low, t_high)]}}
     meta = {
         "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
         "actuator": plant.actuator, "timestep": h,
@@ -792,7 +821,7 @@ def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, mode, bar
     counts = _counts_view(data)
     jq, jv, ic = plant.indices
     if mode != NO_STAGES:
-        write_context(data.userdata, mode, plant, plan.disturbance, plan.h, data._address)
+        write_context(data.userdata, mode, plant, plan, data._address)
 
     compiled = _COMPILED[uses_jet_arrays(kernel)]
 
@@ -815,7 +844,7 @@ def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, mode, bar
 def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, mode, on_step, bar):
     context = np.zeros(max(context_size(mode, plan.disturbance.amplitudes.shape[0]), 1))
     if mode != NO_STAGES:
-        write_context(context, mode, plant, plan.disturbance, plan.h)
+        write_context(context, mode, plant, plan)
     closed = _ClosedLoop(plant, data, law, plan, st, log, kernel, phys.qpos, mode, context)
     counts, actuator = _counts_view(data), plant.actuator_id
     with control_callback(closed) as previous:
