@@ -220,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except KeyboardInterrupt:
+        if argv is None:  # the program itself
+            _interrupt_handled()
         return _fail(args, "interrupted", EXIT_INTERRUPTED)
     except BrokenPipeError:  # `fuzzyctl list | head`: the reader left; say nothing
         with contextlib.suppress(OSError):
@@ -236,6 +238,16 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001  (one line; --debug shows the traceback)
         return _fail(args, f"internal error: {type(exc).__name__}: {exc} (a bug in fuzzyctl; "
                      "rerun with --debug and report the traceback)", EXIT_INTERNAL)
+
+
+def _interrupt_handled() -> None:
+    """Let the process exit with our status 130: CPython exits by SIGINT instead when the
+    interrupt passed through an embedded evaluation on its way here (numba importing scipy
+    inside MuJoCo's control callback does), although it was handled."""
+    with contextlib.suppress(Exception):  # a CPython flag (without it: killed by SIGINT)
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
 
 
 def _fail(args: argparse.Namespace, message: str, code: int) -> int:
