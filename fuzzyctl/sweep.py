@@ -163,7 +163,22 @@ def _guard(config, backend: str, engine: str | None):
     # Python (the callback engine; NUMBA_DISABLE_JIT falls back to it) runs alone.
     if engine == "callback" or numba.config.DISABLE_JIT:
         return _MUJOCO_GUARD.exclusive()
+    if not _WARM.is_set():
+        return _first_compiled_run()
     return _MUJOCO_GUARD.shared()
+
+
+_WARM = threading.Event()  # set once a compiled MuJoCo run got through in this process
+
+
+@contextmanager
+def _first_compiled_run() -> Iterator[float]:
+    """The process's first compiled MuJoCo runs, alone until one gets through: the
+    compiled engine links libmujoco, builds its callback and checks MuJoCo's data layout
+    on first use, which two threads must not do at once."""
+    with _MUJOCO_GUARD.exclusive() as waited:
+        yield waited
+        _WARM.set()  # not reached when the run raised
 
 
 _THREAD = threading.local()  # in a pool thread: pooled = True; during a run: caught
