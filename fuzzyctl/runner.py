@@ -118,7 +118,7 @@ def run_experiment(
         manifest |= {"success": metrics["success"], "summary": metrics["summary"],
                      "message": traj.message}
         write_json(run_dir / "metrics.json", metrics)
-        files += _write_plots(run_dir, config, controller, traj)
+        files += _write_plots(run_dir, config, controller, traj, metrics)
         if video and backend == "mujoco" and len(traj) > 1:
             from fuzzyctl.mujoco_plant import configured_model
             from fuzzyctl.render import render_video
@@ -132,13 +132,14 @@ def run_experiment(
 
 
 def _write_plots(run_dir: Path, config: ExperimentConfig, controller: str,
-                 traj: Trajectory) -> list[str]:
+                 traj: Trajectory, metrics: dict) -> list[str]:
+    """response.png, titled with the verdict when the run did not track."""
     from fuzzyctl.plots import plot_paper_figure, save_figure
     from fuzzyctl.studies.figures import adaptive_panels
 
     layout = "split" if controller == "afbc" and len(config.afbc.steps) > 2 else "joint"
     panels = adaptive_panels(config, layout) if controller == "afbc" else []
-    status = "" if traj.success else f" — DIVERGED: {traj.message}"
+    status = "" if metrics["success"] else f" — {metrics['summary']}"
     fig = plot_paper_figure({controller: traj}, title=f"{config.name} ({controller}, "
                             f"{traj.meta.get('backend', '')}){status}", adaptive_labels=panels)
     save_figure(fig, run_dir / "response.png")
