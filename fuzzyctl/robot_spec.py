@@ -88,7 +88,7 @@ from fuzzyctl.experiment import (
     read_experiment_data,
 )
 from fuzzyctl.laws.afbc import StepDesign
-from fuzzyctl.models import joint_id, load_spec, model_path
+from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
 from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended
@@ -172,7 +172,7 @@ def _gear(model: mujoco.MjModel, actuator: int) -> float:
 def actuator_limits(model: mujoco.MjModel, actuator: str) -> dict[str, tuple[float, float]]:
     """The actuator's limits, in ctrl units (:func:`fuzzyctl.verdict.actuator_ctrl_limits`)."""
     return actuator_ctrl_limits(
-        model, int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, actuator)))
+        model, actuator_id(model, actuator))
 
 
 def _holding_torque(plant: MujocoPlant, low: float, high: float) -> float:
@@ -181,7 +181,7 @@ def _holding_torque(plant: MujocoPlant, low: float, high: float) -> float:
     data = mujoco.MjData(model)
     jid = joint_id(model, plant.joint)
     qadr, dof = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
-    aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+    aid = plant.actuator_id
     worst = 0.0
     with callbacks_suspended():
         for q in np.linspace(low, high, HOLD_SAMPLES):
@@ -214,7 +214,7 @@ def state_ranges(plant: MujocoPlant, *, centre: float = 0.0) -> tuple[StateRange
     speed = HINGE_SPEED if kind == "hinge" else SLIDE_SPEED
     ranges = [position, StateRange(-speed, speed, vel_unit, f"default +-{speed:g}")]
     if plant.motor is not None:
-        aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+        aid = plant.actuator_id
         unit = _actuator_units(model, aid)
         limits = actuator_limits(model, plant.actuator)
         if limits:
@@ -387,7 +387,7 @@ def input_gain(plant: MujocoPlant, x0: np.ndarray) -> float:
     with two ``mj_forward`` calls inside the actuator's ctrlrange."""
     model = plant.model
     data = mujoco.MjData(model)
-    aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+    aid = plant.actuator_id
     dof = int(model.jnt_dofadr[joint_id(model, plant.joint)])
     base = float(x0[2]) if plant.motor is not None else 0.0
     lo, hi = (-math.inf, math.inf)
@@ -442,7 +442,7 @@ def validate_mujoco(config: ExperimentConfig) -> MujocoPlant:
         )
     gain = input_gain(plant, np.asarray(config.x0, dtype=float))
     if not gain > 0:
-        aid = int(mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+        aid = plant.actuator_id
         gear = _gear(plant.model, aid)
         what = "x_3 (the motor torque)" if plant.motor is not None else "u"
         if abs(gain) < 1e-12:
@@ -491,7 +491,7 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
     model = plant.model
     kind = _joint_kind(model, plant.joint)
     pos_unit, vel_unit = _units(kind)
-    aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+    aid = plant.actuator_id
     target = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.actuator_trnid[aid, 0]))
     gear = _gear(model, aid)
     limits = actuator_limits(model, plant.actuator)
@@ -812,7 +812,7 @@ def _warnings(config: ExperimentConfig, plant: MujocoPlant,
               limits: dict[str, tuple[float, float]], file_step: float) -> list[str]:
     model = plant.model
     out = []
-    aid = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, plant.actuator))
+    aid = plant.actuator_id
     if limits and plant.motor is None:
         out.append("MuJoCo clamps u to the actuator's " + " and ".join(
             f"{k} {_fmt(v)}" for k, v in limits.items()) + "; the law does not know it: a "

@@ -53,7 +53,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from fuzzyctl.models import joint_id
+from fuzzyctl.models import actuator_id, joint_id
 from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.trajectory import Trajectory
 
@@ -148,10 +148,7 @@ def _wrap(angle: float) -> float:
 def _driven_joint(model: mujoco.MjModel, actuator: str | int | None) -> tuple[int | None, int]:
     if actuator is None:
         return None, -1
-    aid = actuator if isinstance(actuator, int) else int(
-        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, actuator))
-    if aid < 0:
-        return None, -1
+    aid = actuator if isinstance(actuator, int) else actuator_id(model, actuator)
     if int(model.actuator_trntype[aid]) in _JOINT_TRANSMISSIONS:
         return int(model.actuator_trnid[aid, 0]), aid
     return None, aid

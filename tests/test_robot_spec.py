@@ -510,3 +510,21 @@ def test_robot_specs_resolve_by_name_under_experiments():
     with pytest.raises(ConfigError, match=r"no experiment file at .*nope\.toml"):
         experiment_path("nope.toml")
     assert math.isclose(load_experiment("robots/dmc_pendulum").mujoco.timestep, 0.02)
+
+
+def test_an_unnamed_actuator_addressed_by_index_gets_its_own_limits():
+    """'#k' names an unnamed actuator: its limits (not the last actuator's) and the joint
+    it drives are read."""
+    from fuzzyctl.robot_spec import actuator_limits
+    from fuzzyctl.verdict import model_bounds
+
+    model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody>
+      <body><joint name="a" type="hinge"/><geom size=".1" mass="1"/>
+        <body pos="0 0 -.5"><joint name="b" type="hinge"/><geom size=".1" mass="1"/></body>
+      </body></worldbody><actuator>
+      <motor joint="a" ctrlrange="-3 3"/><motor joint="b" ctrlrange="-7 7"/>
+    </actuator></mujoco>""")
+    assert actuator_limits(model, "#0") == {"ctrlrange": (-3.0, 3.0)}
+    assert actuator_limits(model, "#1") == {"ctrlrange": (-7.0, 7.0)}
+    roles = {j["name"]: j["role"] for j in model_bounds(model, "b", "#0")["joints"]}
+    assert roles == {"a": "driven", "b": "controlled"}
