@@ -68,11 +68,16 @@ def _parser() -> argparse.ArgumentParser:
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
         parents=[_debug_option(False)],
     )
+    from fuzzyctl import __version__
+
+    parser.add_argument("--version", action="version", version=f"fuzzyctl {__version__}")
     parser.register("action", "parsers", _SubParsers)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("list", help="list experiments, models and controllers",
-                       description="List the shipped experiment files, MJCF models and "
+    p = sub.add_parser("list", help="list experiments, plant specs, sweeps, models and "
+                       "controllers",
+                       description="List the shipped experiment files, plant specs, sweeps, "
+                       "MJCF models and "
                        "controllers.")
     p.set_defaults(func=cmd_list)
 
@@ -160,6 +165,14 @@ def cmd_list(args: argparse.Namespace) -> int:
             name = f"robots/{path.stem}"
             description = read_experiment_data(path, derive=False).get("description", "")
             print(f"  {name:22s} [mujoco] {description}")
+    from fuzzyctl.config import read_toml
+    from fuzzyctl.sweep_spec import sweeps_dir
+
+    sweeps = sorted(sweeps_dir().glob("*.toml"))
+    if sweeps:
+        print("sweeps (`fuzzyctl sweep NAME --out DIR`):")
+        for path in sweeps:
+            print(f"  {path.stem:22s} {read_toml(path).get('description', '')}")
     print("models:\n  " + "\n  ".join(available_models()))
     print("controllers:\n  " + "\n  ".join(CONTROLLERS))
     return 0

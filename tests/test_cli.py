@@ -24,8 +24,18 @@ def test_help_explains_every_subcommand(capsys):
 def test_list_names_experiments_models_and_controllers(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
-    for name in ("ex1_pendulum", "ex3_arm_tracking", "cartpole", "one_link_arm", "iafc"):
+    for name in ("ex1_pendulum", "ex3_arm_tracking", "cartpole", "one_link_arm", "iafc",
+                 "robots/geared_arm", "ex1_pole_mujoco"):
         assert name in out
+
+
+def test_version_is_the_packages(capsys):
+    import fuzzyctl
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"fuzzyctl {fuzzyctl.__version__}"
 
 
 def test_run_writes_a_complete_results_folder(tmp_path, capsys):
