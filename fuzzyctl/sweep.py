@@ -18,7 +18,8 @@ one column that differs), ``iae_boxplot.png``, ``heatmap.png`` and ``manifest.js
 Executors (:func:`execute`): by default a pool of ``workers`` threads in this process:
 the compiled loops release the GIL and the models (:func:`fuzzyctl.runner.cached_model`),
 compiled laws and imports stay warm from run to run. MuJoCo's control callback is one per
-process, so runs that install one (the callback engine, a staged input disturbance) take
+process: the compiled engine's own (a staged input disturbance, the motor at RK4's
+stages) is shared by the threads, a callback written in Python (the callback engine) takes
 turns with every other MuJoCo run (:class:`_CallbackGuard`). Or a local process pool
 (``pool = "processes"`` in the sweep file, or ``run_sweep(pool=...)``; 'spawn' processes,
 because MuJoCo and fork do not mix well; a run that kills its process is found and
