@@ -47,7 +47,7 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     sections["paper"] = {"path": str(out / "paper"), "seconds": time.perf_counter() - started}
 
     overrides = ("simulation.duration=3.0",) if quick else ()
-    bar = progress_bar(total=len(MUJOCO_RUNS), desc="mujoco runs")
+    bar = progress_bar(total=len(MUJOCO_RUNS), desc="mujoco runs", unit="run", keep=True)
     for name, controller in MUJOCO_RUNS:
         t0 = time.perf_counter()
         record = run_experiment(load_experiment(name, overrides), backend="mujoco",

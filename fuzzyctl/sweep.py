@@ -586,7 +586,7 @@ def run_sweep(
     for stale in runs_dir.glob(".*.tmp"):  # a write cut short by a kill (io.atomic_path)
         stale.unlink(missing_ok=True)
     bar = progress_bar(total=len(todo), desc=f"sweep {sweep.name}", enabled=progress,
-                       unit="run")
+                       unit="run", keep=True)
     failures = 0
 
     def on_result(record: dict) -> None:

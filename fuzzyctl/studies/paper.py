@@ -193,7 +193,8 @@ def reproduce_paper(
     results: dict[tuple[str, str], RunResult] = {}
 
     jobs = paper_runs()
-    bar = progress_bar(total=len(jobs), desc="paper runs", enabled=progress, unit="run")
+    bar = progress_bar(total=len(jobs), desc="paper runs", enabled=progress, unit="run",
+                       keep=True)
     for name, controller in jobs:
         bar.set_postfix_str(f"{name} / {controller}")
         choice = choose_step(configs[name], candidates, controller=controller,

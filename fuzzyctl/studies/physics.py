@@ -391,7 +391,7 @@ def write_physics_table(
     out.mkdir(parents=True, exist_ok=True)
     by_id = {_job_id(v, c): (v, c) for v, c in jobs}
     bar = progress_bar(total=len(payloads), desc="physics table", enabled=progress,
-                       unit="run")
+                       unit="run", keep=True)
 
     def on_result(record: dict) -> None:
         variant, controller = by_id[record["id"]]

@@ -102,7 +102,8 @@ def iafc_survival(
     ghats: dict[str, dict[str, np.ndarray]] = {}
     records: list[dict] = []
     jobs = [(p, s) for p in (False, True) for s in seeds]
-    bar = progress_bar(total=len(jobs), desc="IAFC seeds", enabled=progress, unit="run")
+    bar = progress_bar(total=len(jobs), desc="IAFC seeds", enabled=progress, unit="run",
+                       keep=True)
     for projection, seed in jobs:
         bar.set_postfix_str(f"seed {seed}, projection {projection}")
         record, traj, ghat = _survival_run(data, seed, projection, overrides,
