@@ -12,6 +12,7 @@ every way it can be unreadable into a :class:`ConfigError` naming the file.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import tomllib
@@ -106,6 +107,12 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
     raise ConfigError(f"{where}: unsupported type {_describe(tp)}")
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``get_type_hints(cls)``, resolved once per class (it parses every annotation)."""
+    return get_type_hints(cls)
+
+
 def from_data(cls: type[T], data: Mapping[str, Any], *, where: str = "") -> T:
     """Build dataclass ``cls`` from ``data``, checking keys and types."""
     if not isinstance(data, Mapping):
@@ -113,7 +120,7 @@ def from_data(cls: type[T], data: Mapping[str, Any], *, where: str = "") -> T:
     hook = getattr(cls, "from_config", None)
     if hook is not None:
         return hook(data, where=where)
-    hints = get_type_hints(cls)
+    hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:

@@ -92,7 +92,9 @@ __all__ = [
 
 #: Start method of the local worker processes (see the module docstring).
 START_METHOD = "spawn"
-STATUSES = ("ok", "diverged", "failed")
+#: ok: tracked (the verdict's success); untracked: reached its horizon but the verdict
+#: failed (a joint on its limit, a fallen pole...); diverged: stopped early; failed: an error.
+STATUSES = ("ok", "untracked", "diverged", "failed")
 
 
 # ---------------------------------------------------------------------- one run
@@ -232,7 +234,7 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
 
     ``payload``: id, experiment_data, backend, controller, overrides, transient; optional
     engine and sample_period (the grid of the sum of |e_k|, default 0.01 s). Returns the
-    run's record: status ("ok", "diverged", "failed"), error, metrics, wall time (not
+    run's record: status (:data:`STATUSES`), error, metrics, wall time (not
     counting ``waited_s``, the time it waited for the MuJoCo callback), and with
     ``measure`` its ``measures``. Safe to call from several threads at once.
     """
@@ -259,8 +261,11 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
         metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                    for k, v in metrics.items()}  # JSON-ready: NaN and inf as None
         metrics["t_end"] = metrics.pop("duration")
-        record |= {"status": "ok" if traj.success else "diverged",
-                   "error": "" if traj.success else traj.message, "metrics": metrics,
+        tracked = traj.success and metrics.get("success") is True
+        status = "ok" if tracked else ("untracked" if traj.success else "diverged")
+        error = "" if tracked else (metrics.get("summary") or traj.message
+                                    if traj.success else traj.message)
+        record |= {"status": status, "error": error, "metrics": metrics,
                    "warnings": sorted({str(w.message) for w in caught})[:5]}
     except Exception as exc:  # noqa: BLE001  (recorded, the sweep goes on)
         record |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}",

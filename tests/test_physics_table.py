@@ -93,13 +93,17 @@ def test_end_stops_produce_contacts_and_the_nominal_rail_none():
     assert nominal["limits"] is False  # the cart-pole has no joint ranges
 
 
-def test_the_voltage_limit_reaches_the_run():
-    limited = run_variant(_variant_of("voltage_limit", "arm"), "afbc", horizon=0.5)
+def test_the_voltage_limit_reaches_the_motor():
+    """The drive's 12 V limit is inside the motor model: the law still asks for more (u is
+    not clipped) and the motor torque follows a clipped voltage instead, so the runs
+    differ."""
+    variant = _variant_of("voltage_limit", "arm")
+    assert "mujoco.motor.voltage_limit=12.0" in variant.config_overrides()
+    assert variant.config().mujoco.motor.voltage_limit == 12.0
+    limited = run_variant(variant, "afbc", horizon=0.5)
     free = run_variant(_variant_of("nominal", "arm"), "afbc", horizon=0.5)
-    assert "simulation.control_limit=12.0" in _variant_of("voltage_limit", "arm"
-                                                          ).config_overrides()
-    assert free["max_control"] > 12.0  # the law asks for more ...
-    assert limited["max_control"] == pytest.approx(12.0, rel=0, abs=1e-12)  # ... and gets 12
+    assert free["max_control"] > 12.0 and limited["max_control"] > 12.0
+    assert limited["iae"] != free["iae"]
 
 
 def test_a_variant_as_config_overrides_is_the_variant():

@@ -155,7 +155,8 @@ def test_sweep_writes_one_row_per_run_with_the_axis_values(pool_sweep):
     by_seed = {(r["afbc.steps.1.k"], r["afbc.steps.1.rate_theta"], r["seed"]): r["iae"]
                for r in rows}
     assert by_seed[("3.0", "4.0", "0")] != by_seed[("3.0", "4.0", "1")]
-    assert result.counts == {"ok": 8, "diverged": 0, "failed": 0, "pending": 0}
+    assert result.counts == {"ok": 8, "untracked": 0, "diverged": 0, "failed": 0,
+                             "pending": 0}
     for name in ("iae_boxplot.png", "heatmap.png", "manifest.json"):
         assert (out / name).stat().st_size > 0
     manifest = json.loads((out / "manifest.json").read_text())
@@ -400,3 +401,26 @@ def test_the_callback_guard_keeps_exclusive_runs_alone_and_lets_shared_ones_over
     for thread in threads:
         thread.join(5)
     assert ("x",) in seen and all(len(s) == 1 for s in seen if "x" in s)
+
+
+def test_a_run_that_completes_without_tracking_is_untracked_not_ok(monkeypatch):
+    """The verdict decides: a run that reached its horizon but failed a criterion is
+    'untracked', with the verdict's summary as its error."""
+    import fuzzyctl.metrics
+    from fuzzyctl.experiment import read_experiment_data
+    from fuzzyctl.sweep import execute_run
+
+    real = fuzzyctl.metrics.compute_metrics
+
+    def failing(traj, **kwargs):
+        return real(traj, **kwargs) | {"success": False,
+                                       "summary": "failed: on_limit at t = 0.40 s"}
+
+    payload = {"id": "x", "experiment_data": read_experiment_data("ex1_pendulum"),
+               "backend": "analytic", "controller": "afbc", "transient": 0.5,
+               "overrides": ["simulation.duration=0.5"]}
+    assert execute_run(payload)["status"] == "ok"
+    monkeypatch.setattr(fuzzyctl.metrics, "compute_metrics", failing)
+    record = execute_run(payload)
+    assert record["status"] == "untracked"
+    assert record["error"] == "failed: on_limit at t = 0.40 s"

@@ -58,9 +58,12 @@ raised by the law propagates out as it is; the previous callback is restored eit
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import glob
 import os
+import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -437,8 +440,9 @@ def _counts_view(data: mujoco.MjData) -> np.ndarray:
     timer = data.timer.duration
     address = timer.__array_interface__["data"][0] + timer.strides[0] * timer.shape[0]
     view = np.ctypeslib.as_array((ctypes.c_int * _N_COUNTS).from_address(address))
-    if "checked" not in _layout:
-        _layout["checked"] = _layout_matches()
+    with _NATIVE_LOCK:  # once per process, whichever thread comes first
+        if "checked" not in _layout:
+            _layout["checked"] = _layout_matches()
     if not _layout["checked"]:
         raise CompiledEngineUnavailableError(
             f"MuJoCo {mujoco.__version__} lays out mjData's ncon/nl differently; use "
@@ -546,6 +550,7 @@ _mj_get_state = types.ExternalFunction(
 _mj_set_state = types.ExternalFunction(
     "mj_setState", types.void(types.intp, types.intp, types.intp, types.intc))
 _native: dict = {}
+_NATIVE_LOCK = threading.RLock()
 
 
 
@@ -568,7 +573,13 @@ def _mujoco_library() -> str:
 
 
 def _ensure_native() -> dict:
-    """Link libmujoco for the compiled code (once per process); the staged callback."""
+    """Link libmujoco for the compiled code (once per process, whichever thread comes
+    first); the compiled callback."""
+    with _NATIVE_LOCK:
+        return _native or _link_native()
+
+
+def _link_native() -> dict:
     if not _native:
         for name, bit in (("mjSTATE_TIME", _MJ_STATE_TIME), ("mjSTATE_QVEL", _MJ_STATE_QVEL),
                           ("mjSTATE_CTRL", _MJ_STATE_CTRL),
@@ -728,8 +739,7 @@ def simulate_mujoco(
                          reference_order(law) + 1, alphas, torque0, len(data.warning))
     log = loop.new_log(steps, plant.order, st.adaptive.shape[0])
     phys = _physics_log(steps, plant.model.nq)
-    bounds = settings.bounds if settings.bounds is not None else model_bounds(
-        plant.model, plant.joint_id, plant.actuator_id, motor=plant.motor is not None)
+    bounds = settings.bounds if settings.bounds is not None else _model_bounds(plant)
     low, high = bound_arrays(bounds)
     if plant.motor is not None:  # where the motor saturates (verdict: saturation fraction)
         volts, t_low, t_high = (float(v) for v in plan.motor[3:6])
@@ -791,6 +801,29 @@ def simulate_mujoco(
         message = f"adaptive state became non-finite at t = {t_next:.3f} s"
     meta["stop"] = {"criterion": criterion, "t": t_stop, "detail": message}
     raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
+
+
+_BOUNDS: OrderedDict[tuple, tuple[mujoco.MjModel, dict]] = OrderedDict()
+_BOUNDS_KEPT = 32
+
+
+def _model_bounds(plant: MujocoPlant) -> dict:
+    """:func:`fuzzyctl.verdict.model_bounds` of the plant, once per model (a sweep reuses
+    the per-process model; ~120 mj_forward calls otherwise at every run). A copy: callers
+    may add to it."""
+    key = (plant.model._address, plant.joint_id, plant.actuator_id, plant.motor is not None)
+    with _NATIVE_LOCK:
+        hit = _BOUNDS.get(key)
+        if hit is not None and hit[0] is plant.model:  # the same, still living model
+            _BOUNDS.move_to_end(key)
+            return copy.deepcopy(hit[1])
+    bounds = model_bounds(plant.model, plant.joint_id, plant.actuator_id,
+                          motor=plant.motor is not None)
+    with _NATIVE_LOCK:
+        _BOUNDS[key] = (plant.model, bounds)  # the model kept alive: its address stays its
+        while len(_BOUNDS) > _BOUNDS_KEPT:
+            _BOUNDS.popitem(last=False)
+    return copy.deepcopy(bounds)
 
 
 def _outside_message(bounds: dict, qpos: np.ndarray, t: float) -> str:

@@ -144,7 +144,8 @@ def _base_row(variant: Variant, controller: str, horizon: float | None) -> dict[
         "settings": list(variant.settings), "voltage_limit": variant.voltage_limit,
         "controller": controller, "model_used_by_law": (
             "nominal analytic model" if controller == "ideal" else "none (model-free)"),
-        "status": "failed", "bounded": None, "t_diverged": None, "message": "",
+        "status": "failed", "bounded": None, "tracked": None, "verdict": None,
+        "t_diverged": None, "message": "",
         "error": None, "horizon": horizon, "t_reached": None, "iae": None, "iae_sum": None,
         "max_error_after_transient": None, "transient": None, "max_control": None,
         "max_actuator_force": None, "actuated_joint": None, "max_actuated_travel": None,
@@ -165,10 +166,11 @@ def physics_row(variant: Variant, controller: str, horizon: float | None,
     if record["status"] == "failed":
         row["error"] = row["message"] = record["error"]
         return row
-    metrics, bounded = record["metrics"], record["status"] == "ok"
+    metrics, bounded = record["metrics"], record["status"] in ("ok", "untracked")
     row.update(record["measures"])
     row.update({
         "status": "bounded" if bounded else "diverged", "bounded": bounded,
+        "tracked": record["status"] == "ok", "verdict": metrics.get("summary"),
         "t_diverged": None if bounded else metrics["t_end"], "t_reached": metrics["t_end"],
         "iae": metrics["iae"], "iae_sum": metrics["iae_sum"],
         "max_error_after_transient": metrics["max_error_after_transient"],
@@ -189,7 +191,7 @@ def run_variant(variant: Variant, controller: str, *, horizon: float | None = No
 
 def _status(row: Mapping) -> str:
     if row["status"] == "bounded":
-        return "yes"
+        return "yes" if row.get("tracked", True) else f"yes, but {row.get('verdict')}"
     if row["status"] == "diverged":
         return f"no: diverged at t = {row['t_diverged']:.2f} s"
     return f"failed: {row['error']}"
@@ -236,8 +238,8 @@ def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str
         "* bounded: the run completed its horizon inside the experiment's state bounds "
         "(Ex. 1: |x_1| <= pi/2, |x_2| <= 100; Ex. 3: |x_i| <= 1000) with a finite control; "
         "IAE and max |u| of a diverged run are those of its partial run up to divergence.",
-        "* max |u| is the law's output (before any actuator limit; for voltage_limit, the "
-        "clipped voltage). max |actuator force| is MuJoCo's data.actuator_force in each "
+        "* max |u| is the law's output (before any actuator limit, the voltage limit "
+        "included). max |actuator force| is MuJoCo's data.actuator_force in each "
         "physics step: the force the cart or the joint really received.",
         "* max |q| actuated joint: the position of the joint the actuator drives, after each "
         "step: for the cart-pole the cart (cart_slide, m), which Ex. 1's laws never "
@@ -248,9 +250,9 @@ def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str
         "constraint in some step (each with the end time of the first such step and the "
         "number of such steps).",
         "* Limits: force_limit uses the cart actuator's forcerange and torque_limit the arm "
-        "actuator's ctrlrange (MuJoCo clamps ctrl = motor torque; the motor state x_3 the "
-        "law sees is not clamped). voltage_limit clips the law's output "
-        "(simulation.control_limit).",
+        "actuator's ctrlrange (the motor state x_3 the law sees is kept within it, so it is "
+        "what MuJoCo applies). voltage_limit is the drive's (mujoco.motor.voltage_limit): "
+        "the motor's armature voltage saturates inside the motor model.",
         "* Every run is a sweep run on the compiled MuJoCo engine (the same numbers as the "
         "control-callback engine).",
         "* Noise: seeded (simulation.seed), added to the measured x_1 the law sees; the "
@@ -263,7 +265,8 @@ def format_physics_table(rows: Sequence[Mapping], *, quick: bool = False) -> str
 
 
 _CSV_FIELDS = ("robot", "experiment", "variant", "changed", "overrides", "controller",
-               "status", "bounded", "t_diverged", "horizon", "t_reached", "iae", "iae_sum",
+               "status", "bounded", "tracked", "verdict", "t_diverged", "horizon", "t_reached",
+               "iae", "iae_sum",
                "max_error_after_transient", "transient", "max_control", "max_actuator_force",
                "actuated_joint", "max_actuated_travel",
                "contacts", "contact_steps", "first_contact", "limits", "limit_steps",

@@ -3,7 +3,7 @@
 Every variant is the packaged model changed programmatically by :mod:`fuzzyctl.variants`
 (no copied XML; ``mujoco.overrides`` in the config): dry friction and extra damping on the
 joints, the cart's rail end stops as real contacts, actuator force / torque limits, a
-voltage limit (``simulation.control_limit``), pole and link mass and length +-30 %, and
+drive's voltage limit (``mujoco.motor.voltage_limit``), pole and link mass and length +-30 %, and
 more sensor noise. :meth:`Variant.config_overrides` turns one into the override strings a
 sweep run carries.
 """
@@ -37,8 +37,8 @@ class Variant:
         changed: what changed, in words and units (the table's "what changed").
         overrides: the model changes (:class:`fuzzyctl.variants.ModelOverrides`).
         settings: experiment overrides ``"section.key=value"`` (e.g. the noise variance).
-        voltage_limit: armature voltage limit (V): the law's output is clipped to +-this
-            (``simulation.control_limit``).
+        voltage_limit: the drive's armature voltage limit (V), inside the motor model
+            (``mujoco.motor.voltage_limit``): the motor state saturates, u is not clipped.
         quick: part of the quick subset.
     """
 
@@ -71,7 +71,7 @@ class Variant:
         if self.overrides != ModelOverrides():
             out.append(f"mujoco.overrides={toml_value(self.overrides.to_data())}")
         if self.voltage_limit is not None:
-            out.append(f"simulation.control_limit={toml_value(float(self.voltage_limit))}")
+            out.append(f"mujoco.motor.voltage_limit={toml_value(float(self.voltage_limit))}")
         return tuple(out)
 
     def config(self, *, horizon: float | None = None) -> ExperimentConfig:
@@ -155,11 +155,11 @@ VARIANTS: tuple[Variant, ...] = (
     _v("arm", "damping", "shoulder viscous damping B 1 -> 2 N m s/rad",
        {"joints": [{"name": "shoulder", "damping": 2.0}]}),
     _v("arm", "torque_limit",
-       "joint torque clamped to -/+5 N m (ctrlrange of joint_torque); the law still sees the "
-       "motor's unclamped torque as x_3",
+       "joint torque clamped to -/+5 N m (ctrlrange of joint_torque); the motor torque x_3 "
+       "the law sees is kept within it",
        {"actuators": [{"name": "joint_torque", "ctrlrange": [-5.0, 5.0]}]}),
     _v("arm", "voltage_limit",
-       "armature voltage clipped to -/+12 V (the law's output saturated before the motor)",
+       "the drive delivers at most -/+12 V (the motor's voltage saturates; u is not clipped)",
        voltage_limit=12.0, quick=True),
     _v("arm", "link_mass_+30%",
        "link mass 1.077 -> 1.401 kg, inertia x1.3: D 1 -> 1.3 kg m^2, N 10 -> 13 N m",
