@@ -54,7 +54,8 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
                                 controller=controller, out=out, progress=True)
         sections[f"mujoco {name} {controller}"] = {
             "path": str(record.path), "seconds": time.perf_counter() - t0,
-            "success": record.trajectory.success, "iae": record.metrics["iae"],
+            "completed": record.trajectory.success, "success": record.metrics["success"],
+            "summary": record.metrics["summary"], "iae": record.metrics["iae"],
         }
         bar.update(1)
     bar.close()
@@ -70,8 +71,10 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
              "|---|---|---|---|"]
     for key, info in sections.items():
         result = ""
-        if "success" in info:
-            result = ("bounded" if info["success"] else "DIVERGED") + f", IAE {info['iae']:.3g}"
+        if "success" in info:  # the verdict: tracked, or failed: <criterion> at t = ...
+            result = (info["summary"] if info["success"] else f"**{info['summary']}**"
+                      if info["completed"] else f"**DIVERGED: {info['summary']}**")
+            result += f", IAE {info['iae']:.3g}"
         lines.append(f"| {key} | {info['path']} | {info['seconds']:.0f} | {result} |")
     if kept is not None:
         lines += ["", f"The previous paper/, physics/ and summary.md were moved to {kept}."]

@@ -251,6 +251,8 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
                                apply_overrides(payload["experiment_data"], payload["overrides"]))
             # the measures too may reach MuJoCo (a model from the cache, compiled on a miss)
             with _guard(config, payload["backend"], payload.get("engine")) as waited:
+                # memory, orders; it may compile a model, so inside the guard too
+                config.check_run(payload["backend"], payload["controller"])
                 traj = rollout(config, backend=payload["backend"],
                                controller=payload["controller"],
                                engine=payload.get("engine"))

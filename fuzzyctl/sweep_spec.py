@@ -40,14 +40,13 @@ import itertools
 import json
 import math
 import os
-import tomllib
 import types
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Union, get_args, get_origin, get_type_hints
 
-from fuzzyctl.config import apply_overrides, from_data, parse_override
+from fuzzyctl.config import apply_overrides, from_data, parse_override, read_toml
 from fuzzyctl.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -489,10 +488,7 @@ def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any]) -> Sweep:
         path, raw = None, dict(name_or_path)
     else:
         path = sweep_path(name_or_path)
-        try:
-            raw = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        raw = read_toml(path)  # not UTF-8, too deep, not TOML: one line each
     try:
         spec = from_data(SweepSpec, raw)
     except ConfigError as exc:
