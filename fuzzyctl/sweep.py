@@ -708,10 +708,15 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     p.add_argument("--out", required=True, type=Path, metavar="DIR",
                    help="output folder (reuse it to resume)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes (default: all CPUs; 0 = in this process)")
+                   help="local workers (default: all CPUs; 0 = one at a time in this "
+                   "process)")
+    p.add_argument("--pool", choices=POOLS, default=None,
+                   help="local workers as threads of this process (the default: the "
+                   "compiled loops release the GIL, models stay warm) or as processes; "
+                   "default: the sweep file's pool key, else threads")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on the Dask cluster at ADDRESS (e.g. tcp://host:8786) instead "
-                   "of local processes; needs dask[distributed]")
+                   "of local workers; needs dask[distributed]")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="run at most N of the missing runs, then write the table")
     p.add_argument("--retry-failed", action="store_true",
@@ -726,7 +731,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"sweep {sweep.name}: {len(sweep.runs)} runs ({', '.join(sweep.controllers)} on "
           f"{sweep.spec.backend}) -> {args.out}")
     result = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
-                       limit=args.limit, retry_failed=args.retry_failed, argv=sys.argv)
+                       limit=args.limit, retry_failed=args.retry_failed, argv=sys.argv,
+                       pool=args.pool)
     c = result.counts
     for run_id, why in list(result.invalid.items())[:10]:
         print(f"  bad record {run_id}.json ({why}): run again")

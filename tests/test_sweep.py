@@ -424,3 +424,17 @@ def test_a_run_that_completes_without_tracking_is_untracked_not_ok(monkeypatch):
     record = execute_run(payload)
     assert record["status"] == "untracked"
     assert record["error"] == "failed: on_limit at t = 0.40 s"
+
+
+def test_the_cli_pool_flag_reaches_the_executor(tmp_path):
+    """`--pool processes` runs the sweep's runs in processes; the manifest says so."""
+    import json
+
+    from fuzzyctl.cli import main
+
+    out = tmp_path / "s"
+    code = main(["sweep", "ex1_gains", "--out", str(out), "--limit", "1", "--workers", "1",
+                 "--pool", "processes"])
+    assert code in (0, 1)  # the limit leaves runs pending
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["executor"]["kind"] == "process-pool"
