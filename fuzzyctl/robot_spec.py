@@ -418,7 +418,9 @@ def validate_mujoco(config: ExperimentConfig) -> MujocoPlant:
     if mj is None:
         raise ConfigError(f"experiment {config.name!r} has no [mujoco] table (model, joint, "
                           "actuator); add one to run it on MuJoCo")
-    plant = MujocoPlant.from_config(mj)
+    from fuzzyctl.runner import mujoco_plant  # (the runner imports this module's users)
+
+    plant = mujoco_plant(config)  # the per-process model the run will use: no recompile
     h = plant.timestep
     sim = config.simulation
     if mj.control_period is not None:
