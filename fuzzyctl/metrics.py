@@ -35,12 +35,14 @@ def compute_metrics(
       ``chattering_hz`` and ``warnings``.
     """
     e = np.abs(traj.error)
-    # the sample nearest to each point of the sample_period grid (exact when it divides)
+    # for each point of the sample_period grid, the first sample at or after it (exact
+    # when the step divides the period; a coarser step counts a sample once per grid point
+    # it covers, so the sum stays on the 0.01 s grid whatever the step)
     grid = np.arange(0.0, float(traj.t[-1]) + 1e-9, sample_period) if len(traj.t) else []
-    on_grid = np.unique(np.clip(np.searchsorted(traj.t, np.asarray(grid) - 1e-9), 0,
-                                max(len(traj.t) - 1, 0)))
+    on_grid = np.clip(np.searchsorted(traj.t, np.asarray(grid) - 1e-9), 0,
+                      max(len(traj.t) - 1, 0))
     late = traj.t >= transient
-    judged = verdict(traj)
+    judged = verdict(traj, transient=transient)
     return {
         "iae": trapezoid(e, traj.t),
         "iae_sum": float(np.sum(e[on_grid])) if len(e) else 0.0,

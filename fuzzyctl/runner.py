@@ -150,7 +150,8 @@ def with_cli_settings(
     config: ExperimentConfig, *, seed: int | None = None, duration: float | None = None,
     step: float | None = None,
 ) -> ExperimentConfig:
-    """Apply the CLI's --seed/--duration/--step on top of a loaded config."""
+    """Apply the CLI's --seed/--duration/--step on top of a loaded config; --seed is the
+    noise seed and IAFC's initial-parameter seed (``iafc.seed``) both."""
     changes = {}
     if seed is not None:
         changes["seed"] = seed
@@ -164,7 +165,10 @@ def with_cli_settings(
     mujoco = config.mujoco
     if step is not None and mujoco is not None:
         mujoco = dataclasses.replace(mujoco, timestep=step)
-    return dataclasses.replace(config, simulation=simulation, mujoco=mujoco)
+    iafc = config.iafc
+    if seed is not None and iafc is not None:
+        iafc = dataclasses.replace(iafc, seed=seed)
+    return dataclasses.replace(config, simulation=simulation, mujoco=mujoco, iafc=iafc)
 
 
 # ------------------------------------------------------ MuJoCo: a config unpacked once

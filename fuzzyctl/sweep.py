@@ -726,7 +726,8 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    """``fuzzyctl sweep``: run, then print the counts and where the table is."""
+    """``fuzzyctl sweep``: run, then print the counts and where the table is. Exit 1 when
+    runs failed (errors); diverged and untracked runs are results, counted on the line."""
     sweep = load_sweep(args.sweep_file)
     print(f"sweep {sweep.name}: {len(sweep.runs)} runs ({', '.join(sweep.controllers)} on "
           f"{sweep.spec.backend}) -> {args.out}")
@@ -738,8 +739,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"  bad record {run_id}.json ({why}): run again")
     if len(result.invalid) > 10:
         print(f"  ... and {len(result.invalid) - 10} more bad records, run again")
-    print(f"  ran {result.executed}, skipped {result.skipped} already done: {c['ok']} ok, "
-          f"{c['diverged']} diverged, {c['failed']} failed, {c['pending']} pending")
+    print(f"  ran {result.executed}, skipped {result.skipped} already done: {c['ok']} "
+          f"tracked, {c['untracked']} completed without tracking, {c['diverged']} "
+          f"diverged, {c['failed']} failed, {c['pending']} pending")
     failed = [row for row in result.rows if row["status"] == "failed"]
     for row in failed[:10]:
         print(f"  failed {row['id']}: {row['error']}")

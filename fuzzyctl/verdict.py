@@ -31,11 +31,14 @@ criterion               fails when
                         at a range end) for more than :data:`LIMIT_FRACTION` of the run
 ``contact``             more contacts than at t = 0 (``traj.contacts``: an end stop, the
                         floor) for more than :data:`CONTACT_FRACTION` of the run
+``lost_tracking``       (given a transient) after it, the rms of e = x_1 - y_m above
+                        :data:`TRACKING_FRACTION` of the reference's rms swing (a
+                        reference that moves; at the window's start)
 ======================  ===============================================================
 
 ``t`` of a fraction criterion is when the time spent on the limit (or in contact) first
 exceeded the fraction of the horizon; its detail gives the first touch. Analytic runs
-(no model, no bounds) get ``non_finite`` and ``stopped_early``.
+(no model, no bounds) get ``non_finite``, ``stopped_early`` and ``lost_tracking``.
 
 Reported beside the criteria, never changing ``success``: the saturation fraction (share
 of samples whose applied command is at the actuator's ctrlrange, its forcerange / gain,
@@ -439,9 +442,37 @@ def control_effort(traj: Trajectory) -> tuple[float, float]:
     return (float(np.max(np.abs(u))) if len(u) else 0.0), trapezoid(u * u, traj.t)
 
 
+TRACKING_FRACTION = 0.25
+"""``lost_tracking`` fails when, after the transient, the rms tracking error exceeds this
+share of the reference's own rms variation: a quarter of the signal missed is not tracking
+(the paper's runs stay under 15 %). Only for a reference that moves."""
+
+
+def _tracking_criterion(traj: Trajectory, transient: float | None) -> dict[str, Any] | None:
+    """rms(e) over t >= transient against TRACKING_FRACTION of rms(y_m - mean y_m)."""
+    if transient is None or not traj.success or not len(traj.t):
+        return None
+    late = traj.t >= transient
+    if late.sum() < 2:
+        return None
+    y_m = np.asarray(traj.y_m, dtype=float)[late]
+    swing = float(np.sqrt(np.mean((y_m - y_m.mean()) ** 2)))
+    if not swing > 1e-9:
+        return None  # regulation: the bounds judge it
+    e = np.asarray(traj.error, dtype=float)[late]
+    rms = float(np.sqrt(np.mean(e * e)))
+    if not rms > TRACKING_FRACTION * swing:
+        return None
+    return _failure("lost_tracking", float(traj.t[late][0]),
+                    f"rms error after t = {transient:g} s is {rms:.3g}, "
+                    f"{100 * rms / swing:.0f} % of the reference's rms swing {swing:.3g} "
+                    f"(more than {100 * TRACKING_FRACTION:.0f} %)")
+
+
 def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
             control_limit: float | None = None, limit_fraction: float = LIMIT_FRACTION,
-            contact_fraction: float = CONTACT_FRACTION) -> dict[str, Any]:
+            contact_fraction: float = CONTACT_FRACTION,
+            transient: float | None = None) -> dict[str, Any]:
     """Whether ``traj`` tracked: the module docstring's criteria, each failure with its time.
 
     Args:
@@ -520,6 +551,11 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
         contact = _contact_criterion(traj, contact_fraction)
         if contact is not None:
             failed.append(contact)
+    if transient is not None:
+        checked.append("lost_tracking")
+        lost = _tracking_criterion(traj, transient)
+        if lost is not None:
+            failed.append(lost)
     failed.sort(key=lambda f: f["t"])
     sat = saturation_fraction(traj, bounds, control_limit)
     chatter = chattering_hz(traj)

@@ -181,3 +181,14 @@ def test_a_completed_run_that_did_not_track_is_no_success(tmp_path, capsys, monk
     for name in ("metrics.json", "manifest.json"):
         data = json.loads((run_dir / name).read_text())
         assert data["success"] is False and data["summary"].startswith("failed: on_limit")
+
+
+def test_seed_sets_the_noise_and_the_iafc_initial_parameters():
+    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.runner import with_cli_settings
+
+    cfg = with_cli_settings(load_experiment("ex1_pendulum"), seed=3)
+    assert cfg.simulation.seed == 3 and cfg.iafc.seed == 3
+    law0 = load_experiment("ex1_pendulum").build_controller("iafc")
+    assert not np.array_equal(cfg.build_controller("iafc").initial_adaptive_state(),
+                              law0.initial_adaptive_state())

@@ -123,6 +123,13 @@ def test_metrics_iae_two_ways():
     m = compute_metrics(traj, transient=0.5)
     assert m["iae"] == pytest.approx(0.1)  # integral of 0.1 over 1 s
     assert m["iae_sum"] == pytest.approx(0.1 * 101)  # 101 samples on the 0.01 s grid
+    # a coarser step (0.02 s, dm_control's pendulum) keeps the 0.01 s grid: still 101
+    # terms, each 0.02 s sample counted for the grid points it covers
+    t = np.arange(0, 1.0 + 1e-9, 0.02)
+    e = np.full_like(t, 0.1)
+    coarse = Trajectory(t=t, x=np.column_stack([e, 0 * e]), y=e, y_m=0 * e, u=0 * e,
+                        z=np.zeros((len(t), 2)), adaptive=np.zeros((len(t), 0)))
+    assert compute_metrics(coarse, transient=0.5)["iae_sum"] == pytest.approx(0.1 * 101)
 
 
 def test_zoh_holds_u_over_the_control_period():

@@ -457,3 +457,23 @@ def test_paper_examples_on_mujoco_track(name):
         assert [x1["low"], x1["high"]] == pytest.approx([-TIP_BOUND, TIP_BOUND], abs=1e-9)
     else:  # Ex. 3's arm hangs (gravity restores it) and is unlimited: nothing bounds it
         assert x1["low"] is None and x1["high"] is None
+
+
+def test_a_run_that_lags_far_behind_the_reference_has_lost_tracking():
+    """After the transient, rms(e) against the reference's rms swing (0.5 sin t over
+    5-10 s: about 0.35): an offset of 0.05 (about 14 %) tracks, 0.2 (about 57 %) does not
+    (threshold 25 %)."""
+    def run(error: float) -> Trajectory:
+        traj = _traj(x1=lambda t: 0.5 * np.sin(t) + error)
+        traj.y_m = 0.5 * np.sin(traj.t)
+        return traj
+
+    assert compute_metrics(run(0.05), transient=5.0)["success"] is True
+    lost = compute_metrics(run(0.2), transient=5.0)
+    assert lost["success"] is False
+    (failure,) = lost["failed"]
+    assert failure["criterion"] == "lost_tracking" and failure["t"] == pytest.approx(5.0)
+    swing = float(np.std(0.5 * np.sin(np.arange(500, 1001) * 0.01)))
+    assert f"{100 * 0.2 / swing:.0f} %" in failure["detail"]
+    # regulation (a constant reference) is left to the bounds
+    assert compute_metrics(_traj(x1=lambda t: 0.3 + 0 * t), transient=5.0)["success"] is True
