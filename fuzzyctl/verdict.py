@@ -33,7 +33,8 @@ criterion               fails when
                         floor) for more than :data:`CONTACT_FRACTION` of the run
 ``lost_tracking``       (given a transient) after it, the rms of e = x_1 - y_m above
                         :data:`TRACKING_FRACTION` of the reference's rms swing (a
-                        reference that moves; at the window's start)
+                        reference that moves, a window of at least
+                        :data:`TRACKING_WINDOW`; at the window's start)
 ======================  ===============================================================
 
 ``t`` of a fraction criterion is when the time spent on the limit (or in contact) first
@@ -448,12 +449,17 @@ share of the reference's own rms variation: a quarter of the signal missed is no
 (the paper's runs stay under 15 %). Only for a reference that moves."""
 
 
+TRACKING_WINDOW = 5.0
+"""``lost_tracking`` judges only a window after the transient of at least this many seconds:
+a shorter one cannot tell the reference's swing from a piece of a slow sine."""
+
+
 def _tracking_criterion(traj: Trajectory, transient: float | None) -> dict[str, Any] | None:
     """rms(e) over t >= transient against TRACKING_FRACTION of rms(y_m - mean y_m)."""
     if transient is None or not traj.success or not len(traj.t):
         return None
     late = traj.t >= transient
-    if late.sum() < 2:
+    if late.sum() < 2 or traj.t[-1] - traj.t[late][0] < TRACKING_WINDOW - 1e-9:
         return None
     y_m = np.asarray(traj.y_m, dtype=float)[late]
     swing = float(np.sqrt(np.mean((y_m - y_m.mean()) ** 2)))

@@ -213,7 +213,7 @@ def test_a_bad_sweep_record_is_run_again_and_reported(capsys, tmp_path, sweep_fi
     printed = capsys.readouterr().out
     assert (f"bad record {bad.name} (not a record: a JSON {kind}, not an object): run again"
             in printed)
-    assert "ran 1, skipped 1 already done: 2 ok" in printed
+    assert "ran 1, skipped 1 already done: 2 tracked" in printed
     record = json.loads(bad.read_text())
     assert record["id"] == bad.stem and record["status"] == "ok"
     assert not (out / INCOMPLETE).exists()

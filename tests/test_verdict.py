@@ -475,5 +475,11 @@ def test_a_run_that_lags_far_behind_the_reference_has_lost_tracking():
     assert failure["criterion"] == "lost_tracking" and failure["t"] == pytest.approx(5.0)
     swing = float(np.std(0.5 * np.sin(np.arange(500, 1001) * 0.01)))
     assert f"{100 * 0.2 / swing:.0f} %" in failure["detail"]
+    # a window shorter than 5 s is not judged (a piece of a slow sine has no fair swing)
+    short = run(0.2)
+    keep = short.t <= 9.0
+    for name in ("t", "x", "y", "y_m", "u", "z", "adaptive"):
+        setattr(short, name, getattr(short, name)[keep])
+    assert compute_metrics(short, transient=5.0)["success"] is True
     # regulation (a constant reference) is left to the bounds
     assert compute_metrics(_traj(x1=lambda t: 0.3 + 0 * t), transient=5.0)["success"] is True
