@@ -81,6 +81,7 @@ from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
 from fuzzyctl.laws.kernel import alpha_buffer, compiled_kernel, require_kernel, uses_jet_arrays
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.mujoco_plant import MujocoPlant
+from fuzzyctl.plants.motor import limited_torque, limited_voltage
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import reference_order, whole_steps
@@ -228,9 +229,9 @@ _MODE_NAMES = ("none", "force", "motor")
 # slots of the context, counted from its END
 _UD_MAGIC, _UD_DATA, _UD_ARMED, _UD_APPLIED, _UD_U, _UD_STEP_T, _UD_STEP_TIME = 1, 2, 3, 4, 5, 6, 7
 _UD_CTRL, _UD_TERMS, _UD_OFFSET, _UD_MODE, _UD_DOF, _UD_TAU, _UD_KSUM = 8, 9, 10, 11, 12, 13, 14
-_UD_KPREV, _UD_STAGE, _UD_KM, _UD_RES, _UD_IND, _UD_H = 15, 16, 17, 18, 19, 20
-_UD_VMAX, _UD_TLOW, _UD_THIGH = 21, 22, 23
-_UD_HEADER = 23
+_UD_KPREV, _UD_STAGE, _UD_IND, _UD_H = 15, 16, 17, 18
+_UD_MOTOR = 24  # slots end-24 .. end-19: the motor's kernel (plants.motor.DCMotor.kernel)
+_UD_HEADER = 24
 _MAGIC = 6.02214076e23 * 1.380649e-23  # an unlikely userdata value
 _RK4_C = (0.0, 0.5, 0.5, 1.0)  # stage offsets
 _RK4_W = (1.0, 2.0, 2.0, 1.0)  # stage weights (/ 6)
@@ -271,10 +272,8 @@ def write_context(ud: np.ndarray, mode: int, plant: MujocoPlant, plan: loop.Loop
     ud[end - _UD_MODE] = mode
     ud[end - _UD_H] = h
     if plant.motor is not None:
-        motor = plant.motor
-        ud[end - _UD_KM], ud[end - _UD_RES] = motor.back_emf, motor.resistance
-        ud[end - _UD_IND] = motor.inductance
-        ud[end - _UD_VMAX], ud[end - _UD_TLOW], ud[end - _UD_THIGH] = plan.motor[3:6]
+        ud[end - _UD_IND] = plant.motor.inductance
+        ud[end - _UD_MOTOR:end - _UD_MOTOR + plan.motor.shape[0]] = plan.motor
     ud[end - _UD_TERMS] = count
     ud[end - _UD_OFFSET] = disturbance.offset
     lo = end - _UD_HEADER - 3 * count
@@ -314,13 +313,14 @@ def stage_command_kernel(ud, now, velocity):
     drive = ud[end - _UD_U] + signal_value(sig, t)
     if ud[end - _UD_MODE] != MOTOR_STAGES:
         return drive
+    motor = ud[end - _UD_MOTOR:end - _UD_MOTOR + 6]  # [K_m, H, ., V_max, tau_min, tau_max]
     stage, h, tau_k = int(ud[end - _UD_STAGE]), ud[end - _UD_H], ud[end - _UD_TAU]
     if stage >= 4:  # a call after the step (an extra mj_forward): tau_{k+1}
-        return _torque_within(ud, tau_k + h / 6.0 * ud[end - _UD_KSUM])
+        return limited_torque(motor, tau_k + h / 6.0 * ud[end - _UD_KSUM])
     tau = tau_k + _RK4_C[stage] * h * ud[end - _UD_KPREV] if stage > 0 else tau_k
-    tau = _torque_within(ud, tau)
-    drive = min(max(drive, -ud[end - _UD_VMAX]), ud[end - _UD_VMAX])
-    rate = (drive - ud[end - _UD_RES] * tau - ud[end - _UD_KM] * velocity) / ud[end - _UD_IND]
+    tau = limited_torque(motor, tau)
+    drive = limited_voltage(motor, drive)
+    rate = (drive - motor[1] * tau - motor[0] * velocity) / ud[end - _UD_IND]
     ud[end - _UD_KSUM] += _RK4_W[stage] * rate
     ud[end - _UD_KPREV] = rate
     ud[end - _UD_STAGE] = stage + 1
@@ -328,20 +328,14 @@ def stage_command_kernel(ud, now, velocity):
 
 
 @njit(**INLINE)
-def _torque_within(ud, tau):
-    end = ud.shape[0]
-    return min(max(tau, ud[end - _UD_TLOW]), ud[end - _UD_THIGH])
-
-
-@njit(**INLINE)
-def stages_end_kernel(ud, st):
+def stages_end_kernel(ud, plan, st):
     """After an RK4 step with the motor at its stages: tau_{k+1} into st, or False when
     mjcb_control did not see the step's four stages."""
     end = ud.shape[0]
     if ud[end - _UD_STAGE] != 4.0:
         return False
-    st.held[loop.TORQUE_NEXT] = _torque_within(
-        ud, ud[end - _UD_TAU] + ud[end - _UD_H] / 6.0 * ud[end - _UD_KSUM])
+    st.held[loop.TORQUE_NEXT] = limited_torque(
+        plan.motor, ud[end - _UD_TAU] + ud[end - _UD_H] / 6.0 * ud[end - _UD_KSUM])
     return True
 
 
@@ -357,8 +351,8 @@ def stage_command(ud, now, velocity):
 
 
 @njit(**JIT)
-def _stages_end(ud, st):
-    return stages_end_kernel(ud, st)
+def _stages_end(ud, plan, st):
+    return stages_end_kernel(ud, plan, st)
 
 
 def _warning_counts(data: mujoco.MjData) -> list[int]:
@@ -437,9 +431,7 @@ def _counts_view(data: mujoco.MjData) -> np.ndarray:
     Raises:
         CompiledEngineUnavailableError: this MuJoCo's mjData has another layout.
     """
-    timer = data.timer.duration
-    address = timer.__array_interface__["data"][0] + timer.strides[0] * timer.shape[0]
-    view = np.ctypeslib.as_array((ctypes.c_int * _N_COUNTS).from_address(address))
+    view = _counts_after_timer(data)
     with _NATIVE_LOCK:  # once per process, whichever thread comes first
         if "checked" not in _layout:
             _layout["checked"] = _layout_matches()
@@ -456,15 +448,19 @@ _PROBE = """<mujoco><worldbody><geom type="plane" size="5 5 .1"/>
 <body pos="1 0 .08"><freejoint/><geom type="sphere" size=".1"/></body></worldbody></mujoco>"""
 
 
+def _counts_after_timer(data: mujoco.MjData) -> np.ndarray:
+    timer = data.timer.duration
+    address = timer.__array_interface__["data"][0] + timer.strides[0] * timer.shape[0]
+    return np.ctypeslib.as_array((ctypes.c_int * _N_COUNTS).from_address(address))
+
+
 def _layout_matches() -> bool:
     with callbacks_suspended():
         model = mujoco.MjModel.from_xml_string(_PROBE)
         data = mujoco.MjData(model)
         data.qpos[0] = 0.5  # past its limit, the box and the sphere on the plane
         mujoco.mj_forward(model, data)
-    timer = data.timer.duration
-    address = timer.__array_interface__["data"][0] + timer.strides[0] * timer.shape[0]
-    view = np.ctypeslib.as_array((ctypes.c_int * _N_COUNTS).from_address(address))
+    view = _counts_after_timer(data)
     expected = [data.ncon, data.ne, data.nf, data.nl, data.nefc]
     return view.tolist() == expected and data.ncon > 0 and data.nl == 1
 
@@ -639,7 +635,7 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, counts, force, j
         _record_kernel(k, counts, force, actuator, phys)
         if mode != NO_STAGES and userdata[end - _UD_ARMED] != 0.0:
             return loop.NOT_CALLED, k
-        if mode == MOTOR_STAGES and not stages_end_kernel(userdata, st):
+        if mode == MOTOR_STAGES and not stages_end_kernel(userdata, plan, st):
             return loop.NOT_CALLED, k
         for w in range(warnings.shape[0]):
             if warnings[w] > warned[w]:
@@ -896,7 +892,8 @@ def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, mode
                 closed.armed = None
                 return loop.NOT_CALLED, k, warnings
             _record(k, counts, data.actuator_force, actuator, phys)
-            if mode == MOTOR_STAGES and k < plan.steps and not _stages_end(context, st):
+            if mode == MOTOR_STAGES and k < plan.steps and not _stages_end(context, plan,
+                                                                           st):
                 return loop.NOT_CALLED, k, warnings
             if k == plan.steps:
                 return loop.OK, k, warnings
