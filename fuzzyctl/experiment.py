@@ -34,6 +34,7 @@ from fuzzyctl.plants.analytic import PLANTS, StrictFeedbackPlant
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.resources import data_dir
 from fuzzyctl.sim.analytic import SimulationSettings, whole_steps
+from fuzzyctl.sim.disturbance import check as check_disturbances
 from fuzzyctl.variants import ModelOverrides
 
 
@@ -184,18 +185,20 @@ class ExperimentConfig:
         """Every check of a run on ``backend`` that can be made before it starts, so that a
         results folder is only made for a run that can run: the controller, the plant and
         x0 (analytic: their orders; MuJoCo: :func:`fuzzyctl.robot_spec.validate_mujoco`),
-        and the memory its trajectory will take.
+        the disturbances (bodies, states, periods), and the memory its trajectory will take.
 
         Raises:
             ConfigError, ModelError: the message names what to change.
         """
         law = self.build_controller(controller)
+        model = None
         if backend == "mujoco":
             from fuzzyctl.robot_spec import validate_mujoco  # (it imports this module)
 
             mujoco_plant = validate_mujoco(self)
             order, step = mujoco_plant.order, mujoco_plant.timestep
             extra = mujoco_plant.model.nq + 3  # qpos, contacts, limits, actuator force
+            model = mujoco_plant.model
         else:
             plant = self.build_plant()
             order, step, extra = plant.order, self.simulation.step, 0
@@ -211,6 +214,7 @@ class ExperimentConfig:
                 f"{law.order}, the {backend} plant of {self.name!r} has order {order}; use "
                 "another controller or plant"
             )
+        check_disturbances(self.simulation.disturbances, h=step, order=order, model=model)
         _check_memory(self.simulation.duration, step, 5 + 2 * order + law.n_adapted + extra)
 
     def build_plant(self) -> StrictFeedbackPlant:

@@ -27,6 +27,7 @@ from fuzzyctl.provenance import run_metadata
 from fuzzyctl.results import run_folder
 from fuzzyctl.sim.analytic import simulate
 from fuzzyctl.sim.callback import callbacks_suspended
+from fuzzyctl.sim.disturbance import count_input_terms
 from fuzzyctl.sim.mujoco import MujocoSettings, StepObserver, simulate_mujoco, userdata_needed
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.variants import apply_overrides, compile_spec
@@ -183,7 +184,7 @@ def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
     mj = _mujoco_table(config)
     with callbacks_suspended():
         spec = apply_overrides(load_spec(mj.model), mj.overrides)
-        spec.nuserdata = spec.nuserdata + _userdata(mj)
+        spec.nuserdata = spec.nuserdata + _userdata(config)
         return configured_model(mj, compile_spec(spec))
 
 
@@ -205,7 +206,7 @@ def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
     path = model_path(mj.model)
     stamp = os.stat(path).st_mtime_ns if os.path.exists(path) else None
     key = (str(path), stamp, repr(mj.overrides), mj.physics_step, mj.integrator,
-           _userdata(mj))
+           _userdata(config))
     with _MODELS_LOCK:
         model = _MODELS.get(key)
         if model is not None:
@@ -219,8 +220,10 @@ def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
     return model
 
 
-def _userdata(mj: MujocoConfig) -> int:
-    return userdata_needed(mj.motor, mj.input_disturbance, mj.integrator)
+def _userdata(config: ExperimentConfig) -> int:
+    mj = _mujoco_table(config)
+    terms = count_input_terms(config.simulation.disturbances, len(mj.input_disturbance.amplitudes))
+    return userdata_needed(mj.motor, terms, mj.integrator)
 
 
 def _mujoco_table(config: ExperimentConfig) -> MujocoConfig:
@@ -252,7 +255,8 @@ def mujoco_settings(config: ExperimentConfig, *, duration: float | None = None,
         control_period=mj.control_period, noise_variance=sim.noise_variance,
         noise_period=sim.noise_period, seed=sim.seed if seed is None else int(seed),
         control_bound=sim.control_bound, control_limit=sim.control_limit,
-        state_bound=mj.state_bound, input_disturbance=mj.input_disturbance)
+        state_bound=mj.state_bound, input_disturbance=mj.input_disturbance,
+        disturbances=sim.disturbances)
 
 
 def rollout_mujoco(

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import NamedTuple
+from typing import ClassVar, Literal, NamedTuple
 
 import numpy as np
 from numba import njit
 
 from fuzzyctl.core import taylor as tj
 from fuzzyctl.core.taylor import INLINE, JIT
+from fuzzyctl.errors import ConfigError
 
 CARTPOLE, SECOND_ORDER, ONE_LINK_ARM = 0, 1, 2
 
@@ -44,8 +45,13 @@ class StrictFeedbackPlant:
     def order(self) -> int:
         return len(self.state_names)
 
+    #: string parameters and the numbers the kernel gets for them
+    choices: ClassVar[dict[str, tuple[str, ...]]] = {}
+
     def kernel(self) -> PlantKernel:
-        params = np.array([float(getattr(self, f.name)) for f in fields(self)])
+        params = np.array([float(self.choices[f.name].index(getattr(self, f.name)))
+                           if f.name in self.choices else float(getattr(self, f.name))
+                           for f in fields(self)])
         return PlantKernel(self.kind, self.order, params, tj.jet_space(1, 0))
 
     def dynamics(self, t: float, x: np.ndarray, u: float) -> np.ndarray:
@@ -69,7 +75,13 @@ class CartPole(StrictFeedbackPlant):
 
     x_1 = pole angle from upright (rad, positive in the direction the cart force tips it
     back), x_2 = its rate (rad/s); u = horizontal force on the cart (N). The disturbance
-    enters with the force: D_2 = g_2(x) * amplitude * sin(frequency t).
+    Delta = amplitude * sin(frequency t) enters where ``disturbance_entry`` says, the two
+    readings of Ex. 1's "u + Delta":
+
+    * ``"force"`` (default, as this project always read it): with the cart force,
+      D_2 = g_2(x) Delta (Delta in N; MuJoCo: ``mujoco.input_disturbance``);
+    * ``"x2"``: added to x_2' directly, D_2 = Delta (Delta in rad/s^2), as other readings
+      of the paper's Eq. (18) have it (D_i an additive term of x_i').
     """
 
     gravity: float = 9.8  # m/s^2
@@ -78,8 +90,16 @@ class CartPole(StrictFeedbackPlant):
     half_length: float = 0.5  # m, l (half the pole length)
     disturbance_amplitude: float = 0.01  # N
     disturbance_frequency: float = 5.0  # rad/s
+    disturbance_entry: Literal["force", "x2"] = "force"
     state_names = ("pole_angle", "pole_rate")
     kind = CARTPOLE
+    choices: ClassVar[dict[str, tuple[str, ...]]] = {"disturbance_entry": ("force", "x2")}
+
+    def __post_init__(self) -> None:
+        if self.disturbance_entry not in self.choices["disturbance_entry"]:
+            raise ConfigError(f"disturbance_entry must be one of "
+                              f"{list(self.choices['disturbance_entry'])}, got "
+                              f"{self.disturbance_entry!r}")
 
 
 @dataclass(frozen=True)
@@ -162,11 +182,29 @@ def plant_fg(space, plant, i, xs):
 def disturbance(plant, t, x, g, i):
     """D_i(t, x): the part of the plant the controller does not know; ``g`` is g_i(x)."""
     p = plant.params
-    if plant.kind == CARTPOLE:
-        return g * p[4] * math.sin(p[5] * t) if i == 1 else 0.0
+    if plant.kind == CARTPOLE:  # Delta with the cart force (p[6] = 0) or on x_2' itself
+        if i != 1:
+            return 0.0
+        delta = p[4] * math.sin(p[5] * t)
+        return g * delta if p[6] == 0.0 else delta
     if plant.kind == SECOND_ORDER:
         return p[0] * (math.sin(x[0]) if i == 0 else 2.0 * x[0] * math.sin(t))
     return p[6] / p[0] if i == 1 else 0.0
+
+
+@njit(**INLINE)
+def inertia(plant, x):
+    """The inertia I(x) of the coordinate x_1 (kg m^2): a generalised force Q on it adds
+    Q / I to x_2'. Cart-pole (free cart, uniform rod): m l^2 (4/3 - m cos^2 x_1 /
+    (m_c + m)) (Wang's denominator times m l); arm: D; Ex. 2: 1 (Q is x_2'
+    itself)."""
+    p = plant.params
+    if plant.kind == CARTPOLE:
+        c = math.cos(x[0])
+        return p[2] * p[3] * p[3] * (4.0 / 3.0 - p[2] * c * c / (p[1] + p[2]))
+    if plant.kind == ONE_LINK_ARM:
+        return p[0]
+    return 1.0
 
 
 @njit(**JIT)

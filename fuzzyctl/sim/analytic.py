@@ -9,7 +9,10 @@ Two modes:
   states advance by one forward-Euler step of the control period.
 
 Measurement noise (seeded, Gaussian) is added to x_1 in what the controller sees, one draw
-per control sample, held over the RK4 stages. A non-finite or out-of-bounds state stops the
+per control sample, held over the RK4 stages; the disturbances of
+:mod:`fuzzyctl.sim.disturbance` (``disturbances``) act on the input (u + d at every stage
+time), the output (held over the stages) and the dynamics (a generalised force on x_1,
+x_2' += Q / I(x), held over the step). A non-finite or out-of-bounds state stops the
 run with :class:`DivergenceError`, which carries the partial trajectory.
 
 The loop is compiled (:func:`_simulate`, numba) over the compiled plant
@@ -30,9 +33,10 @@ from fuzzyctl.core.taylor import compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.laws.kernel import alpha_buffer, evaluate, require_kernel, uses_jet_arrays
 from fuzzyctl.laws.protocol import ControlLaw
-from fuzzyctl.plants.analytic import StrictFeedbackPlant, dynamics
+from fuzzyctl.plants.analytic import StrictFeedbackPlant, dynamics, inertia
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim import loop
+from fuzzyctl.sim.disturbance import Disturbance, generalised_force, input_value, pack
 from fuzzyctl.trajectory import Trajectory
 
 
@@ -49,12 +53,14 @@ class SimulationSettings:
         noise_period: a new noise sample every this many seconds (a whole multiple of
             ``step``), so refining the step keeps the paper's noise process; None = one
             sample per control sample.
-        seed: seed of the noise generator.
+        seed: seed of the noise generator (and of the disturbances' draws).
         state_bound: |x_i| above this counts as divergence: one number for every state,
             or one per state (Ex. 1: the pole past horizontal, |x_1| > pi/2, has fallen).
         control_bound: |u| above this counts as divergence (a singular control).
         control_limit: the law's u is clipped to +-this (an amplifier's voltage or force
             limit) before it reaches the plant, at every evaluation; None = no limit.
+        disturbances: on the input, the output and the dynamics, each a table
+            (:class:`fuzzyctl.sim.disturbance.Disturbance`); on MuJoCo too.
     """
 
     duration: float
@@ -67,6 +73,7 @@ class SimulationSettings:
     state_bound: float | tuple[float, ...] = 1e3
     control_bound: float = 1e8
     control_limit: float | None = None
+    disturbances: tuple[Disturbance, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("duration", "step", "control_bound"):
@@ -164,7 +171,7 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
     for k in range(k0, min(k1, plan.steps + 1)):
         t = k * h
         due = loop.begin_sample(k, x, plan, st)
-        noise = st.held[loop.NOISE]
+        force = generalised_force(plan.disturbances, k, t)  # held over the step
         for stage in range(4):
             c = _STAGE[stage]
             for i in range(n):
@@ -176,8 +183,7 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
             run_law = due if stage == 0 else mode == RK4
             if run_law:
                 for i in range(n):
-                    st.seen[i] = xs[i]
-                st.seen[0] += noise
+                    st.seen[i] = xs[i] + st.offsets[i]
                 signal_derivatives(plan.reference, t + c * h, st.ref)
                 u = loop.limited(
                     evaluate(law, st.seen, as_, st.ref, st.rate, st.z, st.alphas), plan)
@@ -189,7 +195,10 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
                 if k == plan.steps:
                     return loop.OK, k
                 u = st.held[loop.U]
-            dynamics(plant, t + c * h, xs, u, kx[stage])
+            dynamics(plant, t + c * h, xs, u + input_value(plan.disturbances, k, t + c * h),
+                     kx[stage])
+            if force != 0.0:
+                kx[stage, 1] += force / inertia(plant, xs)
         for i in range(n):
             x[i] = x[i] + h / 6 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
         if mode == RK4:
@@ -236,12 +245,13 @@ def simulate(
     noise_steps = settings.noise_steps
     bound = np.ascontiguousarray(
         np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (n,)))
+    disturbances = pack(settings.disturbances, h=float(h), steps=steps, seed=settings.seed,
+                        order=n, noise_variance=settings.noise_variance,
+                        noise_steps=noise_steps)
     plan = loop.LoopPlan(
         h=float(h), steps=steps, substeps=substeps, noise_steps=noise_steps,
-        noise=loop.noise_samples(settings.seed, settings.noise_variance,
-                                 steps // noise_steps + 1),
         control_bound=float(settings.control_bound), state_bound=bound,
-        reference=reference.kernel(), disturbance=SineSum().kernel(), motor=np.zeros(0),
+        reference=reference.kernel(), disturbances=disturbances, motor=np.zeros(0),
         control_limit=settings.limit)
     st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(kernel))
     log = loop.new_log(steps, n, a0.shape[0])

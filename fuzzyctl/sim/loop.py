@@ -1,15 +1,16 @@
 """One closed-loop step, compiled: what the analytic simulator, the MuJoCo callback and
 the compiled MuJoCo rollout all run at sample k (t_k = k h).
 
-:func:`begin_sample` draws the measurement (noise on x_1, held for ``noise_steps``
-samples), the reference and its derivatives, and at the start of a control period commits
-the adaptive state; the law then runs (:func:`fuzzyctl.laws.kernel.evaluate`, or a law in
-Python on the callback engine); :func:`end_sample` takes one forward-Euler step of the
+:func:`begin_sample` draws the measurement (the output disturbances of
+:mod:`fuzzyctl.sim.disturbance` added to the state the law sees), the reference and its
+derivatives, and at the start of a control period commits the adaptive state; the law
+then runs (:func:`fuzzyctl.laws.kernel.evaluate`, or a law in Python on the callback
+engine); :func:`end_sample` takes one forward-Euler step of the
 adaptive state over the period (committed when the next period starts), holds u, records
 the sample and checks u. :func:`control_sample` is the three in one.
 :func:`actuation` turns the held u into the actuator command of a MuJoCo step: with the
 motor, the torque one step later (:func:`fuzzyctl.plants.motor.motor_step`); without, the
-force u + input disturbance.
+force u + input disturbance (:func:`fuzzyctl.sim.disturbance.input_value`).
 """
 
 from __future__ import annotations
@@ -19,18 +20,19 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from fuzzyctl.core.reference import Signal, signal_derivatives, signal_value
+from fuzzyctl.core.reference import Signal, signal_derivatives
 from fuzzyctl.core.taylor import INLINE
 from fuzzyctl.laws.kernel import evaluate
 from fuzzyctl.plants.motor import motor_step
+from fuzzyctl.sim.disturbance import DisturbancePlan, input_value, measurement
 from fuzzyctl.trajectory import Trajectory
 
 # Status codes of the compiled loops.
 OK, BAD_CONTROL, BAD_STATE, BAD_ADAPTIVE, WARNED, NOT_CALLED, OUTSIDE_MODEL = 0, 1, 2, 3, 4, 5, 6
 RUNNING = -1  # a chunk ended before the horizon
 
-# Slots of LoopState.held.
-U, TORQUE, TORQUE_NEXT, NOISE = 0, 1, 2, 3
+# Slots of LoopState.held (FORCE: the analytic plants' dynamics disturbance of the step).
+U, TORQUE, TORQUE_NEXT, FORCE = 0, 1, 2, 3
 
 
 class LoopPlan(NamedTuple):
@@ -38,23 +40,23 @@ class LoopPlan(NamedTuple):
 
     Attributes:
         h: step (s); steps: samples 0..steps; substeps: steps per control period;
-        noise_steps: steps per noise sample; noise: the samples (see :func:`noise_samples`);
+        noise_steps: steps per sample of the measurement noise (for the record);
         control_bound: |u| above this is divergence; state_bound: per-state bound;
-        reference: y_m; disturbance: the MuJoCo input disturbance (volts with a motor,
-        else force); motor: [K_m, H, 1 - exp(-h H / M)] or empty; control_limit: the
-        law's u is clipped to +-control_limit (an amplifier's limit; inf for none), and
-        the clipped u is what is applied and recorded.
+        reference: y_m; disturbances: every disturbance of the run, on the input (volts
+        with a motor, else the actuator's force or torque), the output and the dynamics
+        (:func:`fuzzyctl.sim.disturbance.pack`); motor: [K_m, H, 1 - exp(-h H / M)] or
+        empty; control_limit: the law's u is clipped to +-control_limit (an amplifier's
+        limit; inf for none), and the clipped u is what is applied and recorded.
     """
 
     h: float
     steps: int
     substeps: int
     noise_steps: int
-    noise: np.ndarray
     control_bound: float
     state_bound: np.ndarray
     reference: Signal
-    disturbance: Signal
+    disturbances: DisturbancePlan
     motor: np.ndarray
     control_limit: float = np.inf
 
@@ -69,7 +71,8 @@ class LoopState(NamedTuple):
     seen: np.ndarray
     ref: np.ndarray
     alphas: np.ndarray
-    held: np.ndarray  # U, TORQUE, TORQUE_NEXT, NOISE
+    held: np.ndarray  # U, TORQUE, TORQUE_NEXT, FORCE
+    offsets: np.ndarray  # what the output disturbances add to each measured state
     x: np.ndarray  # the true state at the sample (work space of the MuJoCo engines)
     warned: np.ndarray  # MuJoCo warning counts before a step (work space)
 
@@ -86,21 +89,12 @@ class Log(NamedTuple):
     adaptive: np.ndarray
 
 
-def noise_samples(seed: int, variance: float, count: int) -> np.ndarray:
-    """The measurement noise: ``count`` draws of N(0, variance) from ``seed`` (zeros when
-    the variance is 0). The one place noise is drawn."""
-    std = float(np.sqrt(variance))
-    if std > 0:
-        return np.random.default_rng(seed).normal(0.0, std, size=count)
-    return np.zeros(count)
-
-
 def loop_state(adaptive0: np.ndarray, order: int, n_ref: int, alphas: np.ndarray,
                torque0: float = 0.0, n_warnings: int = 0) -> LoopState:
     a = np.array(adaptive0, dtype=float)
     return LoopState(a, a.copy(), np.zeros(a.shape[0]), np.full(order, np.nan),
                      np.zeros(order), np.zeros(n_ref), alphas,
-                     np.array([np.nan, torque0, torque0, 0.0]), np.zeros(order),
+                     np.array([np.nan, torque0, torque0, 0.0]), np.zeros(order), np.zeros(order),
                      np.zeros(n_warnings, dtype=np.int32))
 
 
@@ -124,11 +118,9 @@ def begin_sample(k, x, plan, st):
     """Measurement and reference at sample k; commits the adaptive state at the start of
     a control period. Returns whether the law runs at this sample."""
     t = k * plan.h
-    if k % plan.noise_steps == 0:
-        st.held[NOISE] = plan.noise[k // plan.noise_steps]
+    measurement(plan.disturbances, k, t, st.offsets)
     for i in range(x.shape[0]):
-        st.seen[i] = x[i]
-    st.seen[0] += st.held[NOISE]
+        st.seen[i] = x[i] + st.offsets[i]
     signal_derivatives(plan.reference, t, st.ref)
     due = k % plan.substeps == 0
     if due:
@@ -182,7 +174,7 @@ def actuation(k, velocity, plan, st):
     end of the step (the actuator is ``actearly`` like MuJoCo's dcmotor), or the force
     u + input disturbance at t_k."""
     t = k * plan.h
-    drive = st.held[U] + signal_value(plan.disturbance, t)
+    drive = st.held[U] + input_value(plan.disturbances, k, t)
     if plan.motor.shape[0] == 0:
         return drive
     st.held[TORQUE_NEXT] = motor_step(plan.motor, st.held[TORQUE], drive, velocity)

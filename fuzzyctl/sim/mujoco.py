@@ -86,6 +86,18 @@ from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended, control_callback, shared_callback
+from fuzzyctl.sim.disturbance import (
+    DYNAMICS,
+    ENTRY,
+    INPUT,
+    ROW,
+    Disturbance,
+    apply_wrenches,
+    body_resolver,
+    input_terms,
+    pack,
+    stage_signal,
+)
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.verdict import actuator_ctrl_limits, bound_arrays, model_bounds
 
@@ -237,14 +249,15 @@ _RK4_C = (0.0, 0.5, 0.5, 1.0)  # stage offsets
 _RK4_W = (1.0, 2.0, 2.0, 1.0)  # stage weights (/ 6)
 
 
-def stage_mode(motor: object | None, disturbance: SineSum, integrator: str) -> int:
-    """What changes inside a step: the force with an input disturbance (no motor); the
+def stage_mode(motor: object | None, terms: int, integrator: str) -> int:
+    """What changes inside a step: the force with ``terms`` periodic input sines (no
+    motor: the other kinds of input disturbance are held over a step); the
     motor torque at RK4's stages (a motor under RK4); else nothing (NO_STAGES: the motor,
     under Euler or the implicit integrators, is advanced once per step, exactly for u and
     q' held: :func:`fuzzyctl.plants.motor.motor_step`)."""
     if motor is not None:
         return MOTOR_STAGES if integrator == "RK4" else NO_STAGES
-    return FORCE_STAGES if disturbance.amplitudes else NO_STAGES
+    return FORCE_STAGES if terms else NO_STAGES
 
 
 def context_size(mode: int, terms: int) -> int:
@@ -252,18 +265,23 @@ def context_size(mode: int, terms: int) -> int:
     return 0 if mode == NO_STAGES else _UD_HEADER + 3 * terms
 
 
-def userdata_needed(motor: object | None, disturbance: SineSum, integrator: str) -> int:
+def userdata_needed(motor: object | None, terms: int, integrator: str) -> int:
     """userdata slots the compiled engine needs (its compiled mjcb_control keeps the step's
-    context there): :func:`context_size` of :func:`stage_mode`."""
-    return context_size(stage_mode(motor, disturbance, integrator), len(disturbance.amplitudes))
+    context there) with ``terms`` periodic input sines
+    (:func:`fuzzyctl.sim.disturbance.count_input_terms`): :func:`context_size` of
+    :func:`stage_mode`."""
+    return context_size(stage_mode(motor, terms, integrator), terms)
 
 
 def write_context(ud: np.ndarray, mode: int, plant: MujocoPlant, plan: loop.LoopPlan,
                   address: int = 0) -> None:
     """Fill a step's context (module comment above) for a run: mode, ctrl and dof index,
-    motor constants and limits, step, disturbance; ``address``: the MjData it is for."""
-    disturbance, h = plan.disturbance, plan.h
-    end, count = ud.shape[0], disturbance.amplitudes.shape[0]
+    motor constants and limits, step, the input's periodic sines (their amplitudes are set
+    at every step: :func:`arm_kernel`); ``address``: the MjData it is for."""
+    dist, h = plan.disturbances, plan.h
+    sines = [j for j in range(dist.terms.shape[0])
+             if dist.rows[int(dist.terms[j, ROW]), ENTRY] == INPUT]
+    end, count = ud.shape[0], len(sines)
     ud[:] = 0.0
     ud[end - _UD_MAGIC] = _MAGIC
     ud.view(np.int64)[end - _UD_DATA] = address
@@ -275,17 +293,19 @@ def write_context(ud: np.ndarray, mode: int, plant: MujocoPlant, plan: loop.Loop
         ud[end - _UD_IND] = plant.motor.inductance
         ud[end - _UD_MOTOR:end - _UD_MOTOR + plan.motor.shape[0]] = plan.motor
     ud[end - _UD_TERMS] = count
-    ud[end - _UD_OFFSET] = disturbance.offset
     lo = end - _UD_HEADER - 3 * count
-    ud[lo:lo + count] = disturbance.amplitudes
-    ud[lo + count:lo + 2 * count] = disturbance.frequencies
-    ud[lo + 2 * count:lo + 3 * count] = disturbance.phases
+    ud[lo + count:lo + 2 * count] = dist.terms[sines, 2]  # frequencies
+    ud[lo + 2 * count:lo + 3 * count] = dist.terms[sines, 3]  # phases
 
 
 @njit(**INLINE)
 def arm_kernel(ud, k, plan, st):
-    """Before the step from t_k: its held u, t_k and tau_k; the next call is its first."""
+    """Before the step from t_k: its held u, t_k, tau_k and the input disturbance of the
+    step (held part as the sines' offset, the active sines' amplitudes); the next call is
+    its first."""
     end = ud.shape[0]
+    lo = end - _UD_HEADER - 3 * int(ud[end - _UD_TERMS])
+    ud[end - _UD_OFFSET] = stage_signal(plan.disturbances, k, ud, lo)
     ud[end - _UD_U] = st.held[loop.U]
     ud[end - _UD_STEP_T] = k * plan.h
     ud[end - _UD_TAU] = st.held[loop.TORQUE]
@@ -351,6 +371,20 @@ def stage_command(ud, now, velocity):
 
 
 @njit(**JIT)
+def _wrenches(plan, k, xfrc):
+    apply_wrenches(plan.disturbances, k, k * plan.h, xfrc)
+
+
+def legacy_input(disturbance: SineSum) -> tuple[Disturbance, ...]:
+    """``mujoco.input_disturbance`` (a sine sum) as a periodic input disturbance."""
+    if not disturbance.amplitudes:
+        return ()
+    return (Disturbance(kind="periodic", entry="input", amplitudes=disturbance.amplitudes,
+                        frequencies=disturbance.frequencies, phases=disturbance.phases,
+                        offset=disturbance.offset),)
+
+
+@njit(**JIT)
 def _stages_end(ud, plan, st):
     return stages_end_kernel(ud, plan, st)
 
@@ -382,7 +416,10 @@ class MujocoSettings:
             amplifier's voltage or force limit); None = no limit.
         state_bound: |x_i| above this stops the run (one number, or one per state).
         input_disturbance: added to u in the actuator: to the force without a motor, to
-            the armature voltage with one (Ex. 1: 0.01 sin 5t N on the cart).
+            the armature voltage with one (Ex. 1: 0.01 sin 5t N on the cart); a periodic
+            input disturbance.
+        disturbances: on the input, the output and the dynamics (a force or torque on a
+            named body, through ``xfrc_applied``): :mod:`fuzzyctl.sim.disturbance`.
         bounds: the joints' bounds (:func:`fuzzyctl.verdict.model_bounds` data); the run
             stops when a joint leaves them. None: derived from the model.
     """
@@ -397,6 +434,7 @@ class MujocoSettings:
     state_bound: float | tuple[float, ...] = 1e3
     input_disturbance: SineSum = field(default_factory=SineSum)
     bounds: dict | None = None
+    disturbances: tuple[Disturbance, ...] = ()
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration) and self.duration > 0):
@@ -524,9 +562,12 @@ def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum,
     bound = np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (plant.order,))
     return loop.LoopPlan(
         h=h, steps=steps, substeps=substeps, noise_steps=noise_steps,
-        noise=loop.noise_samples(seed, settings.noise_variance, steps // noise_steps + 1),
         control_bound=float(settings.control_bound), state_bound=np.ascontiguousarray(bound),
-        reference=reference.kernel(), disturbance=settings.input_disturbance.kernel(),
+        reference=reference.kernel(),
+        disturbances=pack(settings.disturbances, h=h, steps=steps, seed=seed,
+                          order=plant.order, body_id=body_resolver(plant.model),
+                          noise_variance=settings.noise_variance, noise_steps=noise_steps,
+                          extra=legacy_input(settings.input_disturbance)),
         motor=(plant.motor.kernel(h, actuator_torque_range(plant.model, plant.actuator_id))
                if plant.motor is not None else np.zeros(0)),
         control_limit=_limit(settings.control_limit))
@@ -611,8 +652,8 @@ def _staged_callback(m, d):
     _mj_set_state(m, d, buf[1 + nv:].ctypes.data, _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
 
 
-def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, counts, force, jq, jv, ic,
-              actuator, mode, law, plan, st, log, phys, low, high, k0, k1):
+def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, force, jq, jv,
+              ic, actuator, mode, law, plan, st, log, phys, low, high, k0, k1):
     """Physics steps k0..k1 - 1 of the compiled engine. Returns (status, k): RUNNING at
     the end of the chunk, OK at the horizon, else the failing step."""
     warned = st.warned
@@ -631,6 +672,7 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, warnings, counts, force, j
         if mode != NO_STAGES:  # the compiled mjcb_control sets each stage's command
             arm_kernel(userdata, k, plan, st)
         ctrl[ic] = command
+        apply_wrenches(plan.disturbances, k, k * plan.h, xfrc)
         _mj_step(mptr, dptr)
         _record_kernel(k, counts, force, actuator, phys)
         if mode != NO_STAGES and userdata[end - _UD_ARMED] != 0.0:
@@ -699,9 +741,13 @@ def simulate_mujoco(
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     kernel = compiled_kernel(law)
     integrator = mujoco.mjtIntegrator(int(plant.model.opt.integrator))
-    mode = stage_mode(plant.motor, settings.input_disturbance,
+    x0 = np.asarray(x0, dtype=float)
+    seed = int(settings.seed)
+    plan = _plan(plant, law, reference, settings, seed)
+    terms = input_terms(plan.disturbances)
+    mode = stage_mode(plant.motor, terms,
                       "RK4" if integrator == mujoco.mjtIntegrator.mjINT_RK4 else integrator.name)
-    needed = context_size(mode, len(settings.input_disturbance.amplitudes))
+    needed = context_size(mode, terms)
     short = plant.model.nuserdata < needed
     if engine is None:
         engine = ("callback" if kernel is None or on_step is not None or short
@@ -718,14 +764,11 @@ def simulate_mujoco(
                               "engine='callback' with it")
         if short:
             raise ConfigError(
-                f"with an input disturbance and no motor the compiled engine keeps its "
-                f"callback state in data.userdata: the model needs nuserdata >= {needed}, "
-                f"it has {plant.model.nuserdata}; build it with "
+                f"with a periodic input disturbance (or a motor under RK4) the compiled "
+                f"engine keeps its callback state in data.userdata: the model needs "
+                f"nuserdata >= {needed}, it has {plant.model.nuserdata}; build it with "
                 "fuzzyctl.runner.compiled_model")
         _ensure_native()
-    x0 = np.asarray(x0, dtype=float)
-    seed = int(settings.seed)
-    plan = _plan(plant, law, reference, settings, seed)
     h, steps = plan.h, plan.steps
     data = mujoco.MjData(plant.model)
     plant.set_state(data, x0)  # checks x0; its mj_forward runs with no callback installed
@@ -856,9 +899,9 @@ def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, mode, bar
 
     def run(k0: int, k1: int):
         return compiled(plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
-                        data.userdata, warnings, counts, data.actuator_force, jq, jv, ic,
-                        plant.actuator_id, mode, kernel, plan, st, log, phys, low, high,
-                        k0, k1)
+                        data.userdata, data.xfrc_applied, warnings, counts,
+                        data.actuator_force, jq, jv, ic, plant.actuator_id, mode, kernel,
+                        plan, st, log, phys, low, high, k0, k1)
 
     k, chunk = 0, _chunk(plan)
     with shared_callback(_native["callback"].ctypes) if mode != NO_STAGES else nullcontext():
@@ -871,11 +914,12 @@ def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, mode, bar
 
 
 def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, mode, on_step, bar):
-    context = np.zeros(max(context_size(mode, plan.disturbance.amplitudes.shape[0]), 1))
+    context = np.zeros(max(context_size(mode, input_terms(plan.disturbances)), 1))
     if mode != NO_STAGES:
         write_context(context, mode, plant, plan)
     closed = _ClosedLoop(plant, data, law, plan, st, log, kernel, phys.qpos, mode, context)
     counts, actuator = _counts_view(data), plant.actuator_id
+    pushes = bool(np.any(plan.disturbances.rows[:, ENTRY] == DYNAMICS))
     with control_callback(closed) as previous:
         closed.previous = previous
         for k in range(plan.steps + 1):
@@ -883,6 +927,8 @@ def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, mode
             closed.armed = k
             try:
                 if k < plan.steps:
+                    if pushes:
+                        _wrenches(plan, k, data.xfrc_applied)
                     mujoco.mj_step(plant.model, data)
                 else:
                     mujoco.mj_forward(plant.model, data)  # records the last sample
