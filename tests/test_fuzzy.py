@@ -110,6 +110,23 @@ def test_factorised_norm_equals_the_sum_over_rules(n_inputs):
         np.testing.assert_allclose(jet, want, rtol=1e-11, atol=1e-13)
 
 
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_norm_jet_with_unequal_widths_and_more_variables(order):
+    """The jet of ||xi||^2 (built from each input's power series) against the sum over
+    the rule grid on the reference jets: memberships of unequal widths (equal widths hide
+    some errors in the series, a common factor cancelling in the ratio), a jet space with
+    one variable more than the basis has inputs (the law's case: step i's basis over
+    x_1..x_i, jets over x_1..x_n), up to order 3."""
+    inputs = [GaussianMemberships((-1.0, 0.2, 1.5), (0.4, 0.9, 0.6)),
+              GaussianMemberships((-2.0, 0.0, 0.5, 2.0), (1.2, 0.5, 0.8, 0.3))]
+    basis = FuzzyBasis(inputs)
+    space = taylor.jet_space(3, order)
+    for x in RNG.normal(scale=1.0, size=(6, 3)):
+        jet = norm_sq(space, basis.table, 0, taylor.variables(space, x))
+        want = ref_fuzzy.norm_sq_jet(inputs, JetSpace(3, order).variables(x)[:2]).coef
+        np.testing.assert_allclose(jet, want, rtol=1e-10, atol=1e-12)
+
+
 def test_factorised_norm_far_outside_the_range():
     basis = make_basis(2)
     x = np.array([60.0, -70.0])

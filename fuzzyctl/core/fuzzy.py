@@ -27,8 +27,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numba import njit
+from numba.extending import overload
 
 from fuzzyctl.core import taylor as tj
 from fuzzyctl.core.taylor import JIT
@@ -187,19 +189,15 @@ def basis_jacobian(table, b, rules, x, grades, xi, jac):
             jac[r, j] = xi[r] * (jac[r, j] - mean)
 
 
-@njit(**JIT)
-def norm_sq(space, table, b, xs):
+def _norm_sq_scalar(space, table, b, xs):
     """||xi(x)||^2 of basis b (Eq. 14 on the full grid, factorised: see the module
-    docstring) as a jet, from the jets xs[j] of its inputs j = 0..n_inputs - 1."""
+    docstring), from the values xs[j] of its inputs j = 0..n_inputs - 1 (order 0)."""
     out = tj.const_like(xs[0], 1.0)
     for j in range(table.count.shape[1]):
         off, cnt = table.offset[b, j], table.count[b, j]
         if cnt == 0:
             break
-        top = -math.inf  # log mu_jc shifted by its maximum: a factor that cancels
-        for c in range(cnt):
-            v = (tj.value(xs[j]) - table.centres[off + c]) * table.inv_widths[off + c]
-            top = max(top, -0.5 * v * v)
+        top = _top_log_grade(table, off, cnt, tj.value(xs[j]))
         s1 = tj.const_like(xs[0], 0.0)
         s2 = tj.const_like(xs[0], 0.0)
         for c in range(cnt):
@@ -210,6 +208,104 @@ def norm_sq(space, table, b, xs):
         ratio = tj.mul(space, s2, tj.reciprocal(space, tj.mul(space, s1, s1)))
         out = tj.mul(space, out, ratio)
     return out
+
+
+@njit(**JIT)
+def _top_log_grade(table, off, cnt, value):
+    """max_c log mu_jc(value): the factor the grades are shifted by (it cancels)."""
+    top = -math.inf
+    for c in range(cnt):
+        v = (value - table.centres[off + c]) * table.inv_widths[off + c]
+        top = max(top, -0.5 * v * v)
+    return top
+
+
+def _norm_sq_array(space, table, b, xs):
+    """||xi||^2 as a jet of order K = space.order, xs the coordinate jets x_j + h_j
+    (:func:`fuzzyctl.core.taylor.variables_like`).
+
+    Each factor r_j = (sum_c mu_jc^2) / (sum_c mu_jc)^2 depends on h_j alone, so it is a
+    power series in one variable, built from the Gaussians' own series
+    mu(x + h) = mu(x) sum_k (-w)^k He_k(v) h^k / k!, v = (x - c) w, w = 1 / width
+    (He_k the probabilists' Hermite polynomials: He_{k+1} = v He_k - k He_{k-1}); the jet
+    of the product has coefficient prod_j r_j[a_j] on the monomial h^a. A handful of small
+    arrays per call, where the general jet arithmetic allocates a few per operation."""
+    order = space.order
+    width = table.count.shape[1]
+    factors = np.zeros((width, order + 1))
+    grade = np.empty(order + 1)
+    s1 = np.empty(order + 1)
+    s2 = np.empty(order + 1)
+    inv = np.empty(order + 1)
+    n_inputs = 0
+    for j in range(width):
+        off, cnt = table.offset[b, j], table.count[b, j]
+        if cnt == 0:
+            break
+        n_inputs = j + 1
+        x = xs[j, 0]
+        top = _top_log_grade(table, off, cnt, x)
+        s1[:] = 0.0
+        s2[:] = 0.0
+        for c in range(cnt):
+            w = table.inv_widths[off + c]
+            v = (x - table.centres[off + c]) * w
+            scale = math.exp(-0.5 * v * v - top)
+            he_prev, he = 0.0, 1.0  # He_{k-1}, He_k
+            for k in range(order + 1):
+                grade[k] = scale * he * space.inv_factorial[k]
+                he_prev, he = he, v * he - k * he_prev
+                scale *= -w
+            for k in range(order + 1):
+                s1[k] += grade[k]
+                for a in range(k + 1):
+                    s2[k] += grade[a] * grade[k - a]
+        inv[0] = 1.0 / s1[0]  # the series of 1 / s1
+        for k in range(1, order + 1):
+            acc = 0.0
+            for a in range(1, k + 1):
+                acc += s1[a] * inv[k - a]
+            inv[k] = -acc * inv[0]
+        for k in range(order + 1):  # r_j = s2 inv^2
+            total = 0.0
+            for a in range(k + 1):
+                inv_sq = 0.0
+                for e in range(k - a + 1):
+                    inv_sq += inv[e] * inv[k - a - e]
+                total += s2[a] * inv_sq
+            factors[j, k] = total
+    out = np.empty(space.size)
+    for t in range(space.size):
+        coefficient = 1.0
+        for var in range(space.n_vars):
+            a = space.exponents[t, var]
+            if var < n_inputs:
+                coefficient *= factors[var, a]
+            elif a != 0:
+                coefficient = 0.0
+        out[t] = coefficient
+    return out
+
+
+def norm_sq(space, table, b, xs):
+    """||xi(x)||^2 of basis b (Eq. 14 factorised), as a jet like ``xs``: a float from the
+    inputs' values (order 0), or the jet of order ``space.order`` from the coordinate
+    jets of its inputs (the law's ``variables_like``)."""
+    if numba.config.DISABLE_JIT:
+        return (_norm_sq_scalar if np.ndim(xs) == 1 else _norm_sq_array)(space, table, b, xs)
+    return _norm_sq_entry(space, table, b, xs)
+
+
+@overload(norm_sq, jit_options=JIT)
+def _norm_sq_typer(space, table, b, xs):
+    return _norm_sq_scalar if xs.ndim == 1 else _norm_sq_array
+
+
+@njit(**JIT)
+def _norm_sq_entry(space, table, b, xs):
+    """Python's way into the compiled :func:`norm_sq` (an implementation compiled for the
+    overload has no Python wrapper in numba's cache, so it must not be cached twice)."""
+    return norm_sq(space, table, b, xs)
 
 
 class FuzzyBasis:

@@ -65,6 +65,7 @@ class JetSpace(NamedTuple):
         mul_a, mul_b, mul_c: coefficient triples with monomial_a + monomial_b = monomial_c.
         deriv_src, deriv_scale: (n_vars, size): d/dx_l sends c[src] * scale to each slot.
         inv_factorial: 1 / k!, k = 0..order.
+        exponents: (size, n_vars): the multi-index of each coefficient.
         tanh_poly: (order + 1, order + 2): d^k tanh(s)/ds^k = sum_j tanh_poly[k, j] t^j,
             t = tanh(s).
     """
@@ -78,6 +79,7 @@ class JetSpace(NamedTuple):
     deriv_src: np.ndarray
     deriv_scale: np.ndarray
     inv_factorial: np.ndarray
+    exponents: np.ndarray
     tanh_poly: np.ndarray
 
 
@@ -114,7 +116,8 @@ def jet_space(n_vars: int, order: int) -> JetSpace:
                                                [1.0, 0.0, -1.0])
         poly[k + 1, : len(nxt)] = nxt[: order + 2]
     tables = [mul[:, 0].copy(), mul[:, 1].copy(), mul[:, 2].copy(), src, scale_,
-              np.array([1.0 / math.factorial(k) for k in range(order + 1)]), poly]
+              np.array([1.0 / math.factorial(k) for k in range(order + 1)]),
+              np.array(monos, dtype=np.int64).reshape(size, n_vars), poly]
     for table in tables:
         table.flags.writeable = False
     return JetSpace(n_vars, order, size, *tables)
