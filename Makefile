@@ -32,7 +32,9 @@ dev: $(DEV_STAMP)
 reproduce: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/fuzzyctl reproduce --out results
 
+# The warm-up compiles numba's kernels on every core first (skipped when already warm).
 test: $(DEV_STAMP)
+	MUJOCO_GL=egl $(BIN)/python -m fuzzyctl.warmup --engines analytic,compiled,callback
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q
 	$(BIN)/ruff check $(RUFF_PATHS)
 

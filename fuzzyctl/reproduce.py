@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import datetime
+import sys
 import time
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from fuzzyctl.io import write_text
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.runner import run_experiment
 from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.warmup import warm_cache
 
 #: (experiment, controller) pairs run in MuJoCo by ``reproduce``: the paper's Examples 1
 #: and 3, then robots nobody wrote for the paper (experiments/robots/, plant specs only).
@@ -43,8 +45,12 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     kept = keep_previous(out, ("paper", "physics", "summary.md"))
     sections: dict[str, dict] = {}
     started = time.perf_counter()
+    warm_cache(log=lambda line: print(line, file=sys.stderr, flush=True))  # on every core
+    sections["compile"] = {"path": "numba's cache (fuzzyctl.warmup)",
+                           "seconds": time.perf_counter() - started}
+    t0 = time.perf_counter()
     reproduce_paper(out / "paper", progress=True, quick=quick)
-    sections["paper"] = {"path": str(out / "paper"), "seconds": time.perf_counter() - started}
+    sections["paper"] = {"path": str(out / "paper"), "seconds": time.perf_counter() - t0}
 
     overrides = ("simulation.duration=3.0",) if quick else ()
     bar = progress_bar(total=len(MUJOCO_RUNS), desc="mujoco runs", unit="run", keep=True)

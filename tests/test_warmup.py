@@ -1,0 +1,43 @@
+"""The warm-up that compiles numba's kernels on all cores before a long job
+(fuzzyctl.warmup): what it runs, how it groups, and that a finished warm-up is remembered."""
+
+from fuzzyctl import warmup
+from fuzzyctl.warmup import Unit
+
+
+def test_units_are_what_each_experiment_can_run():
+    found = warmup.units(("ex1_pendulum", "robots/dmc_cartpole"),
+                         ("analytic", "compiled", "callback"))
+    ex1 = {(u.controller, u.engine) for u in found if u.experiment == "ex1_pendulum"}
+    assert ex1 == {(c, e) for c in ("afbc", "iafc", "ideal")
+                   for e in ("analytic", "compiled", "callback")}
+    robot = {(u.controller, u.engine) for u in found if u.experiment == "robots/dmc_cartpole"}
+    # a plant spec: no analytic plant, so no analytic backend and no ideal backstepping
+    assert robot == {("afbc", "compiled"), ("afbc", "callback")}
+
+
+def test_groups_keep_a_law_on_one_side_together_costliest_first():
+    todo = [Unit("a", "afbc", "analytic"), Unit("b", "afbc", "analytic"),
+            Unit("a", "afbc", "compiled"), Unit("a", "ideal", "analytic"),
+            Unit("a", "ideal", "compiled"), Unit("a", "ideal", "callback"),
+            Unit("a", "iafc", "compiled")]
+    got = warmup.groups(todo)
+    assert sorted(u for g in got for u in g) == sorted(todo)
+    for g in got:
+        assert len({(u.controller, u.engine == "analytic") for u in g}) == 1
+    assert [(g[0].controller, len(g)) for g in got] == [
+        ("ideal", 2), ("ideal", 1), ("afbc", 2), ("afbc", 1), ("iafc", 1)]
+
+
+def test_a_finished_warm_up_is_remembered_and_a_failed_one_is_not(tmp_path, monkeypatch):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    good = [Unit("ex1_pendulum", "afbc", "analytic")]
+    done = warmup.warm_cache(good, workers=1)
+    assert [u for u, _ in done] == good and isinstance(done[0][1], float)
+    assert warmup.marker_path(good).exists()
+    assert warmup.warm_cache(good, workers=1) == []  # remembered: nothing run
+    assert len(warmup.warm_cache(good, workers=1, force=True)) == 1
+    bad = [Unit("ex1_pendulum", "no_such_law", "analytic")]
+    (unit, error), = warmup.warm_cache(bad, workers=1)
+    assert "no_such_law" in error
+    assert not warmup.marker_path(bad).exists()  # tried again next time
