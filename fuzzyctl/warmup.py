@@ -5,8 +5,9 @@ checkout) on one core, and caches it on disk (:mod:`fuzzyctl.core.cache`). A job
 needs many kernels (``fuzzyctl reproduce``, the test suite) calls :func:`warm_cache`
 first: tiny rollouts of every controller on every backend and engine, grouped so that the
 groups sharing the most code run in one process, spread over ``workers`` spawned
-processes. The job then loads what they compiled from the cache. A marker named after the
-sources' stamp records a finished warm-up, so a warm cache costs no process at all.
+processes. The job then loads what they compiled from the cache. A marker per unit, in a
+folder named after the sources' stamp, records a finished unit, so a warm cache costs no
+process at all.
 
 Warming is an optimisation only: a unit that fails is reported and skipped (the job itself
 meets the same error with its own message), and a kernel the units missed is compiled by
@@ -15,12 +16,11 @@ the job as before.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import astuple, dataclass
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -100,26 +100,26 @@ def run_group(group: Sequence[Unit]) -> list[tuple[Unit, float | str]]:
     return out
 
 
-def marker_path(todo: Sequence[Unit]) -> Path:
-    """The file that records a finished warm-up of ``todo`` on these sources (beside
+def marker_path(unit: Unit) -> Path:
+    """The file that records a finished warm-up of ``unit`` on these sources (beside
     numba's cache)."""
     from fuzzyctl.core.cache import PACKAGE, sources_stamp
 
     folder = os.environ.get("NUMBA_CACHE_DIR")
     base = Path(folder) if folder else PACKAGE / "core" / "__pycache__"
-    what = hashlib.sha256(repr(sorted(map(astuple, todo))).encode()).hexdigest()[:8]
-    return base / f"fuzzyctl-warm-{sources_stamp()[:16]}-{what}"
+    name = f"{unit.experiment.replace('/', '_')}-{unit.controller}-{unit.engine}"
+    return base / f"fuzzyctl-warm-{sources_stamp()[:16]}" / name
 
 
 def warm_cache(todo: Sequence[Unit] | None = None, *, workers: int | None = None,
                force: bool = False, log: Callable[[str], None] | None = None
                ) -> list[tuple[Unit, float | str]]:
     """Compile the kernels of ``todo`` (default :func:`units`) on ``workers`` processes
-    (default: the cores), unless this checkout's sources were warmed already (``force``
-    warms again). Returns what each unit took or the error it raised; [] if skipped."""
-    todo = units() if todo is None else list(todo)
-    marker = marker_path(todo)
-    if marker.exists() and not force:
+    (default: the cores), skipping the units already warmed on these sources (``force``
+    runs them again). Returns what each unit run took or the error it raised."""
+    todo = [u for u in (units() if todo is None else todo)
+            if force or not marker_path(u).exists()]
+    if not todo:
         return []
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
     started = time.perf_counter()
@@ -139,12 +139,13 @@ def warm_cache(todo: Sequence[Unit] | None = None, *, workers: int | None = None
             + (f"; {len(failed)} unit(s) failed: " + "; ".join(
                 f"{u.experiment} {u.controller} {u.engine}: {r}" for u, r in failed)
                if failed else ""))
-    if not failed:
-        try:
-            marker.parent.mkdir(parents=True, exist_ok=True)
-            marker.touch()
-        except OSError:  # a read-only install: warming again next time is harmless
-            pass
+    for unit, result in done:
+        if not isinstance(result, str):
+            try:
+                marker_path(unit).parent.mkdir(parents=True, exist_ok=True)
+                marker_path(unit).touch()
+            except OSError:  # a read-only install: warming again next time is harmless
+                pass
     return done
 
 

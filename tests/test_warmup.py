@@ -34,10 +34,12 @@ def test_a_finished_warm_up_is_remembered_and_a_failed_one_is_not(tmp_path, monk
     good = [Unit("ex1_pendulum", "afbc", "analytic")]
     done = warmup.warm_cache(good, workers=1)
     assert [u for u, _ in done] == good and isinstance(done[0][1], float)
-    assert warmup.marker_path(good).exists()
+    assert warmup.marker_path(good[0]).exists()
     assert warmup.warm_cache(good, workers=1) == []  # remembered: nothing run
     assert len(warmup.warm_cache(good, workers=1, force=True)) == 1
+    more = good + [Unit("ex1_pendulum", "iafc", "analytic")]
+    assert [u for u, _ in warmup.warm_cache(more, workers=1)] == more[1:]  # only the new
     bad = [Unit("ex1_pendulum", "no_such_law", "analytic")]
     (unit, error), = warmup.warm_cache(bad, workers=1)
     assert "no_such_law" in error
-    assert not warmup.marker_path(bad).exists()  # tried again next time
+    assert not warmup.marker_path(bad[0]).exists()  # tried again next time
