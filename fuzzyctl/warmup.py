@@ -33,7 +33,7 @@ ENGINES = ("analytic", "compiled")
 WARM_DURATION = 0.02
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, order=True)
 class Unit:
     """One tiny rollout: ``controller`` on ``experiment`` with ``engine`` ("analytic", or
     the MuJoCo engine "compiled" / "callback")."""
