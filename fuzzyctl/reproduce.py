@@ -9,6 +9,8 @@
   (dm_control's cart-pole and pendulum, a geared arm), each with trajectory, metrics,
   plots and video;
 * ``out/physics/``: the real-physics variants table (friction, end stops, limits...);
+* ``out/pushes/``: the largest push each controller recovers from, on the pole and on the
+  arm's link (:mod:`fuzzyctl.studies.pushes`): table, plot, a video for AFBC;
 * ``out/summary.md``: what was made, where, and how long it took.
 """
 
@@ -40,9 +42,10 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     """Run everything; returns {"text": a summary, "sections": timings and paths}."""
     from fuzzyctl.studies.paper import reproduce_paper
     from fuzzyctl.studies.physics import write_physics_table
+    from fuzzyctl.studies.pushes import write_push_study
 
     out = Path(out)
-    kept = keep_previous(out, ("paper", "physics", "summary.md"))
+    kept = keep_previous(out, ("paper", "physics", "pushes", "summary.md"))
     sections: dict[str, dict] = {}
     started = time.perf_counter()
     warm_cache(log=lambda line: print(line, file=sys.stderr, flush=True))  # on every core
@@ -71,6 +74,10 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     sections["physics variants"] = {"path": str(out / "physics"),
                                     "seconds": time.perf_counter() - t0}
 
+    t0 = time.perf_counter()
+    write_push_study(out / "pushes", quick=quick)  # its pairs on threads
+    sections["pushes"] = {"path": str(out / "pushes"), "seconds": time.perf_counter() - t0}
+
     total = time.perf_counter() - started
     lines = ["# fuzzyctl reproduce", "", f"Total wall time: {total:.0f} s"
              + (" (quick mode)" if quick else ""), "", "| part | where | seconds | result |",
@@ -83,7 +90,8 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
             result += f", IAE {info['iae']:.3g}"
         lines.append(f"| {key} | {info['path']} | {info['seconds']:.0f} | {result} |")
     if kept is not None:
-        lines += ["", f"The previous paper/, physics/ and summary.md were moved to {kept}."]
+        lines += ["", f"The previous paper/, physics/, pushes/ and summary.md were moved to "
+                  f"{kept}."]
     text = "\n".join(lines) + "\n"
     write_text(out / "summary.md", text)
     return {"text": text, "sections": sections, "seconds": total}

@@ -113,6 +113,9 @@ def test_reproduce_quick_makes_every_promised_artefact(tmp_path, capsys):
     for name in ("iae_table.md", "iae_table.csv", "iafc_survival.md", "manifest.json"):
         assert (paper / name).exists()
     assert (tmp_path / "physics" / "physics_table.md").exists()
+    for name in ("pushes.md", "pushes.csv", "pushes.json", "pushes.png",
+                 "pole_afbc_largest_push.mp4"):
+        assert (tmp_path / "pushes" / name).stat().st_size > 100, name
     for experiment in ("ex1_pendulum", "ex3_arm_tracking", "dmc_cartpole", "dmc_pendulum",
                        "geared_arm"):
         videos = list((tmp_path / experiment).glob("*/video.mp4"))
