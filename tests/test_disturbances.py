@@ -190,6 +190,26 @@ def test_an_input_step_reaches_the_actuator(engine):
     np.testing.assert_allclose(added[:-1], np.where(t >= 0.2 - 1e-9, 0.5, 0.0), atol=1e-12)
 
 
+@pytest.mark.parametrize("experiment", ["ex1_pendulum", "ex3_arm_tracking"])
+def test_both_engines_run_every_entry_at_once_bit_for_bit(experiment):
+    """One disturbance implementation: the compiled engine (no Python per step) and the
+    callback engine give the same trajectory with all three entries and a periodic input
+    at the stages (Ex. 3: with the motor at RK4's stages)."""
+    body = "pole" if experiment == "ex1_pendulum" else "link"
+    cfg = load_experiment(experiment, ("simulation.duration=0.5", _disturbances(
+        '{kind="periodic", amplitudes=[0.3], frequencies=[9.0], start=0.1}',
+        '{kind="uniform", low=-0.2, high=0.4}', '{kind="held", entry="output", std=0.01, '
+        'period=0.02}', f'{{kind="impulse", entry="dynamics", body="{body}", impulse=0.05, '
+        'start=0.2, duration=0.02}', f'{{kind="white", entry="dynamics", body="{body}", '
+        'std=0.5, torque=true, direction=[0, 1, 0]}')))
+    law = cfg.build_controller()
+    compiled = rollout_mujoco(cfg, law, engine="compiled")
+    callback = rollout_mujoco(cfg, law, engine="callback")
+    assert compiled.meta["engine"] == "compiled" and compiled.success
+    for name in ("x", "y", "u", "qpos", "actuator_force"):
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(callback, name))
+
+
 def _with_ball(mass: float = 2.0, izz: float = 0.05) -> mujoco.MjModel:
     """The Ex. 1 cart-pole with a free ball beside it that touches nothing."""
     xml = model_path("cartpole").read_text().replace("</worldbody>", f"""
