@@ -10,7 +10,8 @@ The Python API is the objects the ``fuzzyctl`` command itself uses, importable f
     print(metrics["iae"], metrics["summary"])
 
 ``examples/`` holds a runnable script for each use (the paper's Ex. 1 on both simulators,
-a robot of your own, a video); the README's "Python API" section lists what is here.
+a robot of your own, a video, a controller of your own, the Gymnasium environment); the
+README's "Python API" section lists what is here.
 
 Names are imported on first use (PEP 562), so ``import fuzzyctl`` loads neither MuJoCo nor
 numba and changes no environment variable. To render videos from your own script, select
@@ -57,6 +58,9 @@ _EXPORTS = {
     "AdaptiveFuzzyBackstepping": "fuzzyctl.laws.afbc",
     "IndirectAdaptiveFuzzy": "fuzzyctl.laws.iafc",
     "IdealBackstepping": "fuzzyctl.laws.ideal",
+    "CompiledLaw": "fuzzyctl.laws.kernel",
+    # Gymnasium (the gym extra)
+    "FuzzyctlEnv": "fuzzyctl.gym_env",
     "SineSum": "fuzzyctl.core.reference",
     # results
     "Trajectory": "fuzzyctl.trajectory",

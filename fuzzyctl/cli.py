@@ -3,6 +3,10 @@
 Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (see
 :mod:`fuzzyctl.results`); ``reproduce`` is what the README's main command runs.
 
+``-q`` silences progress (bars and log lines) and keeps each command's result lines;
+``-v`` adds detail (a run's engine, settings and files). Both, like ``--debug``, go before
+or after the subcommand.
+
 Exit status: 0 done; 1 a run did not succeed (diverged, or a sweep run failed); 2 a bad
 input, refused with one line naming it and what to do (``--debug`` adds the traceback);
 70 an internal error (a bug: one line, ``--debug`` for the traceback); 130 interrupted
@@ -22,6 +26,7 @@ from pathlib import Path
 from fuzzyctl.errors import FuzzyctlError
 from fuzzyctl.gl import RenderingUnavailableError, ensure_gl_backend
 from fuzzyctl.laws import CONTROLLERS
+from fuzzyctl.progress import set_quiet
 
 # The command renders videos: choose MuJoCo's off-screen backend before mujoco is imported.
 with contextlib.suppress(RenderingUnavailableError):
@@ -34,6 +39,7 @@ EPILOG = """examples:
   fuzzyctl run robots/geared_arm --backend mujoco
   fuzzyctl run ex2_tracking --step 0.005 --set simulation.noise_period=0.01
   fuzzyctl run ex1_pendulum --controller iafc --set iafc.projection=true --seed 3
+  fuzzyctl run ex1_pendulum --controller examples/own_controller_laws.py:pd --backend mujoco
   fuzzyctl render results/ex1_pendulum/<run-id>
   fuzzyctl sweep ex1_gains --out results/sweeps/ex1_gains
   fuzzyctl reproduce --out results
@@ -45,10 +51,16 @@ EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 2, 70, 130, 
 
 
 def _debug_option(default: object) -> argparse.ArgumentParser:
-    """A parent parser with ``--debug`` (on the main parser and on every subcommand)."""
+    """A parent parser with ``--debug``, ``-v`` and ``-q`` (on the main parser and on
+    every subcommand)."""
     parent = argparse.ArgumentParser(add_help=False)
     parent.add_argument("--debug", action="store_true", default=default,
                         help="on an error, show the Python traceback too")
+    loud = parent.add_mutually_exclusive_group()
+    loud.add_argument("-v", "--verbose", action="store_true", default=default,
+                      help="more detail: a run's engine, settings and files")
+    loud.add_argument("-q", "--quiet", action="store_true", default=default,
+                      help="no progress bars or lines; only each command's result")
     return parent
 
 
@@ -100,9 +112,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("analytic", "mujoco"), default=None,
                    help="analytic ODE plant or MuJoCo physics (default: analytic, or mujoco "
                    "for a plant spec without an analytic plant)")
-    p.add_argument("--controller", choices=CONTROLLERS, default=None,
+    p.add_argument("--controller", default=None, metavar="NAME",
                    help="afbc = the paper's law, iafc = Wang's IAFC, ideal = exact-model "
-                   "backstepping (default: the experiment's own)")
+                   "backstepping, or a law of your own: package.module:factory or "
+                   "path/to/file.py:factory (default: the experiment's own)")
     p.add_argument("--seed", type=int, help="noise (and IAFC init) seed")
     p.add_argument("--duration", type=float, help="horizon in seconds")
     p.add_argument("--step", type=float, help="integration / physics step in seconds")
@@ -113,9 +126,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="results root (default: results)")
     p.add_argument("--no-video", action="store_true", help="skip the MuJoCo video")
     p.add_argument("--engine", choices=("compiled", "callback"), default=None,
-                   help="MuJoCo only: the compiled loop (compiled, the default) or a Python "
-                   "loop with the compiled controller inside MuJoCo's control callback "
-                   "(callback); the same numbers bit for bit, the callback engine slower")
+                   help="MuJoCo only: the compiled loop (compiled, the default for a law "
+                   "with a compiled kernel) or a Python loop with the controller inside "
+                   "MuJoCo's control callback (callback, the default for a law written in "
+                   "Python); the same numbers bit for bit, the callback engine slower")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("reproduce", help="reproduce the paper: figures, IAE table, videos",
@@ -145,7 +159,6 @@ def _parser() -> argparse.ArgumentParser:
 
 def cmd_list(args: argparse.Namespace) -> int:
     from fuzzyctl.experiment import (
-        CONTROLLERS,
         available_experiments,
         experiments_dir,
         load_experiment,
@@ -160,7 +173,8 @@ def cmd_list(args: argparse.Namespace) -> int:
         print(f"  {name:22s} [{backends}] {cfg.description}")
     specs = sorted(experiments_dir().glob("robots/*.toml"))
     if specs:
-        print("plant specs (MuJoCo only, `fuzzyctl check` shows what is derived):")
+        print("robots (plant specs in experiments/robots/, MuJoCo only; `fuzzyctl check` "
+              "shows what is derived):")
         for path in specs:
             name = f"robots/{path.stem}"
             description = read_experiment_data(path, derive=False).get("description", "")
@@ -175,6 +189,8 @@ def cmd_list(args: argparse.Namespace) -> int:
             print(f"  {path.stem:22s} {read_toml(path).get('description', '')}")
     print("models:\n  " + "\n  ".join(available_models()))
     print("controllers:\n  " + "\n  ".join(CONTROLLERS))
+    print("  or a law of your own: --controller package.module:factory or "
+          "path/to/file.py:factory")
     return 0
 
 
@@ -189,14 +205,34 @@ def cmd_run(args: argparse.Namespace) -> int:
 config, backend=backend, controller=args.controller,
                             out=args.out, video=not args.no_video, progress=True,
                             argv=sys.argv, engine=args.engine)
-    m = record.metrics
+    m, meta = record.metrics, record.trajectory.meta
     print(f"{config.name}: {m['summary']} ({record.trajectory.message})")
+    if args.quiet:
+        return 0 if m["success"] else 1
     for warning in m.get("warnings") or ():
         print(f"  warning: {warning}")
     print(f"  IAE = {m['iae']:.4g}, sum|e_k| = {m['iae_sum']:.4g}, max|u| = "
           f"{m['max_control']:.4g}")
+    print(f"  engine: {engine_text(meta)}")
+    if args.verbose:
+        step = meta.get("timestep", config.simulation.step)
+        print(f"  controller: {meta.get('controller')} ({meta.get('law')}), backend: "
+              f"{backend}, step: {step:g} s, seed: {config.simulation.seed}"
+              + (f", integrator: {meta['integrator']}" if "integrator" in meta else ""))
+        for name in record.files:
+            print(f"  wrote {record.path / name}")
     print(f"  results: {record.path}")
     return 0 if m["success"] else 1
+
+
+def engine_text(meta: dict) -> str:
+    """Which engine ran a trajectory and how its law ran, in words."""
+    engine = meta.get("engine", "compiled")
+    law = meta.get("law_engine", "python" if engine == "python" else "compiled")
+    where = {"compiled": "the compiled loop", "callback": "MuJoCo's control callback",
+             "python": "the Python loop"}.get(engine, engine)
+    how = "its compiled kernel" if law == "compiled" else "in Python (no compiled kernel)"
+    return f"{engine} ({where}; the law {how})"
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -230,6 +266,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module docstring)."""
     args = _parser().parse_args(argv)
+    set_quiet(bool(args.quiet))
     try:
         return args.func(args)
     except KeyboardInterrupt:

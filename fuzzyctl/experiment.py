@@ -20,11 +20,11 @@ from typing import Any, Literal
 
 import numpy as np
 
+from fuzzyctl import controllers
 from fuzzyctl.config import apply_overrides, from_data, read_toml
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.core.reference import SineSum
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.laws import CONTROLLERS
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
 from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.laws.ideal import IdealBackstepping
@@ -135,6 +135,9 @@ class ExperimentConfig:
     ``plant`` names the analytic plant (:data:`fuzzyctl.plants.PLANTS`); None makes a
     MuJoCo-only experiment (a plant spec for a model of your own), which needs a
     ``[mujoco]`` table and has no analytic backend and no ``ideal`` controller.
+    ``controller`` is a built-in law or a law of your own (``"module:factory"``,
+    ``"file.py:factory"``: :mod:`fuzzyctl.controllers`), whose factory gets
+    ``controller_options`` as keyword arguments.
     """
 
     name: str
@@ -145,6 +148,7 @@ class ExperimentConfig:
     plant: str | None = None
     description: str = ""
     controller: str = "afbc"
+    controller_options: dict = field(default_factory=dict)
     plant_params: dict = field(default_factory=dict)
     iafc: IAFCConfig | None = None
     ideal: IdealConfig | None = None
@@ -167,10 +171,7 @@ class ExperimentConfig:
                 )
         elif self.plant not in PLANTS:
             raise ConfigError(f"unknown plant {self.plant!r}; available: {', '.join(PLANTS)}")
-        if self.controller not in CONTROLLERS:
-            raise ConfigError(
-                f"unknown controller {self.controller!r}; available: {', '.join(CONTROLLERS)}"
-            )
+        controllers.check_name(self.controller)
         if self.plant is not None:
             self.build_plant()  # validates plant_params
         seeds = {"simulation.seed (--seed)": self.simulation.seed}
@@ -181,7 +182,7 @@ class ExperimentConfig:
                 raise ConfigError(f"{where} must be >= 0 (numpy's random generator takes no "
                                   f"negative seed), got {seed}; give e.g. {-seed}")
 
-    def check_run(self, backend: str, controller: str | None = None) -> None:
+    def check_run(self, backend: str, controller: controllers.Controller = None) -> None:
         """Every check of a run on ``backend`` that can be made before it starts, so that a
         results folder is only made for a run that can run: the controller, the plant and
         x0 (analytic: their orders; MuJoCo: :func:`fuzzyctl.robot_spec.validate_mujoco`),
@@ -210,7 +211,8 @@ class ExperimentConfig:
                 )
         if law.order != order:
             raise ConfigError(
-                f"the {controller or self.controller} controller is designed for order "
+                f"the {controllers.label(controller or self.controller)} controller is "
+                f"designed for order "
                 f"{law.order}, the {backend} plant of {self.name!r} has order {order}; use "
                 "another controller or plant"
             )
@@ -233,9 +235,16 @@ class ExperimentConfig:
         cls = PLANTS[self.plant]
         return from_data(cls, self.plant_params, where="plant_params")
 
-    def build_controller(self, name: str | None = None) -> ControlLaw:
-        """The controller ``name`` (default: the experiment's own) as a pure law."""
+    def build_controller(self, name: controllers.Controller = None) -> ControlLaw:
+        """The controller ``name`` (default: the experiment's own) as a pure law: a
+        built-in, a law of your own by its spec (:mod:`fuzzyctl.controllers`), or a law
+        object (checked and returned as it is)."""
         name = name or self.controller
+        if not isinstance(name, str):
+            controllers.check_law(name)
+            return name
+        if controllers.is_spec(name):
+            return controllers.build(name, self)
         if name == "afbc":
             c = self.afbc
             return AdaptiveFuzzyBackstepping(
@@ -258,7 +267,8 @@ class ExperimentConfig:
             if self.ideal is None:
                 raise ConfigError(f"experiment {self.name!r} has no [ideal] table")
             return IdealBackstepping(self.build_plant(), self.ideal.gains)
-        raise ConfigError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+        controllers.check_name(name)
+        raise AssertionError(name)  # check_name refused it
 
     @property
     def printed_step(self) -> float:
@@ -272,6 +282,8 @@ class ExperimentConfig:
             out.append("iafc")
         if self.ideal is not None and self.plant is not None:
             out.append("ideal")
+        if controllers.is_spec(self.controller):
+            out.append(self.controller)
         return out
 
     @property
@@ -371,6 +383,8 @@ def read_experiment_data(name_or_path: str | Path, *, derive: bool = True) -> di
         relative = Path(model).expanduser()
         if not relative.is_absolute():
             mujoco_table["model"] = str((path.parent / relative).resolve())
+    if isinstance(data.get("controller"), str):  # a file.py:factory next to the file
+        data["controller"] = controllers.absolute(data["controller"], path.parent)
     return _derive(data) if derive else data
 
 

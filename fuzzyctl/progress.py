@@ -81,10 +81,20 @@ class LogProgress:
         self.close()
 
 
+_QUIET = {"on": False}
+
+
+def set_quiet(on: bool = True) -> None:
+    """Silence every progress bar and line of this process (``fuzzyctl -q``)."""
+    _QUIET["on"] = bool(on)
+
+
 def progress_bar(*, total: int, desc: str, enabled: bool = True, unit: str = "it",
                  keep: bool = False) -> tqdm | LogProgress:
     """A bar for ``total`` units of work: tqdm on a terminal (kept when done if ``keep``),
-    plain lines otherwise (module docstring); nothing when not ``enabled``."""
+    plain lines otherwise (module docstring); nothing when not ``enabled`` or after
+    :func:`set_quiet`."""
+    enabled = enabled and not _QUIET["on"]
     if enabled and not sys.stderr.isatty():
         return LogProgress(total=total, desc=desc, unit=unit)
     return tqdm(total=total, desc=desc, unit=unit, disable=not enabled, leave=keep,

@@ -685,3 +685,17 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
             for frame in frames:
                 out.add_image(frame)
     return path
+
+
+def render_frame(traj: Trajectory, model: mujoco.MjModel, *, joint: str, width: int = 640,
+                 height: int = 480, camera: str | int | None = None, ghost: bool = True,
+                 overlay: bool = True, plot: bool = True) -> np.ndarray:
+    """The video frame of ``traj``'s last sample, uint8 (H, width, 3), drawn as
+    :func:`render_video` draws its frames (the plot strip shows the run so far): what the
+    Gymnasium environment's ``render()`` returns."""
+    t = np.asarray(traj.t, dtype=float)
+    fps = 1.0 / float(t[1] - t[0]) if len(t) > 1 else 1.0  # a frame at every sample
+    video = _Video(traj, model, joint=joint, fps=fps, width=width, height=height,
+                   camera=camera, ghost=ghost, overlay=overlay, plot=plot, reflection=False)
+    with video:
+        return video.frame(len(video) - 1)

@@ -15,7 +15,9 @@ from typing import Literal
 import mujoco
 import numpy as np
 
+from fuzzyctl import controllers
 from fuzzyctl.config import to_data
+from fuzzyctl.controllers import Controller
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import ExperimentConfig, MujocoConfig
 from fuzzyctl.io import write_json
@@ -51,16 +53,20 @@ class RunRecord:
 
 
 def rollout(
-    config: ExperimentConfig, *, backend: Backend, controller: str | None = None,
+    config: ExperimentConfig, *, backend: Backend, controller: Controller = None,
     progress: bool = False, engine: str | None = None,
 ) -> Trajectory:
     """Simulate ``config`` on ``backend``; returns the trajectory (partial if it diverged,
-    with ``success = False``) instead of raising. ``engine``: see :data:`ENGINES` (MuJoCo
-    only; the analytic backend ignores it)."""
+    with ``success = False``) instead of raising.
+
+    ``controller``: a built-in name, a law of your own (a ``"module:factory"`` spec, or a
+    law object: :mod:`fuzzyctl.controllers`); default the experiment's. ``engine``: see
+    :data:`ENGINES` (MuJoCo only; the analytic backend runs a law with a kernel compiled,
+    one without in Python). ``meta["engine"]`` says which ran, on both backends."""
     if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     law = config.build_controller(controller)
-    meta = {"experiment": config.name, "controller": controller or config.controller,
+    meta = {"experiment": config.name, "controller": controller_name(config, controller),
             "backend": backend}
     check_backend(config, backend)
     try:
@@ -75,6 +81,12 @@ def rollout(
         return exc.trajectory
 
 
+def controller_name(config: ExperimentConfig, controller: Controller = None) -> str:
+    """What a run records as its controller: the name or spec, or a law object's class."""
+    controller = controller or config.controller
+    return controller if isinstance(controller, str) else type(controller).__name__
+
+
 def check_backend(config: ExperimentConfig, backend: str) -> None:
     """Refuse an unknown backend, or MuJoCo for an experiment without a [mujoco] table."""
     if backend not in BACKENDS:
@@ -85,7 +97,7 @@ def check_backend(config: ExperimentConfig, backend: str) -> None:
 
 
 def run_experiment(
-    config: ExperimentConfig, *, backend: Backend = "analytic", controller: str | None = None,
+    config: ExperimentConfig, *, backend: Backend = "analytic", controller: Controller = None,
     out: str | os.PathLike = "results", video: bool = True, progress: bool = False,
     argv: list[str] | None = None, engine: str | None = None,
 ) -> RunRecord:
@@ -94,32 +106,37 @@ def run_experiment(
     Everything that can be checked before the run is checked before its folder exists
     (:meth:`ExperimentConfig.check_run`, then the output folder); the folder is marked
     incomplete until its manifest is written (:func:`fuzzyctl.results.run_folder`).
+    ``controller``: as for :func:`rollout` (a law object is recorded by its class name:
+    such a run cannot be run again from its folder alone).
     """
-    controller = controller or config.controller
+    name = controller_name(config, controller)
     check_backend(config, backend)
-    config.check_run(backend, controller)
-    label = f"{backend}-{controller}-seed{config.simulation.seed}"
+    law = config.build_controller(controller)  # once: a factory of your own may design
+    config.check_run(backend, law)
+    label = f"{backend}-{controllers.label(controller or config.controller)}-seed" \
+        f"{config.simulation.seed}"
     with run_folder(out, config.name, label) as run_dir:
         manifest = {
-            "experiment": config.name, "backend": backend, "controller": controller,
+            "experiment": config.name, "backend": backend, "controller": name,
             "seed": config.simulation.seed, "command": argv if argv is not None else sys.argv,
             "metadata": run_metadata(),
         }
         write_json(run_dir / "config.json", to_data(config))
         started = time.perf_counter()
-        traj = rollout(config, backend=backend, controller=controller, progress=progress,
+        traj = rollout(config, backend=backend, controller=law, progress=progress,
                        engine=engine)
+        traj.meta["controller"] = name
         manifest["wall_time_s"] = round(time.perf_counter() - started, 3)
-        manifest["engine"] = traj.meta.get("engine", "compiled")  # the engine that ran
+        manifest["engine"] = traj.meta["engine"]  # the engine that ran
+        manifest["law_engine"] = traj.meta.get("law_engine", traj.meta["engine"])
         files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
         traj.save(run_dir / "trajectory.npz")
         metrics = compute_metrics(traj)  # success: the verdict's (it tracked), not "completed"
-        metrics |= {"message": traj.message,
-                    "n_adapted": config.build_controller(controller).n_adapted}
+        metrics |= {"message": traj.message, "n_adapted": int(law.n_adapted)}
         manifest |= {"success": metrics["success"], "summary": metrics["summary"],
                      "message": traj.message}
         write_json(run_dir / "metrics.json", metrics)
-        files += _write_plots(run_dir, config, controller, traj, metrics)
+        files += _write_plots(run_dir, config, controllers.label(name), traj, metrics)
         if video and backend == "mujoco" and len(traj) > 1:
             from fuzzyctl.mujoco_plant import configured_model
             from fuzzyctl.render import render_video

@@ -70,6 +70,7 @@ from fuzzyctl.sweep_spec import (
     SweepSpec,
     cell_text,
     check_config_key,
+    controller_path,
     expand,
     load_sweep,
     sweep_path,
@@ -155,16 +156,20 @@ class _CallbackGuard:
 _MUJOCO_GUARD = _CallbackGuard()
 
 
-def _guard(config, backend: str, engine: str | None):
+def _guard(config, backend: str, engine: str | None, controller: str = "afbc"):
     """The :class:`_CallbackGuard` side a run needs (a null context off MuJoCo)."""
     if backend != "mujoco" or config.mujoco is None:
         return nullcontext(0.0)
     import numba
 
+    from fuzzyctl.controllers import is_spec
+
     # The compiled engine's own callback (a staged disturbance, the motor at RK4's stages)
     # is shared by the threads (fuzzyctl.sim.callback.shared_callback): only a callback in
-    # Python (the callback engine; NUMBA_DISABLE_JIT falls back to it) runs alone.
-    if engine == "callback" or numba.config.DISABLE_JIT:
+    # Python (the callback engine; NUMBA_DISABLE_JIT falls back to it) runs alone, and so
+    # does a law of your own (it may be written in Python, its factory may compile a
+    # model).
+    if engine == "callback" or numba.config.DISABLE_JIT or is_spec(controller):
         return _MUJOCO_GUARD.exclusive()
     if not _WARM.is_set():
         return _first_compiled_run()
@@ -250,7 +255,8 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
             config = from_data(ExperimentConfig,
                                apply_overrides(payload["experiment_data"], payload["overrides"]))
             # the measures too may reach MuJoCo (a model from the cache, compiled on a miss)
-            with _guard(config, payload["backend"], payload.get("engine")) as waited:
+            with _guard(config, payload["backend"], payload.get("engine"),
+                        payload["controller"]) as waited:
                 # memory, orders; it may compile a model, so inside the guard too
                 config.check_run(payload["backend"], payload["controller"])
                 traj = rollout(config, backend=payload["backend"],
@@ -584,7 +590,7 @@ def run_sweep(
     todo = todo[:limit] if limit is not None else todo
     payloads = [{"id": r.id, "experiment_data": sweep.experiment_data,
                  "backend": sweep.spec.backend, "engine": sweep.spec.engine,
-                 "controller": r.controller,
+                 "controller": controller_path(r.controller, sweep.path),
                  "overrides": list(r.overrides), "transient": sweep.spec.transient}
                 for r in todo]
     if payloads and scheduler:

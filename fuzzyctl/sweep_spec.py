@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Union, get_args, get_origin, get_type_hints
 
 from fuzzyctl.config import apply_overrides, from_data, parse_override, read_toml
+from fuzzyctl.controllers import absolute, is_spec
 from fuzzyctl.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -235,12 +236,10 @@ class SweepSpec:
     transient: float = 5.0
 
     def __post_init__(self) -> None:
-        from fuzzyctl.laws import CONTROLLERS
+        from fuzzyctl.controllers import check_name
 
         for c in self.controllers:
-            if c not in CONTROLLERS:
-                raise ConfigError(f"controllers: unknown controller {c!r}; available: "
-                                  f"{', '.join(CONTROLLERS)}")
+            check_name(c, "controllers")
         if len(set(self.controllers)) != len(self.controllers):
             raise ConfigError(f"controllers has duplicates: {list(self.controllers)}")
         names = [a.name for a in self.axes]
@@ -397,6 +396,12 @@ class Sweep:
         return self.spec.name or (self.path.stem if self.path else "sweep")
 
 
+def controller_path(controller: str, sweep_file: Path | None) -> str:
+    """A sweep's controller as its runs load it: a ``file.py:factory`` spec relative to
+    the sweep file's folder (the working directory for a sweep given as data)."""
+    return absolute(controller, sweep_file.parent if sweep_file else Path.cwd())
+
+
 def _applies(key: str, controller: str) -> bool:
     from fuzzyctl.laws import CONTROLLERS
 
@@ -508,7 +513,12 @@ def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any]) -> Sweep:
                           f"{list(spec.overrides)} is invalid: {exc}") from None
     controllers = spec.controllers or (config.controller,)
     for c in controllers:
-        if c not in config.available_controllers():
+        if is_spec(c):  # a law of your own: its factory imported and called once here
+            try:
+                config.build_controller(controller_path(c, path))
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: controllers: {exc}") from None
+        elif c not in config.available_controllers():
             raise ConfigError(f"{where}: controllers: experiment {config.name!r} has no "
                               f"[{c}] table; it has {', '.join(config.available_controllers())}")
     if spec.backend == "mujoco" and config.mujoco is None:

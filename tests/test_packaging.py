@@ -121,7 +121,9 @@ def test_locks_are_disjoint_and_satisfy_the_ranges():
         name = canonicalize_name(req.name)
         assert name in RUNTIME, f"{req} is not in requirements.lock"
         assert req.specifier.contains(RUNTIME[name], prereleases=True), (req, RUNTIME[name])
-    for extra in ("dask", "bench", "dev"):
+    extras = PYPROJECT["project"]["optional-dependencies"]
+    assert {"dask", "bench", "gym", "control", "dev"} <= set(extras)
+    for extra in extras:
         for req in _requirements(extra):
             name = canonicalize_name(req.name)
             version = RUNTIME.get(name) or DEV.get(name)
@@ -156,7 +158,13 @@ def test_runtime_lock_is_what_a_plain_install_pulls():
     assert {"mujoco", "numba", "scipy", "setuptools"} <= pulled  # scipy, setuptools: dm_control
     assert sorted(pulled - set(RUNTIME)) == []  # nothing a plain install needs is missing
     assert sorted(set(RUNTIME) - pulled) == []  # and nothing it does not need is installed
-    assert {"pytest", "ruff", "dask", "distributed", "control"} <= set(DEV)
+    assert {"pytest", "ruff", "dask", "distributed", "control", "gymnasium"} <= set(DEV)
+
+
+def test_dev_lock_is_what_the_dev_extra_adds():
+    pulled = _closure(_requirements("dev")) - set(RUNTIME)
+    assert sorted(pulled - set(DEV)) == []  # every extra's dependency is locked
+    assert sorted(set(DEV) - pulled) == []  # and nothing else
 
 
 def test_makefile_installs_the_runtime_lock_for_reproduce_and_both_for_test():

@@ -5,6 +5,10 @@ numba checks only the file that defines a cached function: a kernel compiled int
 cache after its own file changed, and a broken formula would go unseen. Here the stamp of
 every function defined in the compiled subpackages (core, laws, plants, sim) is the
 content hash of all their sources together, so one change recompiles them all.
+
+A loop compiled for a law of your own (:class:`fuzzyctl.laws.kernel.CompiledLaw`) is not
+saved: numba knows the law's function by its address in this process, so another process
+could never load it, and every run would add a file to the cache.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ import hashlib
 from functools import cache
 from pathlib import Path
 
-from numba.core import caching
+from numba.core import caching, types
 
 PACKAGE = Path(__file__).resolve().parents[1]
 #: the subpackages whose functions numba compiles (and may inline into one another)
@@ -64,9 +68,27 @@ class UserWideLocator(_PackageStamp, caching.UserWideCacheLocator):
     """The user's cache folder (a read-only install)."""
 
 
+def names_a_function(typ) -> bool:
+    """Does a numba type hold a compiled function (a Dispatcher), inside tuples too?"""
+    if isinstance(typ, types.Dispatcher):
+        return True
+    return isinstance(typ, types.BaseTuple) and any(names_a_function(t) for t in typ.types)
+
+
+def _check_cachable(self, cres) -> bool:
+    if any(names_a_function(t) for t in cres.signature.args):
+        return False
+    return _check_cachable.numba(self, cres)
+
+
 def install() -> None:
-    """Put the package-stamped locators first in numba's list (once)."""
+    """Put the package-stamped locators first in numba's list, and keep the loops of a law
+    of your own off the disk (once)."""
     impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # numba < 0.62
     classes = impl._locator_classes
     if InTreeLocator not in classes:
         classes[:0] = [UserProvidedLocator, InTreeLocator, UserWideLocator]
+    results = caching.CompileResultCacheImpl
+    if results.check_cachable is not _check_cachable:
+        _check_cachable.numba = results.check_cachable
+        results.check_cachable = _check_cachable

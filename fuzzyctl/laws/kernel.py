@@ -1,8 +1,14 @@
 """One entry point for the compiled laws: :func:`evaluate` picks the law by its kernel's
-type (AFBC, IAFC, ideal) when numba compiles the loop that calls it, so a loop compiled for
-one law contains only that law."""
+type when numba compiles the loop that calls it, so a loop compiled for one law contains
+only that law. The kernels: the built-in laws' (AFBC, IAFC, ideal), a law of your own
+compiled with numba (:class:`CompiledLaw`), and a command given from outside
+(:class:`CommandKernel`: the Gymnasium environment's action). A law written in Python has
+no kernel; :class:`PythonLaw` runs it through the same :func:`evaluate` in the
+simulators' Python paths (the analytic simulator's, the MuJoCo callback engine's)."""
 
 from __future__ import annotations
+
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba.extending import overload
@@ -13,47 +19,135 @@ from fuzzyctl.laws.afbc import AFBCKernel, afbc
 from fuzzyctl.laws.iafc import IAFCKernel, iafc
 from fuzzyctl.laws.ideal import IdealKernel, ideal
 
-KERNELS = (AFBCKernel, IAFCKernel, IdealKernel)
+
+class CompiledLaw(NamedTuple):
+    """The kernel of a law of your own (what its ``kernel()`` returns): compiled into the
+    closed loops like the built-in laws.
+
+    Attributes:
+        function: a numba ``@njit`` function ``function(params, t, x, adaptive, ref, rate,
+            z) -> u`` with the arguments of :class:`fuzzyctl.laws.protocol.ControlLaw`'s
+            call (t in s, x the measured state (n,), adaptive (p,), ref = [y_m, y_m', ...])
+            that writes the adaptive state's time derivative into ``rate`` (p,) and its
+            error variables into ``z`` (n,), and returns u.
+        params: its parameters: anything numba takes (a float array, a tuple of numbers
+            and arrays, a NamedTuple).
+
+    numba compiles the loops again for each such function once per process (a function
+    is known to numba by its address, so these loops are not cached on disk).
+    """
+
+    function: Any
+    params: Any
 
 
-def evaluate(law, x, adaptive, ref, rate, z, alphas):
-    """u of the compiled ``law`` (a kernel) at (x, adaptive, ref = [y_m, y_m', ...]);
-    writes the adaptive rates into rate, the error variables into z; ``alphas`` is the
-    AFBC's virtual-control buffer (:func:`alpha_buffer`)."""
+class CommandKernel(NamedTuple):
+    """u given from outside the loop, ``command[0]`` (the Gymnasium environment writes its
+    action there before each control period)."""
+
+    command: np.ndarray
+
+
+KERNELS = (AFBCKernel, IAFCKernel, IdealKernel, CompiledLaw, CommandKernel)
+
+
+class PythonLaw:
+    """A law without a kernel, run by :func:`evaluate` in Python: its call
+    ``law(t, x, adaptive, ref) -> LawOutput`` (copies of the arrays), the outputs checked
+    and written into rate and z."""
+
+    def __init__(self, law) -> None:
+        self.law = law
+        self.name = type(law).__name__
+
+    def evaluate(self, t, x, adaptive, ref, rate, z) -> float:
+        out = self.law(float(t), x.copy(), adaptive.copy(), ref.copy())
+        try:
+            u, adaptive_rate, errors = out
+        except (TypeError, ValueError):
+            raise ConfigError(f"the law {self.name} returned {type(out).__name__}; a law "
+                              "returns LawOutput(u, adaptive_rate, z)") from None
+        adaptive_rate = np.asarray(adaptive_rate, dtype=float).reshape(-1)
+        errors = np.asarray(errors, dtype=float).reshape(-1)
+        for what, got, want in (("adaptive_rate", adaptive_rate, rate), ("z", errors, z)):
+            if got.shape != want.shape:
+                raise ConfigError(f"the law {self.name} returned {what} of shape {got.shape}"
+                                  f", expected {want.shape}")
+        rate[:] = adaptive_rate
+        z[:] = errors
+        return float(u)
+
+
+def evaluate(law, t, x, adaptive, ref, rate, z, alphas):
+    """u of ``law`` (a kernel, or a :class:`PythonLaw` outside compiled code) at time t
+    and (x, adaptive, ref = [y_m, y_m', ...]); writes the adaptive rates into rate, the
+    error variables into z; ``alphas`` is the AFBC's virtual-control buffer
+    (:func:`alpha_buffer`)."""
     if isinstance(law, AFBCKernel):
         return afbc(law, x, adaptive, ref, rate, z, alphas)
     if isinstance(law, IAFCKernel):
         return iafc(law, x, adaptive, ref, rate, z)
-    return ideal(law, x, ref, z)
+    if isinstance(law, IdealKernel):
+        return ideal(law, x, ref, z)
+    if isinstance(law, CompiledLaw):
+        return law.function(law.params, t, x, adaptive, ref, rate, z)
+    if isinstance(law, CommandKernel):
+        return law.command[0]
+    return law.evaluate(t, x, adaptive, ref, rate, z)
 
 
 @overload(evaluate, jit_options=JIT, inline="always")
-def _evaluate(law, x, adaptive, ref, rate, z, alphas):
+def _evaluate(law, t, x, adaptive, ref, rate, z, alphas):
     cls = getattr(law, "instance_class", None)
     if cls is AFBCKernel:
-        return lambda law, x, adaptive, ref, rate, z, alphas: afbc(
+        return lambda law, t, x, adaptive, ref, rate, z, alphas: afbc(
             law, x, adaptive, ref, rate, z, alphas)
     if cls is IAFCKernel:
-        return lambda law, x, adaptive, ref, rate, z, alphas: iafc(law, x, adaptive, ref, rate, z)
+        return lambda law, t, x, adaptive, ref, rate, z, alphas: iafc(
+            law, x, adaptive, ref, rate, z)
     if cls is IdealKernel:
-        return lambda law, x, adaptive, ref, rate, z, alphas: ideal(law, x, ref, z)
+        return lambda law, t, x, adaptive, ref, rate, z, alphas: ideal(law, x, ref, z)
+    if cls is CompiledLaw:
+        return lambda law, t, x, adaptive, ref, rate, z, alphas: law.function(
+            law.params, t, x, adaptive, ref, rate, z)
+    if cls is CommandKernel:
+        return lambda law, t, x, adaptive, ref, rate, z, alphas: law.command[0]
     return None
 
 
 def compiled_kernel(law):
-    """The kernel of a built-in law (``law.kernel()``), or None for a law written in Python
-    (it runs on the MuJoCo callback engine only)."""
+    """The law's compiled kernel (``law.kernel()``: a built-in law's, or a
+    :class:`CompiledLaw`), or None for a law written in Python (the simulators' Python
+    paths run it).
+
+    Raises:
+        ConfigError: ``kernel()`` returned a CompiledLaw whose function is not compiled.
+    """
     make = getattr(law, "kernel", None)
     kernel = make() if callable(make) else None
+    if isinstance(kernel, CompiledLaw) and not hasattr(kernel.function, "py_func"):
+        raise ConfigError(
+            f"{type(law).__name__}.kernel() returned a CompiledLaw whose function "
+            f"{getattr(kernel.function, '__name__', kernel.function)!r} is not compiled: "
+            "decorate it with numba's @njit, or give the law no kernel() (it then runs "
+            "in Python)")
     return kernel if isinstance(kernel, KERNELS) else None
+
+
+def runnable(law):
+    """What the simulators evaluate for ``law``: its compiled kernel, else a
+    :class:`PythonLaw` (the Python paths)."""
+    kernel = compiled_kernel(law)
+    return PythonLaw(law) if kernel is None else kernel
 
 
 def require_kernel(law, where: str):
     kernel = compiled_kernel(law)
     if kernel is None:
         raise ConfigError(
-            f"{where} runs the compiled laws (afbc, iafc, ideal); {type(law).__name__} is a "
-            "Python law: run it on MuJoCo with engine='callback'")
+            f"{where} runs compiled laws (afbc, iafc, ideal, or a law whose kernel() gives a "
+            f"CompiledLaw); {type(law).__name__} is a Python law: run it on MuJoCo with "
+            "engine='callback', or on the analytic backend (its Python path)")
     return kernel
 
 
@@ -63,9 +157,9 @@ def alpha_buffer(kernel) -> np.ndarray:
 
 
 def uses_jet_arrays(kernel) -> bool:
-    """Does the law allocate (jets of order >= 1)? Then its loops need numba's reference
-    counting (:func:`fuzzyctl.core.taylor.compile_twice`)."""
-    if isinstance(kernel, IdealKernel):
-        return True  # its jets span (x, y_m, ..) and it allocates at any order
+    """Does the law allocate (jets of order >= 1, or a law of your own, which may)? Then
+    its loops need numba's reference counting (:func:`fuzzyctl.core.taylor.compile_twice`)."""
+    if isinstance(kernel, (IdealKernel, CompiledLaw)):
+        return True  # ideal: its jets span (x, y_m, ..) and it allocates at any order
     seed = getattr(kernel, "seed", None)
     return seed is not None and seed.ndim > 1

@@ -26,15 +26,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
+import numba
 import numpy as np
 
 from fuzzyctl.core.reference import SineSum, signal_derivatives
 from fuzzyctl.core.taylor import compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.laws.kernel import alpha_buffer, evaluate, require_kernel, uses_jet_arrays
+from fuzzyctl.laws.kernel import PythonLaw, alpha_buffer, evaluate, runnable, uses_jet_arrays
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.plants.analytic import StrictFeedbackPlant, dynamics, inertia
-from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.disturbance import Disturbance, generalised_force, input_value, pack
 from fuzzyctl.trajectory import Trajectory
@@ -186,7 +186,8 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
                     st.seen[i] = xs[i] + st.offsets[i]
                 signal_derivatives(plan.reference, t + c * h, st.ref)
                 u = loop.limited(
-                    evaluate(law, st.seen, as_, st.ref, st.rate, st.z, st.alphas), plan)
+                    evaluate(law, t + c * h, st.seen, as_, st.ref, st.rate, st.z, st.alphas),
+                    plan)
                 loop.copy_into(ka[stage], st.rate)
             if stage == 0:
                 status = loop.end_sample(k, due, u, x, plan, st, log)
@@ -214,6 +215,104 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
 _SIMULATE = compile_twice(_simulate)  # (laws on floats, laws on jets)
 
 
+class AnalyticRun:
+    """One closed loop on an analytic plant, set up and advanced in pieces:
+    :func:`simulate` runs it to the horizon, the Gymnasium environment
+    (:mod:`fuzzyctl.gym_env`) one control period at a time.
+
+    A law with a compiled kernel runs in the compiled loop (``meta["engine"]`` =
+    "compiled"); a law written in Python runs in the same loop's Python source (its
+    compiled pieces called from Python: "python"), as everything does under
+    NUMBA_DISABLE_JIT.
+
+    Raises:
+        ConfigError: x0 or the law of the wrong order.
+    """
+
+    def __init__(self, plant: StrictFeedbackPlant, law: ControlLaw, reference: SineSum,
+                 x0: np.ndarray, settings: SimulationSettings, *,
+                 adaptive0: np.ndarray | None = None, meta: dict | None = None) -> None:
+        n = plant.order
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (n,):
+            raise ConfigError(f"x0 must have {n} entries for this plant, got shape {x0.shape}")
+        if law.order != n:
+            raise ConfigError(
+                f"the law is designed for order {law.order}, the plant has order {n}")
+        self.kernel = runnable(law)
+        compiled = not isinstance(self.kernel, PythonLaw) and not numba.config.DISABLE_JIT
+        a0 = law.initial_adaptive_state() if adaptive0 is None else np.asarray(adaptive0,
+                                                                               float)
+        h, steps = settings.step, settings.n_steps
+        substeps = settings.substeps if settings.mode == "zoh" else 1
+        noise_steps = settings.noise_steps
+        self.bound = np.ascontiguousarray(
+            np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (n,)))
+        disturbances = pack(settings.disturbances, h=float(h), steps=steps,
+                            seed=settings.seed, order=n,
+                            noise_variance=settings.noise_variance, noise_steps=noise_steps)
+        self.plan = loop.LoopPlan(
+            h=float(h), steps=steps, substeps=substeps, noise_steps=noise_steps,
+            control_bound=float(settings.control_bound), state_bound=self.bound,
+            reference=reference.kernel(), disturbances=disturbances, motor=np.zeros(0),
+            control_limit=settings.limit)
+        self.st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(self.kernel))
+        self.log = loop.new_log(steps, n, a0.shape[0])
+        self.x = x0.copy()
+        self.mode = RK4 if settings.mode == "rk4" else ZOH
+        self.plant, self.plant_kernel = plant, plant.kernel()
+        p = a0.shape[0]
+        self.work = RK4Work(np.zeros((4, n)), np.zeros((4, p)), np.zeros(n), np.zeros(p))
+        self.run = _SIMULATE[uses_jet_arrays(self.kernel)] if compiled else _simulate
+        self.meta = dict(meta or {}) | {"engine": "compiled" if compiled else "python"}
+        self.k, self.status, self.last = 0, loop.RUNNING, -1
+
+    def advance(self, k1: int) -> bool:
+        """Run samples up to k1 (exclusive); False once the run has ended (its horizon
+        reached, or a divergence: :meth:`result` says which)."""
+        if self.status == loop.RUNNING and k1 > self.k:
+            self.status, self.last = self.run(self.plant_kernel, self.kernel, self.plan,
+                                              self.st, self.log, self.mode, self.x, self.k,
+                                              k1, self.work)
+            self.k = self.last + 1
+        return self.status == loop.RUNNING
+
+    def measurement(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x as the law measures it, ref = [y_m, y_m', ...], the true x) at the next
+        sample k: the loop's own :func:`fuzzyctl.sim.loop.begin_sample`, which the loop runs
+        again at k and which changes nothing there."""
+        loop.begin_sample(self.k, self.x, self.plan, self.st)
+        return self.st.seen.copy(), self.st.ref.copy(), self.x.copy()
+
+    def result(self) -> Trajectory:
+        """The trajectory of a finished run (a partial one, not a success, if it is still
+        running).
+
+        Raises:
+            DivergenceError: the run left its bounds; carries the partial trajectory.
+        """
+        log, last, h = self.log, self.last, self.plan.h
+
+        def trajectory(count: int, success: bool, message: str) -> Trajectory:
+            return loop.trajectory(log, count, success=success, message=message,
+                                   meta=self.meta)
+
+        if self.status == loop.OK:
+            return trajectory(self.plan.steps + 1, True, "completed")
+        if self.status == loop.RUNNING:
+            return trajectory(last + 1, False, f"stopped at t = {last * h:.3f} s")
+        t = last * h
+        if self.status == loop.BAD_CONTROL:
+            u = log.u[last]
+            message = f"control became singular or unbounded (u = {u:.3g}) at t = {t:.3f} s"
+            raise DivergenceError(f"control u = {u:.3g} at t = {t:.3f} s",
+                                  trajectory(last + 1, False, message))
+        bad = describe_bad_state(self.x, self.st.adaptive_next, self.bound,
+                                 self.plant.state_names)
+        message = f"{bad} at t = {t + h:.3f} s"
+        raise DivergenceError(message, trajectory(last + 1, False, message))
+
+
 def simulate(
     plant: StrictFeedbackPlant,
     law: ControlLaw,
@@ -225,67 +324,13 @@ def simulate(
     progress: bool = False,
     meta: dict | None = None,
 ) -> Trajectory:
-    """Simulate ``law`` (a built-in, compiled law) on ``plant`` tracking ``reference``
-    from ``x0``.
+    """Simulate ``law`` on ``plant`` tracking ``reference`` from ``x0``: compiled for a law
+    with a kernel (the built-in laws, :class:`fuzzyctl.laws.kernel.CompiledLaw`), in
+    Python for a law without (:class:`AnalyticRun`; ``meta["engine"]`` says which).
 
     Raises:
-        ConfigError: x0 or the law of the wrong order, or a law written in Python.
+        ConfigError: x0 or the law of the wrong order.
         DivergenceError: the run left its bounds; carries the partial trajectory.
     """
-    n = plant.order
-    x0 = np.asarray(x0, dtype=float)
-    if x0.shape != (n,):
-        raise ConfigError(f"x0 must have {n} entries for this plant, got shape {x0.shape}")
-    if law.order != n:
-        raise ConfigError(f"the law is designed for order {law.order}, the plant has order {n}")
-    kernel = require_kernel(law, "the analytic simulator")
-    a0 = law.initial_adaptive_state() if adaptive0 is None else np.asarray(adaptive0, float)
-    h, steps = settings.step, settings.n_steps
-    substeps = settings.substeps if settings.mode == "zoh" else 1
-    noise_steps = settings.noise_steps
-    bound = np.ascontiguousarray(
-        np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (n,)))
-    disturbances = pack(settings.disturbances, h=float(h), steps=steps, seed=settings.seed,
-                        order=n, noise_variance=settings.noise_variance,
-                        noise_steps=noise_steps)
-    plan = loop.LoopPlan(
-        h=float(h), steps=steps, substeps=substeps, noise_steps=noise_steps,
-        control_bound=float(settings.control_bound), state_bound=bound,
-        reference=reference.kernel(), disturbances=disturbances, motor=np.zeros(0),
-        control_limit=settings.limit)
-    st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(kernel))
-    log = loop.new_log(steps, n, a0.shape[0])
-    x = x0.copy()
-    mode = RK4 if settings.mode == "rk4" else ZOH
-    chunk = max(1, int(round(1.0 / h)))
-    bar = progress_bar(total=steps, desc="simulate", enabled=progress)
-    plant_kernel = plant.kernel()
-    p = a0.shape[0]
-    work = RK4Work(np.zeros((4, n)), np.zeros((4, p)), np.zeros(n), np.zeros(p))
-    run = _SIMULATE[uses_jet_arrays(kernel)]
-    try:
-        k = 0
-        while True:
-            status, last = run(plant_kernel, kernel, plan, st, log, mode, x, k, k + chunk, work)
-            bar.update(min(last + 1, steps) - min(k, steps))
-            if status != loop.RUNNING:
-                break
-            k = last + 1
-    finally:
-        bar.close()
-    meta = dict(meta or {})
-
-    def trajectory(count: int, success: bool, message: str) -> Trajectory:
-        return loop.trajectory(log, count, success=success, message=message, meta=meta)
-
-    if status == loop.OK:
-        return trajectory(steps + 1, True, "completed")
-    t = last * h
-    if status == loop.BAD_CONTROL:
-        u = log.u[last]
-        message = f"control became singular or unbounded (u = {u:.3g}) at t = {t:.3f} s"
-        raise DivergenceError(f"control u = {u:.3g} at t = {t:.3f} s",
-                              trajectory(last + 1, False, message))
-    message = (f"{describe_bad_state(x, st.adaptive_next, bound, plant.state_names)} at "
-               f"t = {t + h:.3f} s")
-    raise DivergenceError(message, trajectory(last + 1, False, message))
+    run = AnalyticRun(plant, law, reference, x0, settings, adaptive0=adaptive0, meta=meta)
+    return loop.run_to_end(run, desc="simulate", progress=progress)

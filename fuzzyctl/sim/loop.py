@@ -24,6 +24,7 @@ from fuzzyctl.core.reference import Signal, signal_derivatives
 from fuzzyctl.core.taylor import INLINE
 from fuzzyctl.laws.kernel import evaluate
 from fuzzyctl.plants.motor import motor_step
+from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim.disturbance import DisturbancePlan, input_value, measurement
 from fuzzyctl.trajectory import Trajectory
 
@@ -164,7 +165,8 @@ def control_sample(k, x, law, plan, st, log):
     due = begin_sample(k, x, plan, st)
     u = st.held[U]
     if due:
-        u = evaluate(law, st.seen, st.adaptive, st.ref, st.rate, st.z, st.alphas)
+        u = evaluate(law, k * plan.h, st.seen, st.adaptive, st.ref, st.rate, st.z,
+                     st.alphas)
     return end_sample(k, due, u, x, plan, st, log)
 
 
@@ -204,3 +206,22 @@ def trajectory(log: Log, count: int, *, success: bool, message: str, meta: dict,
                       y_m=log.y_m[:count].copy(), u=log.u[:count].copy(),
                       z=log.z[:count].copy(), adaptive=log.adaptive[:count].copy(),
                       success=success, message=message, meta=dict(meta), **extra)
+
+
+def run_to_end(run, *, desc: str, progress: bool) -> Trajectory:
+    """Advance a simulator's run (:class:`fuzzyctl.sim.analytic.AnalyticRun`,
+    :class:`fuzzyctl.sim.mujoco.MujocoRun`) to its end about a simulated second at a time,
+    with a progress bar; its :meth:`result`."""
+    steps = run.plan.steps
+    chunk = max(1, int(round(1.0 / run.plan.h)))
+    bar = progress_bar(total=steps, desc=desc, enabled=progress)
+    try:
+        while True:
+            k = run.k
+            running = run.advance(k + chunk)
+            bar.update(min(run.last + 1, steps) - min(k, steps))
+            if not running:
+                break
+    finally:
+        bar.close()
+    return run.result()

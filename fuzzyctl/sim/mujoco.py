@@ -78,11 +78,17 @@ from numba import cfunc, njit, types
 from fuzzyctl.core.reference import Signal, SineSum, signal_value
 from fuzzyctl.core.taylor import INLINE, JIT, compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
-from fuzzyctl.laws.kernel import alpha_buffer, compiled_kernel, require_kernel, uses_jet_arrays
+from fuzzyctl.laws.kernel import (
+    PythonLaw,
+    alpha_buffer,
+    compiled_kernel,
+    evaluate,
+    require_kernel,
+    uses_jet_arrays,
+)
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.plants.motor import limited_torque, limited_voltage
-from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended, control_callback, shared_callback
@@ -131,6 +137,7 @@ class _ClosedLoop:
         self.mode, self.context = mode, context  # what changes inside a step, its state
         self.qpos = qpos  # every joint at each sample, for videos
         self.sample = _SAMPLE[uses_jet_arrays(kernel)] if kernel is not None else None
+        self.python = PythonLaw(law) if kernel is None else None
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if model is not self.model or data is not self.data:
@@ -170,10 +177,8 @@ class _ClosedLoop:
         due = _begin(k, data.qpos, data.qvel, self.jq, self.jv, self.plan, st)
         u = st.held[loop.U]
         if due:
-            out = self.law(k * self.plan.h, st.seen.copy(), st.adaptive.copy(), st.ref.copy())
-            st.rate[:] = np.asarray(out.adaptive_rate, dtype=float)
-            st.z[:] = np.asarray(out.z, dtype=float)
-            u = float(out.u)
+            u = evaluate(self.python, k * self.plan.h, st.seen, st.adaptive, st.ref, st.rate,
+                         st.z, st.alphas)
         return _end(k, due, u, self.plan, st, self.log)
 
 
@@ -695,6 +700,212 @@ _COMPILED = compile_twice(_compiled, _sample_compiled=_SAMPLE[1])
 ENGINES = ("compiled", "callback")
 
 
+class MujocoRun:
+    """One closed loop on MuJoCo, set up and advanced in pieces: :func:`simulate_mujoco`
+    runs it to the horizon, the Gymnasium environment (:mod:`fuzzyctl.gym_env`) one
+    control period at a time. Arguments, engines and errors as :func:`simulate_mujoco`'s.
+    """
+
+    def __init__(self, plant: MujocoPlant, law: ControlLaw, reference: SineSum,
+                 x0: np.ndarray, settings: MujocoSettings, *,
+                 on_step: StepObserver | None = None, engine: str | None = None,
+                 meta: dict | None = None) -> None:
+        if engine is not None and engine not in ENGINES:
+            raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
+        kernel = compiled_kernel(law)
+        integrator = mujoco.mjtIntegrator(int(plant.model.opt.integrator))
+        x0 = np.asarray(x0, dtype=float)
+        seed = int(settings.seed)
+        self.plan = plan = _plan(plant, law, reference, settings, seed)
+        terms = input_terms(plan.disturbances)
+        mode = stage_mode(plant.motor, terms,
+                          "RK4" if integrator == mujoco.mjtIntegrator.mjINT_RK4
+                          else integrator.name)
+        needed = context_size(mode, terms)
+        short = plant.model.nuserdata < needed
+        if engine is None:
+            engine = ("callback" if kernel is None or on_step is not None or short
+                      or numba.config.DISABLE_JIT else "compiled")
+        if engine == "compiled":
+            if numba.config.DISABLE_JIT:
+                raise CompiledEngineUnavailableError(
+                    "NUMBA_DISABLE_JIT=1: the compiled engine calls MuJoCo's C mj_step from "
+                    "compiled code; use engine='callback' (the same sample step, in Python)")
+            if kernel is None:
+                require_kernel(law, "the compiled MuJoCo engine")
+            if on_step is not None:
+                raise ConfigError("on_step runs Python after every physics step: use "
+                                  "engine='callback' with it")
+            if short:
+                raise ConfigError(
+                    f"with a periodic input disturbance (or a motor under RK4) the compiled "
+                    f"engine keeps its callback state in data.userdata: the model needs "
+                    f"nuserdata >= {needed}, it has {plant.model.nuserdata}; build it with "
+                    "fuzzyctl.runner.compiled_model")
+            _ensure_native()
+        self.plant, self.engine, self.mode, self.on_step = plant, engine, mode, on_step
+        self.data = data = mujoco.MjData(plant.model)
+        plant.set_state(data, x0)  # checks x0; its mj_forward runs with no callback installed
+        alphas = np.zeros(1) if kernel is None else alpha_buffer(kernel)
+        torque0 = float(x0[2]) if plant.motor is not None else 0.0
+        self.st = loop.loop_state(law.initial_adaptive_state(), plant.order,
+                                  reference_order(law) + 1, alphas, torque0, len(data.warning))
+        self.log = loop.new_log(plan.steps, plant.order, self.st.adaptive.shape[0])
+        self.phys = _physics_log(plan.steps, plant.model.nq)
+        bounds = settings.bounds if settings.bounds is not None else _model_bounds(plant)
+        self.low, self.high = bound_arrays(bounds)
+        if plant.motor is not None:  # where the motor saturates (verdict: saturation)
+            volts, t_low, t_high = (float(v) for v in plan.motor[3:6])
+            bounds = bounds | {"motor": {
+                "voltage_limit": volts if np.isfinite(volts) else None,
+                "torque_range": [v if np.isfinite(v) else None for v in (t_low, t_high)]}}
+        self.bounds, self.settings = bounds, settings
+        h = plan.h
+        self.meta = {
+            "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
+            "actuator": plant.actuator, "timestep": h,
+            "integrator": integrator.name[len("mjINT_"):], "stages": _MODE_NAMES[mode],
+            "control_period": plan.substeps * h, "motor": plant.motor is not None,
+            "noise_variance": settings.noise_variance, "noise_period": plan.noise_steps * h,
+            "seed": seed, "duration": plan.steps * h, "control_limit": settings.control_limit,
+            "bounds": bounds,
+        } | dict(meta or {}) | {"engine": engine,
+                                "law_engine": "python" if kernel is None else "compiled"}
+        self.counts = _counts_view(data)
+        self.before = _warning_counts(data)
+        if engine == "compiled":
+            if mode != NO_STAGES:
+                write_context(data.userdata, mode, plant, plan, data._address)
+            self.kernel = kernel
+            self.compiled = _COMPILED[uses_jet_arrays(kernel)]
+        else:
+            context = np.zeros(max(context_size(mode, terms), 1))
+            if mode != NO_STAGES:
+                write_context(context, mode, plant, plan)
+            self.context = context
+            self.closed = _ClosedLoop(plant, data, law, plan, self.st, self.log, kernel,
+                                      self.phys.qpos, mode, context)
+        self.k, self.status, self.last = 0, loop.RUNNING, -1
+
+    def advance(self, k1: int) -> bool:
+        """Run physics steps up to k1 (exclusive); False once the run has ended (its
+        horizon reached, or a stop: :meth:`result` says which)."""
+        if self.status == loop.RUNNING and k1 > self.k:
+            run = self._compiled_steps if self.engine == "compiled" else self._callback_steps
+            self.status, self.last = run(self.k, k1)
+            self.k = self.last + 1
+        return self.status == loop.RUNNING
+
+    def _compiled_steps(self, k0: int, k1: int) -> tuple[int, int]:
+        plant, data = self.plant, self.data
+        jq, jv, ic = plant.indices
+        with (shared_callback(_native["callback"].ctypes) if self.mode != NO_STAGES
+              else nullcontext()):
+            return self.compiled(
+                plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
+                data.userdata, data.xfrc_applied, data.warning.number, self.counts,
+                data.actuator_force, jq, jv, ic, plant.actuator_id, self.mode, self.kernel,
+                self.plan, self.st, self.log, self.phys, self.low, self.high, k0, k1)
+
+    def _callback_steps(self, k0: int, k1: int) -> tuple[int, int]:
+        plant, data, plan, st, closed = self.plant, self.data, self.plan, self.st, self.closed
+        counts, actuator, phys = self.counts, plant.actuator_id, self.phys
+        pushes = bool(np.any(plan.disturbances.rows[:, ENTRY] == DYNAMICS))
+        with control_callback(closed) as previous:
+            closed.previous = previous
+            for k in range(k0, min(k1, plan.steps + 1)):
+                self.before = warnings = _warning_counts(data)
+                closed.armed = k
+                try:
+                    if k < plan.steps:
+                        if pushes:
+                            _wrenches(plan, k, data.xfrc_applied)
+                        mujoco.mj_step(plant.model, data)
+                    else:
+                        mujoco.mj_forward(plant.model, data)  # records the last sample
+                except _ControlDiverged as error:
+                    return error.args[0], k
+                if closed.armed is not None:
+                    closed.armed = None
+                    return loop.NOT_CALLED, k
+                _record(k, counts, data.actuator_force, actuator, phys)
+                if self.mode == MOTOR_STAGES and k < plan.steps and not _stages_end(
+                        self.context, plan, st):
+                    return loop.NOT_CALLED, k
+                if k == plan.steps:
+                    return loop.OK, k
+                if _new_warnings(warnings, data):
+                    return loop.WARNED, k
+                x = plant.state(data, st.held[loop.TORQUE_NEXT])
+                if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= plan.state_bound)):
+                    return loop.BAD_STATE, k
+                if not np.all(np.isfinite(st.adaptive_next)):
+                    return loop.BAD_ADAPTIVE, k
+                if _outside(data.qpos, self.low, self.high) >= 0:
+                    return loop.OUTSIDE_MODEL, k
+                if self.on_step is not None:
+                    self.on_step(plant.model, data, k)
+        return loop.RUNNING, min(k1, plan.steps + 1) - 1
+
+    def measurement(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x as the law measures it, ref = [y_m, y_m', ...], the true x) at the next
+        physics step k: the engines' own :func:`_begin`, which they run again at k and which
+        changes nothing there."""
+        jq, jv, _ = self.plant.indices
+        _begin(self.k, self.data.qpos, self.data.qvel, jq, jv, self.plan, self.st)
+        return self.st.seen.copy(), self.st.ref.copy(), self.st.x.copy()
+
+    def result(self) -> Trajectory:
+        """The trajectory of a finished run (a partial one, not a success, if it is still
+        running).
+
+        Raises:
+            DivergenceError: the run left its bounds; carries the partial trajectory.
+            CallbackNotCalledError: something replaced the control callback during the run.
+        """
+        log, plan, meta, data, st = self.log, self.plan, self.meta, self.data, self.st
+        h, steps, status = plan.h, plan.steps, self.status
+
+        def trajectory(count: int, *, success: bool, message: str) -> Trajectory:
+            return loop.trajectory(log, count, success=success, message=message, meta=meta,
+                                   physics=self.phys)
+
+        if status == loop.OK:
+            return trajectory(steps + 1, success=True, message="completed")
+        k, t_next = self.last, (self.last + 1) * h
+        if status == loop.RUNNING:
+            return trajectory(k + 1, success=False, message=f"stopped at t = {k * h:.3f} s")
+        if status == loop.NOT_CALLED:
+            raise CallbackNotCalledError(
+                f"MuJoCo did not call the rollout's control callback at step {k}: "
+                "mjcb_control was replaced during the run (use "
+                "fuzzyctl.sim.callback.control_callback, which restores it)")
+        t_stop, criterion = t_next, "outside_bounds"
+        if status == loop.BAD_CONTROL:
+            t_stop, criterion = k * h, "control_unbounded"
+            message = (f"control became singular or unbounded (u = {log.u[k]:.3g}, bound "
+                       f"{self.settings.control_bound:g}) at t = {k * h:.3f} s")
+        elif status == loop.WARNED:
+            criterion = "simulation_unstable"
+            new = _new_warnings(self.before, data)
+            message = (f"MuJoCo warned {', '.join(new)} during the step to t = {t_next:.3f} "
+                       "s (the simulation is unstable; MuJoCo resets the state after a bad "
+                       "qacc)")
+        elif status == loop.BAD_STATE:
+            x = self.plant.state(data, st.held[loop.TORQUE_NEXT])
+            if not np.all(np.isfinite(x)):
+                criterion = "non_finite"
+            message = (f"state {np.array2string(x, precision=3)} left |x| <= "
+                       f"{plan.state_bound} at t = {t_next:.3f} s")
+        elif status == loop.OUTSIDE_MODEL:
+            message = _outside_message(self.bounds, data.qpos, t_next)
+        else:
+            criterion = "non_finite"
+            message = f"adaptive state became non-finite at t = {t_next:.3f} s"
+        meta["stop"] = {"criterion": criterion, "t": t_stop, "detail": message}
+        raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
+
+
 def simulate_mujoco(
     plant: MujocoPlant,
     law: ControlLaw,
@@ -713,8 +924,9 @@ def simulate_mujoco(
     Args:
         plant: the plant; its model is only read (compile it with the userdata the
             compiled engine needs for a staged disturbance: :func:`userdata_needed`).
-        law: a control law of the plant's order: a built-in one (compiled), or one
-            written in Python (callback engine only).
+        law: a control law of the plant's order: one with a compiled kernel (the built-in
+            laws, :class:`fuzzyctl.laws.kernel.CompiledLaw`), or one written in Python
+            (callback engine only).
         reference: y_m.
         x0: the initial state (q, q') or (q, q', torque).
         settings: horizon, control period, noise, bounds, limit, input disturbance.
@@ -723,7 +935,8 @@ def simulate_mujoco(
         engine: "compiled", "callback" (module docstring: the same numbers), or None
             (default): compiled where it can run, else callback (a law written in
             Python, an ``on_step`` observer, a model without the userdata a staged
-            disturbance needs, NUMBA_DISABLE_JIT). ``meta["engine"]`` says which ran.
+            disturbance needs, NUMBA_DISABLE_JIT). ``meta["engine"]`` says which ran,
+            ``meta["law_engine"]`` whether the law ran compiled or in Python.
         meta: added to the trajectory's metadata.
 
     Returns:
@@ -737,109 +950,9 @@ def simulate_mujoco(
         DivergenceError: the run left its bounds; carries the partial trajectory.
         CallbackNotCalledError: something replaced the control callback during the run.
     """
-    if engine is not None and engine not in ENGINES:
-        raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
-    kernel = compiled_kernel(law)
-    integrator = mujoco.mjtIntegrator(int(plant.model.opt.integrator))
-    x0 = np.asarray(x0, dtype=float)
-    seed = int(settings.seed)
-    plan = _plan(plant, law, reference, settings, seed)
-    terms = input_terms(plan.disturbances)
-    mode = stage_mode(plant.motor, terms,
-                      "RK4" if integrator == mujoco.mjtIntegrator.mjINT_RK4 else integrator.name)
-    needed = context_size(mode, terms)
-    short = plant.model.nuserdata < needed
-    if engine is None:
-        engine = ("callback" if kernel is None or on_step is not None or short
-                  or numba.config.DISABLE_JIT else "compiled")
-    if engine == "compiled":
-        if numba.config.DISABLE_JIT:
-            raise CompiledEngineUnavailableError(
-                "NUMBA_DISABLE_JIT=1: the compiled engine calls MuJoCo's C mj_step from "
-                "compiled code; use engine='callback' (the same sample step, in Python)")
-        if kernel is None:
-            require_kernel(law, "the compiled MuJoCo engine")
-        if on_step is not None:
-            raise ConfigError("on_step runs Python after every physics step: use "
-                              "engine='callback' with it")
-        if short:
-            raise ConfigError(
-                f"with a periodic input disturbance (or a motor under RK4) the compiled "
-                f"engine keeps its callback state in data.userdata: the model needs "
-                f"nuserdata >= {needed}, it has {plant.model.nuserdata}; build it with "
-                "fuzzyctl.runner.compiled_model")
-        _ensure_native()
-    h, steps = plan.h, plan.steps
-    data = mujoco.MjData(plant.model)
-    plant.set_state(data, x0)  # checks x0; its mj_forward runs with no callback installed
-    alphas = np.zeros(1) if kernel is None else alpha_buffer(kernel)
-    torque0 = float(x0[2]) if plant.motor is not None else 0.0
-    st = loop.loop_state(law.initial_adaptive_state(), plant.order,
-                         reference_order(law) + 1, alphas, torque0, len(data.warning))
-    log = loop.new_log(steps, plant.order, st.adaptive.shape[0])
-    phys = _physics_log(steps, plant.model.nq)
-    bounds = settings.bounds if settings.bounds is not None else _model_bounds(plant)
-    low, high = bound_arrays(bounds)
-    if plant.motor is not None:  # where the motor saturates (verdict: saturation fraction)
-        volts, t_low, t_high = (float(v) for v in plan.motor[3:6])
-        bounds = bounds | {"motor": {
-            "voltage_limit": volts if np.isfinite(volts) else None,
-            "torque_range": [v if np.isfinite(v) else None for v in (t_low, t_high)]}}
-    meta = {
-        "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
-        "actuator": plant.actuator, "timestep": h,
-        "integrator": integrator.name[len("mjINT_"):], "stages": _MODE_NAMES[mode],
-        "control_period": plan.substeps * h, "motor": plant.motor is not None,
-        "noise_variance": settings.noise_variance, "noise_period": plan.noise_steps * h,
-        "seed": seed, "duration": steps * h, "control_limit": settings.control_limit,
-        "bounds": bounds,
-    } | dict(meta or {}) | {"engine": engine}
-    bar = progress_bar(total=steps, desc="mujoco", enabled=progress)
-    try:
-        if engine == "compiled":
-            status, last, before = _run_compiled(plant, data, kernel, plan, st, log, phys,
-                                                 low, high, mode, bar)
-        else:
-            status, last, before = _run_callback(plant, data, law, kernel, plan, st, log,
-                                                 phys, low, high, mode, on_step, bar)
-    finally:
-        bar.close()
-
-    def trajectory(count: int, *, success: bool, message: str) -> Trajectory:
-        return loop.trajectory(log, count, success=success, message=message, meta=meta,
-                               physics=phys)
-
-    if status == loop.OK:
-        return trajectory(steps + 1, success=True, message="completed")
-    k, t_next = last, (last + 1) * h
-    if status == loop.NOT_CALLED:
-        raise CallbackNotCalledError(
-            f"MuJoCo did not call the rollout's control callback at step {k}: mjcb_control "
-            "was replaced during the run (use fuzzyctl.sim.callback.control_callback, which "
-            "restores it)")
-    t_stop, criterion = t_next, "outside_bounds"
-    if status == loop.BAD_CONTROL:
-        t_stop, criterion = k * h, "control_unbounded"
-        message = (f"control became singular or unbounded (u = {log.u[k]:.3g}, bound "
-                   f"{settings.control_bound:g}) at t = {k * h:.3f} s")
-    elif status == loop.WARNED:
-        criterion = "simulation_unstable"
-        new = _new_warnings(before, data)
-        message = (f"MuJoCo warned {', '.join(new)} during the step to t = {t_next:.3f} s "
-                   "(the simulation is unstable; MuJoCo resets the state after a bad qacc)")
-    elif status == loop.BAD_STATE:
-        x = plant.state(data, st.held[loop.TORQUE_NEXT])
-        if not np.all(np.isfinite(x)):
-            criterion = "non_finite"
-        message = (f"state {np.array2string(x, precision=3)} left |x| <= "
-                   f"{plan.state_bound} at t = {t_next:.3f} s")
-    elif status == loop.OUTSIDE_MODEL:
-        message = _outside_message(bounds, data.qpos, t_next)
-    else:
-        criterion = "non_finite"
-        message = f"adaptive state became non-finite at t = {t_next:.3f} s"
-    meta["stop"] = {"criterion": criterion, "t": t_stop, "detail": message}
-    raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
+    run = MujocoRun(plant, law, reference, x0, settings, on_step=on_step, engine=engine,
+                    meta=meta)
+    return loop.run_to_end(run, desc="mujoco", progress=progress)
 
 
 _BOUNDS: OrderedDict[tuple, tuple[mujoco.MjModel, dict]] = OrderedDict()
@@ -881,78 +994,3 @@ def _limit(value: float | None) -> float:
     if not (np.isfinite(value) and value > 0):
         raise ConfigError(f"the control limit must be finite and > 0, got {value}")
     return float(value)
-
-
-def _chunk(plan: loop.LoopPlan) -> int:
-    return max(1, int(round(1.0 / plan.h)))
-
-
-def _run_compiled(plant, data, kernel, plan, st, log, phys, low, high, mode, bar):
-    warnings = data.warning.number
-    before = _warning_counts(data)
-    counts = _counts_view(data)
-    jq, jv, ic = plant.indices
-    if mode != NO_STAGES:
-        write_context(data.userdata, mode, plant, plan, data._address)
-
-    compiled = _COMPILED[uses_jet_arrays(kernel)]
-
-    def run(k0: int, k1: int):
-        return compiled(plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
-                        data.userdata, data.xfrc_applied, warnings, counts,
-                        data.actuator_force, jq, jv, ic, plant.actuator_id, mode, kernel,
-                        plan, st, log, phys, low, high, k0, k1)
-
-    k, chunk = 0, _chunk(plan)
-    with shared_callback(_native["callback"].ctypes) if mode != NO_STAGES else nullcontext():
-        while True:
-            status, last = run(k, k + chunk)
-            bar.update(min(last + 1, plan.steps) - min(k, plan.steps))
-            if status != loop.RUNNING:
-                return status, last, before
-            k = last + 1
-
-
-def _run_callback(plant, data, law, kernel, plan, st, log, phys, low, high, mode, on_step, bar):
-    context = np.zeros(max(context_size(mode, input_terms(plan.disturbances)), 1))
-    if mode != NO_STAGES:
-        write_context(context, mode, plant, plan)
-    closed = _ClosedLoop(plant, data, law, plan, st, log, kernel, phys.qpos, mode, context)
-    counts, actuator = _counts_view(data), plant.actuator_id
-    pushes = bool(np.any(plan.disturbances.rows[:, ENTRY] == DYNAMICS))
-    with control_callback(closed) as previous:
-        closed.previous = previous
-        for k in range(plan.steps + 1):
-            warnings = _warning_counts(data)
-            closed.armed = k
-            try:
-                if k < plan.steps:
-                    if pushes:
-                        _wrenches(plan, k, data.xfrc_applied)
-                    mujoco.mj_step(plant.model, data)
-                else:
-                    mujoco.mj_forward(plant.model, data)  # records the last sample
-            except _ControlDiverged as error:
-                return error.args[0], k, warnings
-            if closed.armed is not None:
-                closed.armed = None
-                return loop.NOT_CALLED, k, warnings
-            _record(k, counts, data.actuator_force, actuator, phys)
-            if mode == MOTOR_STAGES and k < plan.steps and not _stages_end(context, plan,
-                                                                           st):
-                return loop.NOT_CALLED, k, warnings
-            if k == plan.steps:
-                return loop.OK, k, warnings
-            if _new_warnings(warnings, data):
-                return loop.WARNED, k, warnings
-            x = plant.state(data, st.held[loop.TORQUE_NEXT])
-            if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= plan.state_bound)):
-                return loop.BAD_STATE, k, warnings
-            if not np.all(np.isfinite(st.adaptive_next)):
-                return loop.BAD_ADAPTIVE, k, warnings
-            if _outside(data.qpos, low, high) >= 0:
-                return loop.OUTSIDE_MODEL, k, warnings
-            if on_step is not None:
-                on_step(plant.model, data, k)
-            bar.update(1)
-    return loop.OK, plan.steps, _warning_counts(data)
