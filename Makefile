@@ -1,8 +1,8 @@
 # Two entry points: `make reproduce` (the paper's examples in MuJoCo: plots, table, videos
 # under results/) and `make test`. Each builds the virtual environment it needs:
 # `reproduce` the runtime lock only (what `pip install fuzzyctl` needs to run), `test` the
-# runtime lock and the dev lock (pytest, ruff, python-control and scipy for the benchmarks,
-# dask for distributed sweeps).
+# runtime lock and the dev lock (pytest, ruff, python-control and scipy for the benchmarks
+# and the LQR example, dask for distributed sweeps, Gymnasium for fuzzyctl.gym_env).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin

@@ -266,7 +266,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module docstring)."""
     args = _parser().parse_args(argv)
-    set_quiet(bool(args.quiet))
+    was_quiet = set_quiet(bool(args.quiet))
     try:
         return args.func(args)
     except KeyboardInterrupt:
@@ -288,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001  (one line; --debug shows the traceback)
         return _fail(args, f"internal error: {type(exc).__name__}: {exc} (a bug in fuzzyctl; "
                      "rerun with --debug and report the traceback)", EXIT_INTERNAL)
+    finally:
+        set_quiet(was_quiet)
 
 
 def _interrupt_handled() -> None:

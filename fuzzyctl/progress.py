@@ -84,9 +84,11 @@ class LogProgress:
 _QUIET = {"on": False}
 
 
-def set_quiet(on: bool = True) -> None:
-    """Silence every progress bar and line of this process (``fuzzyctl -q``)."""
-    _QUIET["on"] = bool(on)
+def set_quiet(on: bool = True) -> bool:
+    """Silence every progress bar and line of this process (``fuzzyctl -q``), or not;
+    returns the previous setting."""
+    previous, _QUIET["on"] = _QUIET["on"], bool(on)
+    return previous
 
 
 def progress_bar(*, total: int, desc: str, enabled: bool = True, unit: str = "it",

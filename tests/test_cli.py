@@ -195,3 +195,37 @@ def test_seed_sets_the_noise_and_the_iafc_initial_parameters():
     law0 = load_experiment("ex1_pendulum").build_controller("iafc")
     assert not np.array_equal(cfg.build_controller("iafc").initial_adaptive_state(),
                               law0.initial_adaptive_state())
+
+
+def test_list_shows_robots_sweeps_and_how_to_name_your_own_law(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "robots (plant specs in experiments/robots/" in out
+    assert "sweeps (`fuzzyctl sweep NAME --out DIR`):" in out and "ex1_gains" in out
+    assert "or a law of your own: --controller package.module:factory" in out
+
+
+def test_python_dash_m_is_the_command():
+    import subprocess
+    import sys
+
+    import fuzzyctl
+
+    done = subprocess.run([sys.executable, "-m", "fuzzyctl", "--version"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == f"fuzzyctl {fuzzyctl.__version__}"
+
+
+def test_verbose_and_quiet(tmp_path, capsys):
+    args = ["run", "ex1_pendulum", "--duration", "0.5", "--out", str(tmp_path)]
+    assert main([*args, "-v"]) == 0  # after the subcommand, as --debug
+    out = capsys.readouterr()
+    assert "  engine: compiled (the compiled loop; the law its compiled kernel)" in out.out
+    assert "  controller: afbc (AdaptiveFuzzyBackstepping), backend: analytic" in out.out
+    assert "wrote " in out.out and "metrics.json" in out.out
+    assert main(["-q", *args]) == 0
+    out = capsys.readouterr()
+    assert out.out.splitlines() == ["ex1_pendulum: tracked (completed)"] and out.err == ""
+    with pytest.raises(SystemExit) as info:
+        main(["-q", "-v", *args])
+    assert info.value.code == 2  # one or the other

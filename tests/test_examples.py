@@ -119,3 +119,29 @@ def test_render_video_example_writes_the_frames(tmp_path):
     meta = next(reader)
     reader.close()
     assert tuple(meta["size"]) == (320, 240 + 90)  # the view, then the strip: 3/8 of 240
+
+
+def test_own_controller_example_compares_pd_and_lqr_with_afbc(tmp_path):
+    out = _example("own_controller.py", "--quick", "--out", str(tmp_path))
+    iae = {}
+    for name in ("AFBC", "PD", "LQR"):
+        for backend in ("analytic", "mujoco"):
+            iae[name, backend] = _number(
+                rf"{name} on {backend}: IAE = ([0-9.e+-]+) rad s over 3 s", out)
+    # the same physics: MuJoCo's cart-pole within 2 % of the ODE for every law
+    for name in ("AFBC", "PD", "LQR"):
+        assert math.isclose(iae[name, "mujoco"], iae[name, "analytic"], rel_tol=0.02), name
+    # every law starts at |e(0)| = pi/60 (see the paper_ex1 test) and tracks
+    assert all(0.004 < value < 0.182 for value in iae.values())
+    assert out.count("verdict: tracked") == 6
+    # PD has no feedforward and lags; LQR adds the linear model's feedforward of y_m'' and
+    # tracks closer, on both simulators
+    assert iae["LQR", "mujoco"] < iae["PD", "mujoco"]
+    assert iae["LQR", "analytic"] < iae["PD", "analytic"]
+    # the engines the README names: PD compiled, LQR (no kernel) in Python
+    assert re.search(r"PD on mujoco: .* engine: compiled, verdict", out)
+    assert re.search(r"LQR on mujoco: .* engine: callback, law in Python, verdict", out)
+    assert re.search(r"LQR on analytic: .* engine: python, verdict", out)
+    assert "| controller | backend | engine |" in out  # the comparison table
+    folder = re.search(r"PD results folder: (\S+)", out).group(1)
+    assert (Path(folder) / "metrics.json").is_file() and "mujoco-pd-seed0" in folder
