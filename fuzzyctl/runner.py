@@ -67,7 +67,7 @@ def rollout(
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     law = config.build_controller(controller)
     meta = {"experiment": config.name, "controller": controller_name(config, controller),
-            "backend": backend}
+            "backend": backend, "law": type(law).__name__}
     check_backend(config, backend)
     try:
         if backend == "analytic":
