@@ -73,6 +73,14 @@ _EXPORTS = {
     "render_video": "fuzzyctl.render",
     "render_frames": "fuzzyctl.render",
     "ensure_gl_backend": "fuzzyctl.gl",
+    # saved runs: read back, data out, side by side, replay, the report
+    "load_run": "fuzzyctl.results",
+    "SavedRun": "fuzzyctl.results",
+    "write_trajectory": "fuzzyctl.export",
+    "trajectory_columns": "fuzzyctl.export",
+    "compare_runs": "fuzzyctl.compare",
+    "view_run": "fuzzyctl.viewer",
+    "write_report": "fuzzyctl.report",
     # errors
     "FuzzyctlError": "fuzzyctl.errors",
     "ConfigError": "fuzzyctl.errors",

@@ -1,4 +1,4 @@
-"""The ``fuzzyctl`` command line: list, check, run, reproduce, render, sweep.
+"""The ``fuzzyctl`` command line: list, check, run, reproduce, render, compare, view, sweep.
 
 Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (see
 :mod:`fuzzyctl.results`); ``reproduce`` is what the README's main command runs.
@@ -41,6 +41,8 @@ EPILOG = """examples:
   fuzzyctl run ex1_pendulum --controller iafc --set iafc.projection=true --seed 3
   fuzzyctl run ex1_pendulum --controller examples/own_controller_laws.py:pd --backend mujoco
   fuzzyctl render results/ex1_pendulum/<run-id>
+  fuzzyctl compare results/ex1_pendulum/<run-a> results/ex1_pendulum/<run-b>
+  fuzzyctl view results/ex1_pendulum/<run-id>
   fuzzyctl sweep ex1_gains --out results/sweeps/ex1_gains
   fuzzyctl reproduce --out results
 """
@@ -125,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
                    "values are TOML: 1.5, true, \"rk4\", [1, 2])")
     p.add_argument("--out", default="results", help="results root (default: results)")
     p.add_argument("--no-video", action="store_true", help="skip the MuJoCo video")
+    _video_options(p)
     p.add_argument("--engine", choices=("compiled", "callback"), default=None,
                    help="MuJoCo only: the compiled loop (compiled, the default for a law "
                    "with a compiled kernel) or a Python loop with the controller inside "
@@ -145,16 +148,44 @@ def _parser() -> argparse.ArgumentParser:
                        description="Render video.mp4 for a saved MuJoCo run folder "
                        "(offscreen, EGL), from its trajectory.npz and config.json.")
     p.add_argument("run_dir", type=Path, help="a results/<experiment>/<run-id> folder")
-    p.add_argument("--fps", type=int, default=30, help="frames per second (default 30)")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    _video_options(p)
     p.add_argument("--output", type=Path, help="MP4 path (default: RUN_DIR/video.mp4)")
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("compare", help="overlay saved runs: one figure, one metric table",
+                       description="Overlay two or more saved run folders in one figure "
+                       "(outputs, tracking error, control, the cart) and one metric table "
+                       "(verdict, IAE, max |e|, max |u|), written to a new folder "
+                       "OUT/compare/<time>-<n>-runs/ (compare.png/.svg/.md/.csv/.parquet).")
+    p.add_argument("runs", nargs="+", type=Path, help="results/<experiment>/<run-id> folders")
+    p.add_argument("--out", default="results", help="results root (default: results)")
+    p.add_argument("--title", help="the figure's title")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("view", help="replay a saved MuJoCo run in MuJoCo's viewer",
+                       description="Replay a saved run folder in MuJoCo's interactive viewer "
+                       "(needs a display; on a headless machine it says so and exits 2: use "
+                       "`fuzzyctl render` there).")
+    p.add_argument("run_dir", type=Path, help="a results/<experiment>/<run-id> folder")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed (default 1: real "
+                   "time)")
+    p.add_argument("--once", action="store_true", help="play once instead of looping")
+    p.set_defaults(func=cmd_view)
 
     from fuzzyctl.sweep import add_sweep_parser
 
     add_sweep_parser(sub)  # `fuzzyctl sweep FILE ...`; sets its own func
     return parser
+
+
+def _video_options(p: argparse.ArgumentParser) -> None:
+    """--fps, --width, --height of a video (``run`` and ``render``)."""
+    p.add_argument("--fps", type=float, default=30, help="video frames per second (default 30)")
+    p.add_argument("--width", type=int, default=640,
+                   help="video width in pixels, even (default 640)")
+    p.add_argument("--height", type=int, default=480,
+                   help="height of the video's 3D view in pixels, even (default 480; the "
+                   "plot strip adds 3/8 of it below)")
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -204,7 +235,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     record = run_experiment(  # checks everything before it makes the results folder
 config, backend=backend, controller=args.controller,
                             out=args.out, video=not args.no_video, progress=True,
-                            argv=sys.argv, engine=args.engine)
+                            argv=sys.argv, engine=args.engine, fps=args.fps,
+                            width=args.width, height=args.height)
     m, meta = record.metrics, record.trajectory.meta
     print(f"{config.name}: {m['summary']} ({record.trajectory.message})")
     if args.quiet:
@@ -260,6 +292,22 @@ def cmd_render(args: argparse.Namespace) -> int:
     path = render_run(args.run_dir, fps=args.fps, width=args.width, height=args.height,
                       output=args.output)
     print(f"video: {path}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from fuzzyctl.compare import compare_runs
+
+    result = compare_runs(args.runs, out=args.out, title=args.title)
+    print(result.text, end="")
+    print(f"figure and table: {result.path}")
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from fuzzyctl.viewer import view_run
+
+    view_run(args.run_dir, speed=args.speed, loop=not args.once)
     return 0
 
 

@@ -38,6 +38,7 @@ from __future__ import annotations
 import ctypes.util
 import os
 import sys
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 from fuzzyctl.errors import FuzzyctlError
@@ -67,8 +68,24 @@ class RenderingUnavailableError(FuzzyctlError, RuntimeError):
     """MuJoCo cannot render offscreen in this process; the message says how to fix it."""
 
 
-def _has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+def has_display(environ: Mapping[str, str] | None = None, platform: str | None = None) -> bool:
+    """True where a window can open: macOS and Windows always, elsewhere when ``DISPLAY``
+    (X11) or ``WAYLAND_DISPLAY`` is set."""
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if platform == "darwin" or platform.startswith("win"):
+        return True
+    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_environment() -> dict[str, str]:
+    """The environment for a process that opens MuJoCo's interactive viewer: GLFW (a
+    window) instead of the headless backend this process chose, which the viewer's window
+    context cannot share (MuJoCo's viewer crashes on a GLFW window under ``MUJOCO_GL=egl``)."""
+    environ = dict(os.environ)
+    environ[ENV_VAR] = "glfw"
+    environ.pop("PYOPENGL_PLATFORM", None)
+    return environ
 
 
 def _requested() -> str:
@@ -128,7 +145,7 @@ def ensure_gl_backend(default: str = DEFAULT_BACKEND) -> str:
         return requested
     if active in HEADLESS_BACKENDS or active in ("cgl", "wgl"):
         return active
-    if active == "glfw" and _has_display():
+    if active == "glfw" and has_display():
         return active
     how = {
         "glfw": "so it uses GLFW, which needs a display, and DISPLAY is not set",
@@ -147,7 +164,7 @@ def _explain(error: BaseException) -> RenderingUnavailableError:
     backend = active_backend() or _requested() or "glfw"
     if backend in HEADLESS_BACKENDS:
         fix = f"{_FIX[backend]}; or try MUJOCO_GL={'osmesa' if backend == 'egl' else 'egl'}"
-    elif backend == "glfw" and not _has_display():
+    elif backend == "glfw" and not has_display():
         fix = f"there is no display for GLFW: {_SET_EARLY}"
     else:
         fix = f"{_SET_EARLY}; on Debian {_FIX['egl']}"

@@ -24,6 +24,8 @@ from matplotlib.figure import Figure
 
 from fuzzyctl.io import atomic_path
 from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.units import Units, trajectory_units
+from fuzzyctl.units import label as unit_label
 
 #: One adaptive-parameter panel: adaptive-state column -> legend label.
 AdaptivePanel = Mapping[int, str]
@@ -50,6 +52,14 @@ def _mark_stop(ax: Axes, traj: Trajectory, color) -> None:
         ax.axvline(float(traj.t[-1]), color=color, linestyle=":", linewidth=1.0)
 
 
+def wrap_title(title: str, width: int = 72) -> str:
+    """``title`` with each line wrapped at ``width`` characters: a 7-inch figure's title
+    holds about 75 at 11 pt, and a longer one is cut off at both edges."""
+    import textwrap
+
+    return "\n".join(textwrap.fill(line, width) or line for line in title.splitlines())
+
+
 def _letter(ax: Axes, index: int, text: str) -> None:
     ax.set_title(f"({_PANEL_LETTERS[index]}) {text}", loc="left", fontsize=10)
 
@@ -58,41 +68,85 @@ def _colors(n: int) -> list:
     return [f"C{i % 10}" for i in range(n)]
 
 
+def _legend(ax: Axes, **kwargs) -> None:
+    """The legend to the right of the axes, never over the data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+              fontsize=8, frameon=False, **kwargs)
+
+
+def _units(traj_by_label: Mapping[str, Trajectory]) -> Units:
+    return trajectory_units(next(iter(traj_by_label.values())))
+
+
 def plot_output(ax: Axes, traj_by_label: Mapping[str, Trajectory], *,
                 show_measured: bool = True) -> None:
-    """Panel (a) of Figs. 3-8: y_m solid, the system output y = x_1 dashed.
+    """Panel (a) of Figs. 3-8: y_m solid, the system output y = x_1 dashed (runs with a
+    reference of their own: each dotted in the run's colour).
 
     With output noise (measured y != x_1, Ex. 2-3) the measured output the controller saw
     is drawn thin and faint behind.
     """
     first = next(iter(traj_by_label.values()))
-    ax.plot(first.t, first.y_m, color="k", linewidth=1.4, label=r"$y_m$")
+    ax.plot(first.t, first.y_m, color="k", linewidth=1.4, label=r"$y_m$ (reference)")
+    same = all(len(tr.t) == len(first.t) and np.array_equal(tr.y_m, first.y_m)
+               for tr in traj_by_label.values())
     for (label, traj), color in zip(traj_by_label.items(), _colors(len(traj_by_label)),
                                     strict=True):
+        if not same and traj is not first:  # runs with other references: each its own
+            ax.plot(traj.t, traj.y_m, color=color, linewidth=0.9, linestyle=":")
         noisy = show_measured and not np.allclose(traj.y, traj.x[:, 0])
         if noisy:
-            ax.plot(traj.t, traj.y, color=color, linewidth=0.4, alpha=0.35)
-        name = label if len(traj_by_label) > 1 else "y"
+            ax.plot(traj.t, traj.y, color=color, linewidth=0.4, alpha=0.35,
+                    label="measured (noisy)" if len(traj_by_label) == 1 else None)
+        name = label if len(traj_by_label) > 1 else "$y = x_1$"
         ax.plot(traj.t, traj.x[:, 0], color=color, linestyle="--", linewidth=1.3,
                 label=f"{name}{_end_note(traj)}")
         _mark_stop(ax, traj, color)
-    ax.set_ylabel("output (rad)")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.set_ylabel(unit_label("output", _units(traj_by_label).output))
+    _legend(ax)
 
 
-def plot_control(ax: Axes, traj_by_label: Mapping[str, Trajectory]) -> None:
-    """Panel (b) of Figs. 3-8: the control input u(t)."""
+def plot_control(ax: Axes, traj_by_label: Mapping[str, Trajectory], *,
+                 legend: bool = True) -> None:
+    """Panel (b) of Figs. 3-8: the control input u(t), in its unit (N, V, N m)."""
     for (label, traj), color in zip(traj_by_label.items(), _colors(len(traj_by_label)),
                                     strict=True):
         ax.plot(traj.t, traj.u, color=color, linewidth=0.9, label=label)
         _mark_stop(ax, traj, color)
-    ax.set_ylabel("u")
-    if len(traj_by_label) > 1:
-        ax.legend(loc="upper right", fontsize=8)
+    ax.set_ylabel(unit_label("$u$", _units(traj_by_label).control))
+    if legend and len(traj_by_label) > 1:
+        _legend(ax)
+
+
+def joint_panels(traj_by_label: Mapping[str, Trajectory]) -> list[tuple[str, int, str]]:
+    """The other joints (name, qpos address, unit) the runs recorded, e.g. the cart-pole's
+    cart: what the law does not control but the physics moves."""
+    first = next(iter(traj_by_label.values()))
+    if first.qpos is None:
+        return []
+    return [j for j in _units(traj_by_label).joints if j[1] < first.qpos.shape[1]]
+
+
+def plot_joint(ax: Axes, traj_by_label: Mapping[str, Trajectory], joint: tuple[str, int, str],
+               *, legend: bool = True) -> None:
+    """A recorded joint's position against t (e.g. the cart's drift on its rail)."""
+    name, address, unit = joint
+    for (label, traj), color in zip(traj_by_label.items(), _colors(len(traj_by_label)),
+                                    strict=True):
+        if traj.qpos is not None and address < traj.qpos.shape[1]:
+            ax.plot(traj.t, traj.qpos[:, address], color=color, linewidth=1.1, label=label)
+            _mark_stop(ax, traj, color)
+    ax.axhline(0.0, color="k", linewidth=0.5)
+    ax.set_ylabel(unit_label(name, unit))
+    if legend and len(traj_by_label) > 1:
+        _legend(ax)
 
 
 def plot_adaptive(ax: Axes, traj: Trajectory, panel: AdaptivePanel) -> None:
-    """Panels (c)/(d) of Figs. 4-8: the named adaptive-state columns against t."""
+    """Panels (c)/(d) of Figs. 4-8: the named adaptive-state columns against t.
+
+    The estimates are pure numbers: the law adds the z_i with unit coefficients (Eq. 27),
+    as the paper does, so psi_i and thetahat_i carry no physical unit."""
     for (column, label), color in zip(panel.items(), _colors(len(panel)), strict=True):
         if not 0 <= column < traj.adaptive.shape[1]:
             raise ValueError(
@@ -100,8 +154,8 @@ def plot_adaptive(ax: Axes, traj: Trajectory, panel: AdaptivePanel) -> None:
             )
         ax.plot(traj.t, traj.adaptive[:, column], color=color, linewidth=1.1, label=label)
     _mark_stop(ax, traj, "grey")
-    ax.set_ylabel("estimate")
-    ax.legend(loc="best", fontsize=8)
+    ax.set_ylabel("estimate (no unit)")
+    _legend(ax)
 
 
 def plot_paper_figure(
@@ -111,7 +165,7 @@ def plot_paper_figure(
     adaptive_labels: Sequence[AdaptivePanel] = (),
     show_measured: bool = True,
 ) -> Figure:
-    """The layout of the paper's Figs. 3-8.
+    """The layout of the paper's Figs. 3-8, plus a panel per other recorded joint.
 
     Args:
         traj_by_label: one trajectory (or several to overlay in (a) and (b)); the adaptive
@@ -121,33 +175,45 @@ def plot_paper_figure(
             legend label. Empty for Fig. 3 (IAFC: output and control only); one panel for
             Figs. 4-6; two (thetahat, psi) for Figs. 7-8.
         show_measured: draw the noisy measured output behind y in (a).
+
+    A MuJoCo run of the cart-pole also gets the cart's position (the law does not control
+    it; it drifts), from ``traj.qpos`` and the joints in ``traj.meta["units"]``.
     """
     if not traj_by_label:
         raise ValueError("plot_paper_figure needs at least one trajectory")
-    fig, axes = new_figure(2 + len(adaptive_labels))
+    joints = joint_panels(traj_by_label)
+    fig, axes = new_figure(2 + len(joints) + len(adaptive_labels))
     ax = axes[:, 0]
     plot_output(ax[0], traj_by_label, show_measured=show_measured)
     _letter(ax[0], 0, r"desired $y_m$ (solid) and output $y$ (dashed)")
     plot_control(ax[1], traj_by_label)
     _letter(ax[1], 1, "control input $u$")
+    row = 2
+    for joint in joints:
+        plot_joint(ax[row], traj_by_label, joint)
+        _letter(ax[row], row, f"{joint[0]} position (not controlled)")
+        row += 1
     first = next(iter(traj_by_label.values()))
-    for i, panel in enumerate(adaptive_labels):
-        plot_adaptive(ax[2 + i], first, panel)
-        _letter(ax[2 + i], 2 + i, "estimated parameters: " + ", ".join(panel.values()))
+    for panel in adaptive_labels:
+        plot_adaptive(ax[row], first, panel)
+        _letter(ax[row], row, "estimated parameters: " + ", ".join(panel.values()))
+        row += 1
     ax[-1].set_xlabel("t (s)")
-    fig.suptitle(title, fontsize=11)
+    fig.suptitle(wrap_title(title), fontsize=11)
     return fig
 
 
 def plot_comparison(traj_by_label: Mapping[str, Trajectory], *, title: str) -> Figure:
-    """Several controllers on one experiment: (a) outputs, (b) error x_1 - y_m, (c) u.
+    """Several runs on one experiment: (a) outputs, (b) error x_1 - y_m, (c) u, and a
+    panel per other recorded joint (the cart).
 
-    Used for Ex. 1's AFBC-vs-IAFC comparison (Figs. 3-4 side by side) and to set each
-    AFBC run against the exact-model backstepping controller.
+    Used for Ex. 1's AFBC-vs-IAFC comparison (Figs. 3-4 side by side), to set each
+    AFBC run against the exact-model backstepping controller, and by ``fuzzyctl compare``.
     """
     if not traj_by_label:
         raise ValueError("plot_comparison needs at least one trajectory")
-    fig, axes = new_figure(3)
+    joints = joint_panels(traj_by_label)
+    fig, axes = new_figure(3 + len(joints))
     ax = axes[:, 0]
     plot_output(ax[0], traj_by_label, show_measured=False)
     _letter(ax[0], 0, r"$y_m$ (solid, black) and outputs $x_1$ (dashed)")
@@ -156,13 +222,15 @@ def plot_comparison(traj_by_label: Mapping[str, Trajectory], *, title: str) -> F
         ax[1].plot(traj.t, traj.error, color=color, linewidth=1.0, label=label)
         _mark_stop(ax[1], traj, color)
     ax[1].axhline(0.0, color="k", linewidth=0.5)
-    ax[1].set_ylabel(r"$x_1 - y_m$ (rad)")
-    ax[1].legend(loc="upper right", fontsize=8)
-    _letter(ax[1], 1, "tracking error")
-    plot_control(ax[2], traj_by_label)
+    ax[1].set_ylabel(unit_label(r"$x_1 - y_m$", _units(traj_by_label).output))
+    _letter(ax[1], 1, "tracking error (colours as in (a))")
+    plot_control(ax[2], traj_by_label, legend=False)
     _letter(ax[2], 2, "control input $u$")
-    ax[2].set_xlabel("t (s)")
-    fig.suptitle(title, fontsize=11)
+    for row, joint in enumerate(joints, start=3):
+        plot_joint(ax[row], traj_by_label, joint, legend=False)
+        _letter(ax[row], row, f"{joint[0]} position (not controlled)")
+    ax[-1].set_xlabel("t (s)")
+    fig.suptitle(wrap_title(title), fontsize=11)
     return fig
 
 
@@ -209,7 +277,8 @@ def plot_survival(
         ax.set_ylim(lo, hi)
         ax.set_title(f"{group}: {len(runs) - failed}/{len(runs)} survive "
                      f"(red = diverged, x = stop)", fontsize=9)
-        ax.set_ylabel(r"$x_1$ (rad)")
+        first = next(iter(runs.values()), None)
+        ax.set_ylabel(unit_label(r"$x_1$", trajectory_units(first).output if first else ""))
         if second is not None:
             ax2 = axes[1, col]
             signals = second.get(group, {})
@@ -226,12 +295,14 @@ def plot_survival(
                 ax2.set_ylim(min(lo2, -0.5 * hi2), hi2)
             ax2.set_ylabel(second_label)
         axes[-1, col].set_xlabel("t (s)")
-    fig.suptitle(title, fontsize=11)
+    fig.suptitle(wrap_title(title), fontsize=11)
     return fig
 
 
-def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120) -> Path:
-    """Write ``fig`` as PNG, atomically (a reader never sees a half-written image).
+def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120,
+                svg: bool = True) -> Path:
+    """Write ``fig`` as PNG and, with ``svg``, as SVG beside it (same name, ``.svg``),
+    each atomically (a reader never sees a half-written image); returns the PNG's path.
 
     The temporary file's suffix is not ``.png``, so the format is given explicitly.
     The figure's canvas is cleared afterwards; the Figure is not reused.
@@ -239,5 +310,14 @@ def save_figure(fig: Figure, path: str | os.PathLike, *, dpi: int = 120) -> Path
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
+    if svg:
+        with atomic_path(path.with_suffix(".svg")) as tmp:
+            fig.savefig(tmp, format="svg")
     fig.clear()
     return path
+
+
+def figure_files(path: str | os.PathLike, *, svg: bool = True) -> list[str]:
+    """The file names :func:`save_figure` writes for ``path``: the PNG, and its SVG."""
+    path = Path(path)
+    return [path.name] + ([path.with_suffix(".svg").name] if svg else [])

@@ -7,16 +7,22 @@ What a frame shows (``width`` x ``height`` pixels of 3D view, then a plot strip 
 
 * the robot at the recorded pose: ``traj.qpos[k]`` when the run recorded it (MuJoCo runs),
   otherwise the model's ``qpos0`` with only the tracked joint set to ``x_1``;
-* a translucent green *ghost* of the reference pose: the same ``qpos`` with the tracked
-  joint at ``y_m``; only the bodies that joint moves are drawn (a cart that the joint rides
-  on is not doubled). It is added to the scene with ``mujoco.mjv_addGeoms`` from a second
-  ``MjData``, re-coloured and drawn a little thicker (:data:`GHOST_INFLATE`) so that it shows
-  around the robot even when tracking is perfect;
-* text, bottom left: time, ``x_1`` and ``y_m``, and the tracking error ``e = x_1 - y_m``
-  (rad and degrees for a hinge, m for a slide); the ghost's legend top right;
-* a plot strip of height ``plot_height(height)``: the true ``x_1``, the measured ``y`` (when
-  it differs, i.e. with noise) and ``y_m`` over the whole run, with a moving time cursor and
-  the not-yet-reached part greyed. The static plot is drawn once with matplotlib (Agg); the
+* a green *ghost* of the reference pose: the same ``qpos`` with the tracked joint at
+  ``y_m``; only the bodies that joint moves are drawn (a cart that the joint rides on is not
+  doubled). It is added to the scene with ``mujoco.mjv_addGeoms`` from a second ``MjData``,
+  re-coloured, drawn thicker (:data:`GHOST_INFLATE`) and pushed BEHIND the robot: each ghost
+  geom is scaled about the camera's position (position and size by the same factor), which
+  leaves its image exactly where it was but puts it deeper than the robot's own geom. So
+  the robot is always drawn over it: the ghost shows as a green outline around the robot
+  when tracking is perfect and as a separate shape when not, and never hides the robot;
+* text, bottom left: time, ``x_1``, ``y_m``, the tracking error ``e = x_1 - y_m`` (rad and
+  degrees for a hinge, m for a slide), the control ``u`` in its unit, and the position of
+  every other joint the run recorded (the cart-pole's cart: the camera follows the cart, so
+  its drift shows here); the ghost's legend top right;
+* a plot strip of height ``plot_height(height)`` with two panels: the true ``x_1``, the
+  measured ``y`` (when it differs, i.e. with noise) and ``y_m``, and below it ``u``, over
+  the whole run, with a moving time cursor and the not-yet-reached part greyed. The static
+  plot is drawn once with matplotlib (Agg, constrained layout: no label is clipped); the
   cursor is drawn per frame by pixel operations.
 
 Frame-time rule: frame ``k`` shows time ``t_0 + k / fps`` for ``k = 0 .. N - 1`` with
@@ -68,12 +74,17 @@ from fuzzyctl.io import atomic_path  # noqa: E402
 from fuzzyctl.models import joint_id  # noqa: E402
 from fuzzyctl.progress import progress_bar  # noqa: E402
 from fuzzyctl.trajectory import Trajectory  # noqa: E402
+from fuzzyctl.units import other_joints, trajectory_units  # noqa: E402
 
-GHOST_RGBA = (0.2, 1.0, 0.35, 0.3)
-"""Colour of the reference-pose ghost (RGB, alpha)."""
+GHOST_RGBA = (0.2, 1.0, 0.35, 0.55)
+"""Colour of the reference-pose ghost (RGB, alpha): green against the models' orange links."""
 GHOST_INFLATE = 1.7
 """The ghost's capsules and cylinders are this much thicker (spheres half as much more), so
-that it stays visible around the robot when tracking is perfect."""
+that it shows as an outline around the robot (which is drawn over it) when tracking is
+perfect."""
+GHOST_DEPTH_MARGIN = 0.02
+"""How far (m) the ghost's nearest point lies behind the farthest point of the robot's own
+geom at the same pose, along the camera's view."""
 
 SHADOW_SIZE = 1024
 """Shadow-map size (px) used at most: the models ask for 4096, which doubles the render time
@@ -89,11 +100,13 @@ _BALL = (int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_ELLIPSOID)
 _X1_COLOR = "#1f5fbf"
 _YM_COLOR = "#d62728"
 _Y_COLOR = "#7f9fcf"
+_U_COLOR = "#2a7f3f"
 _CURSOR_RGB = (40, 40, 40)
 
 
 def plot_height(height: int) -> int:
-    """Height (px) of the plot strip under a ``height``-pixel 3D view: 3/8 of it, even, >= 48."""
+    """Height (px) of the plot strip (two panels) under a ``height``-pixel 3D view: 3/8 of
+    it, even, >= 48."""
     return max(48, 2 * round(3 * height / 16))
 
 
@@ -156,7 +169,7 @@ def _check_trajectory(traj: Trajectory, model: mujoco.MjModel) -> None:
     x = np.asarray(traj.x)
     if x.ndim != 2 or x.shape[0] != k or x.shape[1] < 1:
         raise ValueError(f"trajectory x must have shape (K, n) with K = {k}, got {x.shape}")
-    for name in ("y", "y_m"):
+    for name in ("y", "y_m", "u"):
         shape = np.shape(getattr(traj, name))
         if shape != (k,):
             raise ValueError(f"trajectory {name} must have shape ({k},), got {shape}")
@@ -192,9 +205,32 @@ def _copy_geom(dst: mujoco.MjvGeom, src: mujoco.MjvGeom) -> None:
             setattr(dst, name, getattr(src, name))
 
 
+def _depth_extent(geom: mujoco.MjvGeom, forward: np.ndarray) -> float:
+    """Half the depth of ``geom`` along the unit view direction ``forward`` (m)."""
+    rot = np.asarray(geom.mat, dtype=float).reshape(3, 3)  # columns: the geom's axes
+    along = np.abs(rot.T @ forward)
+    size = np.asarray(geom.size, dtype=float)
+    if geom.type in _ROUND:  # radius around the axis, half-length along it
+        return float(size[0] + along[2] * size[1])
+    if geom.type == int(mujoco.mjtGeom.mjGEOM_SPHERE):
+        return float(size[0])
+    if geom.type in (int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_ELLIPSOID)):
+        return float(along @ size)
+    return float(max(geom.modelrbound, size.max()))
+
+
 def _add_ghost(model: mujoco.MjModel, ghost: mujoco.MjData, option: mujoco.MjvOption,
                scene: mujoco.MjvScene, bodies: frozenset[int]) -> None:
-    """Append the geoms of ``bodies`` posed by ``ghost`` to ``scene``, translucent and tinted."""
+    """Append the geoms of ``bodies`` posed by ``ghost`` to ``scene``, tinted, thicker and
+    behind the robot: each is scaled about the camera (``scene.camera[0]``, set by
+    ``update_scene``) by ``s = (d + e + margin) / (d - e_g)``, d its depth, e the depth
+    half-extent of the geom at its own size and e_g that of the thickened ghost. A scaling
+    about the centre of projection keeps the image, and puts the ghost's front (depth
+    s (d - e_g)) behind the robot's back (d + e)."""
+    camera = scene.camera[0]
+    eye = np.asarray(camera.pos, dtype=float)
+    forward = np.asarray(camera.forward, dtype=float)
+    forward = forward / max(np.linalg.norm(forward), 1e-12)
     start = scene.ngeom
     mujoco.mjv_addGeoms(model, ghost, option, mujoco.MjvPerturb(),
                         mujoco.mjtCatBit.mjCAT_DYNAMIC, scene)
@@ -206,10 +242,17 @@ def _add_ghost(model: mujoco.MjModel, ghost: mujoco.MjData, option: mujoco.MjvOp
         if keep != i:
             _copy_geom(scene.geoms[keep], geom)
         target = scene.geoms[keep]
+        extent = _depth_extent(target, forward)
         if target.type in _ROUND:  # capsule, cylinder: thicker, same length
             target.size[:2] *= GHOST_INFLATE
         elif target.type in _BALL:
             target.size[:] *= 1 + (GHOST_INFLATE - 1) / 2
+        depth = float((np.asarray(target.pos) - eye) @ forward)
+        ghost_extent = _depth_extent(target, forward)
+        if depth - ghost_extent > 1e-6:  # in front of the camera: push it back
+            scale = (depth + extent + GHOST_DEPTH_MARGIN) / (depth - ghost_extent)
+            target.pos[:] = eye + (np.asarray(target.pos) - eye) * scale
+            target.size[:] = np.asarray(target.size) * scale
         target.rgba[:] = GHOST_RGBA
         target.matid = -1
         target.emission = 0.25
@@ -221,82 +264,94 @@ def _add_ghost(model: mujoco.MjModel, ghost: mujoco.MjData, option: mujoco.MjvOp
 
 
 class _Plot:
-    """The static plot strip, drawn once; ``frame(t)`` adds the cursor by pixel operations."""
+    """The static plot strip (x_1, y and y_m above; u below), drawn once; ``frame(t)`` adds
+    the cursor by pixel operations."""
 
-    def __init__(self, traj: Trajectory, *, joint: str, unit: str, width: int, height: int):
+    def __init__(self, traj: Trajectory, *, joint: str, unit: str, control_unit: str,
+                 width: int, height: int):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
+
+        from fuzzyctl.units import label
 
         t = np.asarray(traj.t, dtype=float)
         x1 = np.asarray(traj.x, dtype=float)[:, 0]
         y = np.asarray(traj.y, dtype=float)
         y_m = np.asarray(traj.y_m, dtype=float)
+        u = np.asarray(traj.u, dtype=float)
         # Sizes below are in points, which scale with dpi: a 640 x 180 strip is the design.
-        scale = max(min(width / 640, height / 180), 0.6)
+        scale = max(min(width / 640, height / 180), 0.5)
         dpi = 100 * scale
-        fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+        fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi, layout="constrained")
+        fig.get_layout_engine().set(w_pad=2 / 72, h_pad=1 / 72, hspace=0.0)
         FigureCanvasAgg(fig)
-        ax = fig.add_axes((0.085, 0.2, 0.895, 0.66))
+        ax, ax_u = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
         noisy = np.nanmax(np.abs(y - x1), initial=0.0) > 0
         if noisy:
             ax.plot(t, y, color=_Y_COLOR, lw=0.6, alpha=0.7, label="y (measured)")
         ax.plot(t, x1, color=_X1_COLOR, lw=1.6, label=f"x1 = {joint}")
         ax.plot(t, y_m, color=_YM_COLOR, lw=1.4, ls="--", label="y_m (reference)")
-        finite = np.concatenate([x1[np.isfinite(x1)], y_m[np.isfinite(y_m)]])
-        low, high = (finite.min(), finite.max()) if finite.size else (-1.0, 1.0)
-        pad = max(0.08 * (high - low), 1e-3)
-        ax.set_ylim(low - pad, high + pad)
-        ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
-        ax.tick_params(labelsize=9, length=3, width=0.6, pad=2)
-        ax.set_xlabel("t (s)", fontsize=9, labelpad=1)
-        ax.set_ylabel(unit, fontsize=9, labelpad=2)
-        ax.grid(True, lw=0.4, alpha=0.5)
+        _limits(ax, np.concatenate([x1, y_m]))
+        ax_u.plot(t, u, color=_U_COLOR, lw=0.9)
+        _limits(ax_u, u)
+        ax_u.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1.0)
+        ax_u.set_xlabel("t (s)", fontsize=9, labelpad=1)
+        ax.set_ylabel(label("x1", unit), fontsize=9, labelpad=2)
+        ax_u.set_ylabel(label("u", control_unit), fontsize=9, labelpad=2)
+        for a in (ax, ax_u):
+            a.tick_params(labelsize=8, length=3, width=0.6, pad=2)
+            a.grid(True, lw=0.4, alpha=0.5)
+            for spine in a.spines.values():
+                spine.set_linewidth(0.6)
         ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), fontsize=8, ncol=3,
                   frameon=False, handlelength=2.0, borderaxespad=0.1, columnspacing=1.2)
-        for spine in ax.spines.values():
-            spine.set_linewidth(0.6)
+        fig.align_ylabels([ax, ax_u])
         fig.canvas.draw()
         image = np.asarray(fig.canvas.buffer_rgba())[..., :3]
         self.background = np.full((height, width, 3), 255, dtype=np.uint8)
         h, w = min(height, image.shape[0]), min(width, image.shape[1])
         self.background[:h, :w] = image[:h, :w]
-        box = ax.get_window_extent()
-        self._cols = (int(math.ceil(box.x0)) + 1, int(math.floor(box.x1)))
-        self._rows = (height - int(math.floor(box.y1)) + 1, height - int(math.ceil(box.y0)))
-        # Linear axes: data to pixels is one affine map, kept as its matrix (the strip is
-        # sent to worker processes, which then need no matplotlib).
-        self._affine = ax.transData.frozen().get_matrix().copy()
+        self._boxes = []
+        for a in (ax, ax_u):
+            box = a.get_window_extent()
+            self._boxes.append(((int(math.ceil(box.x0)) + 1, int(math.floor(box.x1))),
+                                (height - int(math.floor(box.y1)) + 1,
+                                 height - int(math.ceil(box.y0)))))
+        # Linear axes: data to pixels is one affine map per panel, kept as its matrix (the
+        # strip is sent to worker processes, which then need no matplotlib).
+        self._affines = [a.transData.frozen().get_matrix().copy() for a in (ax, ax_u)]
         self._height = height
         self._radius = max(2, round(3.5 * scale))
         self._cursor = max(2, round(2 * scale))
-        self._x1 = x1
-        self._y_m = y_m
+        self._series = ((0, y_m, _YM_COLOR), (0, x1, _X1_COLOR), (1, u, _U_COLOR))
 
-    def _to_pixel(self, point: tuple[float, float]) -> np.ndarray:
-        return (self._affine @ np.array([point[0], point[1], 1.0]))[:2]
+    def _pixel(self, panel: int, point: tuple[float, float]) -> np.ndarray:
+        return (self._affines[panel] @ np.array([point[0], point[1], 1.0]))[:2]
 
     def frame(self, time: float, sample: int) -> np.ndarray:
         panel = self.background.copy()
-        (c0, c1), (r0, r1) = self._cols, self._rows
-        col = int(round(self._to_pixel((time, 0.0))[0]))
-        col = min(max(col, c0), c1 - 1)
-        future = panel[r0:r1, col + 1:c1]
-        future[:] = (future * 0.4 + 255 * 0.6).astype(np.uint8)
-        panel[r0:r1, max(col + 1 - self._cursor, c0):col + 1] = _CURSOR_RGB
-        for value, color in ((self._y_m[sample], _YM_COLOR), (self._x1[sample], _X1_COLOR)):
+        for index, ((c0, c1), (r0, r1)) in enumerate(self._boxes):
+            col = int(round(self._pixel(index, (time, 0.0))[0]))
+            col = min(max(col, c0), c1 - 1)
+            future = panel[r0:r1, col + 1:c1]
+            future[:] = (future * 0.4 + 255 * 0.6).astype(np.uint8)
+            panel[r0:r1, max(col + 1 - self._cursor, c0):col + 1] = _CURSOR_RGB
+        for index, series, color in self._series:
+            value = series[sample]
             if np.isfinite(value):
-                row = int(round(self._height - self._to_pixel((time, value))[1]))
-                self._dot(panel, row, col, color)
+                col, row = self._pixel(index, (time, value))
+                self._dot(panel, index, int(round(self._height - row)), int(round(col)), color)
         return panel
 
-    def _dot(self, panel: np.ndarray, row: int, col: int, color: str) -> None:
+    def _dot(self, panel: np.ndarray, index: int, row: int, col: int, color: str) -> None:
         r = self._radius
         rows, cols = np.ogrid[-r:r + 1, -r:r + 1]
         mask = rows**2 + cols**2 <= r * r + r
         top, left = row - r, col - r
-        r0, c0 = max(top, self._rows[0]), max(left, self._cols[0])
-        r1 = min(row + r + 1, self._rows[1])
-        c1 = min(col + r + 1, self._cols[1])
+        (cmin, cmax), (rmin, rmax) = self._boxes[index]
+        r0, c0 = max(top, rmin), max(left, cmin)
+        r1 = min(row + r + 1, rmax)
+        c1 = min(col + r + 1, cmax)
         if r0 >= r1 or c0 >= c1:
             return
         rgb = np.array([int(color[i:i + 2], 16) for i in (1, 3, 5)], dtype=np.uint8)
@@ -304,24 +359,36 @@ class _Plot:
         region[mask[r0 - top:r1 - top, c0 - left:c1 - left]] = rgb
 
 
-class _Overlay:
-    """Time, x_1, y_m and the error, written bottom left; the ghost's legend top right."""
+def _limits(ax, values: np.ndarray) -> None:
+    """y-limits around the finite values, padded by 8 %."""
+    finite = values[np.isfinite(values)]
+    low, high = (finite.min(), finite.max()) if finite.size else (-1.0, 1.0)
+    pad = max(0.08 * (high - low), 1e-3)
+    ax.set_ylim(low - pad, high + pad)
 
-    def __init__(self, *, unit: str, width: int, height: int, ghost: bool):
+
+class _Overlay:
+    """Time, x_1, y_m, the error, u and the other joints' positions, written bottom left;
+    the ghost's legend top right."""
+
+    def __init__(self, *, unit: str, control_unit: str, joints: tuple[tuple[str, str], ...],
+                 width: int, height: int, ghost: bool):
         size = max(8, round(height / 34))
         self._font_file = _font_path()
         self._sizes = (size, max(7, round(size * 0.85)))
         self._font, self._small = (ImageFont.truetype(self._font_file, s) for s in self._sizes)
-        self._unit = unit
+        self._unit, self._control_unit, self._joints = unit, control_unit, joints
+        self._names = max(len(n) for n in ("y_m", *(name for name, _ in joints)))
         self._ghost = ghost
         self._pad = pad = max(3, size // 2)
         self._line_h = round(size * 1.25)
         probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
-        widest = self._lines(-8888.88, -88.8888, 88.8888)  # a fixed box: it never jitters
+        # a fixed box: it never jitters
+        widest = self._lines(-8888.88, -88.8888, 88.8888, -88888.8, [-8888.888] * len(joints))
         text_w = max(probe.textlength(line, font=self._font) for line in widest)
         text_h = self._line_h * (len(widest) - 1) + size
         self._box = (pad, height - pad * 3 - text_h, pad * 3 + text_w, height - pad)
-        label = "ghost: reference pose (y_m)"
+        label = "ghost (behind): reference pose (y_m)"
         swatch = round(self._small.size * 0.9)
         right = width - pad
         left = right - probe.textlength(label, font=self._small) - swatch - 4 * pad
@@ -336,21 +403,30 @@ class _Overlay:
         self.__dict__.update(state)
         self._font, self._small = (ImageFont.truetype(self._font_file, s) for s in self._sizes)
 
-    def _lines(self, time: float, x1: float, y_m: float) -> list[str]:
+    def _lines(self, time: float, x1: float, y_m: float, u: float,
+               positions: list[float]) -> list[str]:
         def value(v: float) -> str:
-            text = f"{v:+8.4f} {self._unit}"
+            text = f"{v:+8.4f} {self._unit}".rstrip()
             if self._unit == "rad":
                 text += f" {math.degrees(v):+8.2f}\N{DEGREE SIGN}"
             return text
-        return [f"t   = {time:8.2f} s", f"x1  = {value(x1)}", f"y_m = {value(y_m)}",
-                f"e   = {value(x1 - y_m)}"]
 
-    def draw(self, frame: np.ndarray, time: float, x1: float, y_m: float) -> np.ndarray:
+        def line(name: str, text: str) -> str:
+            return f"{name:<{self._names}} = {text}"
+
+        lines = [line("t", f"{time:8.2f} s"), line("x1", value(x1)), line("y_m", value(y_m)),
+                 line("e", value(x1 - y_m)), line("u", f"{u:+8.3g} {self._control_unit}")]
+        for (name, unit), position in zip(self._joints, positions, strict=True):
+            lines.append(line(name, f"{position:+8.3f} {unit}"))
+        return [text.rstrip() for text in lines]
+
+    def draw(self, frame: np.ndarray, time: float, x1: float, y_m: float, u: float,
+             positions: list[float]) -> np.ndarray:
         image = Image.fromarray(frame)
         draw = ImageDraw.Draw(image, "RGBA")
         pad = self._pad
         draw.rounded_rectangle(self._box, radius=pad, fill=(0, 0, 0, 150))
-        for i, line in enumerate(self._lines(time, x1, y_m)):
+        for i, line in enumerate(self._lines(time, x1, y_m, u, positions)):
             color = (255, 225, 110, 255) if line.startswith("e ") else (255, 255, 255, 255)
             position = (self._box[0] + pad, self._box[1] + pad + i * self._line_h)
             draw.text(position, line, font=self._font, fill=color)
@@ -361,6 +437,22 @@ class _Overlay:
             draw.rectangle(swatch, fill=(*rgb, 255))
             draw.text(position, label, font=self._small, fill=(255, 255, 255, 255))
         return np.asarray(image)
+
+
+def check_video_options(*, fps: float, width: int, height: int, plot: bool = True) -> int:
+    """Refuse what :func:`render_video` cannot make (an odd or tiny size, a bad fps) before
+    anything runs; returns the frame height (3D view and plot strip).
+
+    Raises:
+        ConfigError: naming the value and what to give.
+    """
+    frame_samples(np.zeros(1), fps)  # checks fps
+    _check_size(width, height)
+    total_height = height + (plot_height(height) if plot else 0)
+    if width % 2 or total_height % 2:
+        raise ConfigError(f"H.264 video needs even dimensions: width={width}, "
+                          f"height={height} (frame height {total_height}); use even sizes")
+    return total_height
 
 
 def _check_size(width: int, height: int) -> None:
@@ -402,10 +494,16 @@ class _Video:
             model.vis.quality.shadowsize = min(model.vis.quality.shadowsize, SHADOW_SIZE)
             model.vis.quality.offsamples = samples
         self._model = model
-        self._strip = _Plot(traj, joint=joint, unit=self._track.unit, width=width,
+        control_unit = trajectory_units(traj).control
+        self._u = np.asarray(traj.u, dtype=float)
+        # The other joints' readouts: only from a recorded qpos (else they sit at qpos0).
+        self._others = other_joints(model, self._track.qadr) if self._qpos is not None else ()
+        self._strip = _Plot(traj, joint=joint, unit=self._track.unit,
+                            control_unit=control_unit, width=width,
                             height=plot_height(height)) if plot else None
-        self._text = _Overlay(unit=self._track.unit, width=width, height=height,
-                              ghost=ghost) if overlay else None
+        self._text = _Overlay(unit=self._track.unit, control_unit=control_unit,
+                              joints=tuple((n, unit) for n, _, unit in self._others),
+                              width=width, height=height, ghost=ghost) if overlay else None
         self._renderer: mujoco.Renderer | None = None
 
     def __len__(self) -> int:
@@ -459,7 +557,9 @@ class _Video:
             _add_ghost(model, self._reference, self._option, renderer.scene, track.bodies)
         frame = renderer.render()
         if self._text is not None:
-            frame = self._text.draw(frame, time, self._x1[k], self._y_m[k])
+            positions = [float(self._qpos[k, address]) for _, address, _ in self._others]
+            frame = self._text.draw(frame, time, self._x1[k], self._y_m[k], self._u[k],
+                                    positions)
         if self._strip is not None:
             frame = np.concatenate([frame, self._strip.frame(time, k)], axis=0)
         return frame
@@ -633,9 +733,11 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
         width, height: size of the 3D view (even; within the model's offwidth/offheight).
         camera: camera name or id; None = the model's ``side`` camera if it has one, else
             MuJoCo's default free camera.
-        ghost: draw the translucent reference pose (tracked joint at y_m).
-        overlay: write time, x_1, y_m and the error e = x_1 - y_m in the frame.
-        plot: add the strip plot of x_1 (and noisy y) and y_m with a time cursor below.
+        ghost: draw the reference pose (tracked joint at y_m) in green behind the robot.
+        overlay: write time, x_1, y_m, the error e = x_1 - y_m, u and the other joints'
+            positions (the cart) in the frame.
+        plot: add the strip plot of x_1 (and noisy y) and y_m, and of u, with a time
+            cursor below.
         reflection: draw floor reflections (about 1.5x slower with software EGL).
         antialias: 4x multisampling, smoother edges (about 2x slower with software EGL).
         progress: show a progress bar (on a terminal).
@@ -661,11 +763,7 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
     import imageio_ffmpeg
     import mediapy
 
-    _check_size(width, height)
-    total_height = height + (plot_height(height) if plot else 0)
-    if width % 2 or total_height % 2:
-        raise ConfigError(f"H.264 video needs even dimensions: width={width}, "
-                          f"height={height} (frame height {total_height}); use even sizes")
+    total_height = check_video_options(fps=fps, width=width, height=height, plot=plot)
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     path = Path(path)
     frames = _iter_frames(traj, model, joint=joint, fps=fps, width=width, height=height,

@@ -11,7 +11,9 @@
 * ``out/physics/``: the real-physics variants table (friction, end stops, limits...);
 * ``out/pushes/``: the largest push each controller recovers from, on the pole and on the
   arm's link (:mod:`fuzzyctl.studies.pushes`): table, plot, a video for AFBC;
-* ``out/summary.md``: what was made, where, and how long it took.
+* ``out/summary.md``: what was made, where, and how long it took;
+* ``out/index.html``: the report, every figure, table and video of the above on one page
+  (:mod:`fuzzyctl.report`; relative links, so the folder can be moved).
 """
 
 from __future__ import annotations
@@ -21,12 +23,11 @@ import sys
 import time
 from pathlib import Path
 
-from fuzzyctl.config import from_data
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.experiment import load_experiment
 from fuzzyctl.io import write_text
 from fuzzyctl.progress import progress_bar
+from fuzzyctl.report import write_report
 from fuzzyctl.runner import run_experiment
-from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.warmup import warm_cache
 
 #: (experiment, controller) pairs run in MuJoCo by ``reproduce``: the paper's Examples 1
@@ -92,8 +93,10 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     if kept is not None:
         lines += ["", f"The previous paper/, physics/, pushes/ and summary.md were moved to "
                   f"{kept}."]
+    lines += ["", f"The report, with every figure, table and video: {out / 'index.html'}"]
     text = "\n".join(lines) + "\n"
     write_text(out / "summary.md", text)
+    write_report(out, sections, summary=text)
     return {"text": text, "sections": sections, "seconds": total}
 
 
@@ -111,7 +114,7 @@ def keep_previous(out: Path, names: tuple[str, ...]) -> Path | None:
     return target
 
 
-def render_run(run_dir: Path, *, fps: int = 30, width: int = 640, height: int = 480,
+def render_run(run_dir: Path, *, fps: float = 30, width: int = 640, height: int = 480,
                output: Path | None = None) -> Path:
     """Render ``video.mp4`` for a saved MuJoCo run folder.
 
@@ -120,26 +123,16 @@ def render_run(run_dir: Path, *, fps: int = 30, width: int = 640, height: int = 
             require_complete`), or its config.json or trajectory.npz cannot be read.
         ConfigError: the experiment has no [mujoco] table.
     """
-    from fuzzyctl.errors import ConfigError, ResultsError
-    from fuzzyctl.io import read_json, writable_dir
+    from fuzzyctl.errors import ConfigError
+    from fuzzyctl.io import writable_dir
     from fuzzyctl.mujoco_plant import configured_model
     from fuzzyctl.render import render_video
-    from fuzzyctl.results import require_complete
+    from fuzzyctl.results import load_run
 
-    run_dir = require_complete(run_dir)
-    for name in ("config.json", "trajectory.npz"):
-        if not (run_dir / name).exists():
-            raise ResultsError(f"{run_dir} is not a run folder: {name} is missing")
-    try:
-        config = from_data(ExperimentConfig, read_json(run_dir / "config.json"))
-    except ResultsError as exc:
-        raise ResultsError(f"{exc}: run the experiment again") from None
-    except ConfigError as exc:
-        raise ResultsError(f"{run_dir / 'config.json'} does not describe an experiment ({exc}); "
-                           "run the experiment again") from None
+    run = load_run(run_dir)
+    run_dir, config, traj = run.path, run.config, run.trajectory
     if config.mujoco is None:
         raise ConfigError(f"{run_dir}: the experiment has no [mujoco] table to render")
-    traj = Trajectory.load(run_dir / "trajectory.npz")
     path = Path(output) if output is not None else run_dir / "video.mp4"
     writable_dir(path.parent, "--output")
     return render_video(traj, configured_model(config.mujoco), joint=config.mujoco.joint,

@@ -17,7 +17,9 @@ import datetime
 import os
 import re
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from fuzzyctl.errors import ResultsError
 from fuzzyctl.io import writable_dir, write_text
@@ -109,3 +111,49 @@ def require_complete(run_dir: str | os.PathLike) -> Path:
         raise ResultsError(f"{run_dir} is incomplete (no manifest.json: the run did not "
                            "finish, or it is not a run folder); run the experiment again")
     return run_dir
+
+
+@dataclass(frozen=True)
+class SavedRun:
+    """A complete run folder read back: its config, trajectory, metrics and manifest."""
+
+    path: Path
+    config: Any  # fuzzyctl.experiment.ExperimentConfig
+    trajectory: Any  # fuzzyctl.trajectory.Trajectory
+    metrics: dict
+    manifest: dict
+
+
+def load_run(run_dir: str | os.PathLike) -> SavedRun:
+    """Read a complete run folder (``fuzzyctl run``'s): what ``render``, ``compare`` and
+    ``view`` start from.
+
+    Raises:
+        ResultsError: the folder is not a complete run (:func:`require_complete`), or its
+            config.json, trajectory.npz or metrics.json is missing or cannot be read.
+    """
+    from fuzzyctl.config import from_data
+    from fuzzyctl.errors import ConfigError
+    from fuzzyctl.experiment import ExperimentConfig
+    from fuzzyctl.io import read_json
+    from fuzzyctl.trajectory import Trajectory
+
+    run_dir = require_complete(run_dir)
+    for name in ("config.json", "trajectory.npz"):
+        if not (run_dir / name).exists():
+            raise ResultsError(f"{run_dir} is not a run folder: {name} is missing")
+    try:
+        config = from_data(ExperimentConfig, read_json(run_dir / "config.json"))
+    except ResultsError as exc:
+        raise ResultsError(f"{exc}: run the experiment again") from None
+    except ConfigError as exc:
+        raise ResultsError(f"{run_dir / 'config.json'} does not describe an experiment ({exc}); "
+                           "run the experiment again") from None
+    traj = Trajectory.load(run_dir / "trajectory.npz")
+    extra = {}
+    for name in ("metrics.json", "manifest.json"):
+        try:
+            extra[name] = read_json(run_dir / name) if (run_dir / name).exists() else {}
+        except ResultsError as exc:
+            raise ResultsError(f"{exc}: run the experiment again") from None
+    return SavedRun(run_dir, config, traj, extra["metrics.json"], extra["manifest.json"])

@@ -20,6 +20,7 @@ from fuzzyctl.config import to_data
 from fuzzyctl.controllers import Controller
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import ExperimentConfig, MujocoConfig
+from fuzzyctl.export import write_trajectory
 from fuzzyctl.io import write_json
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.metrics import compute_metrics
@@ -32,6 +33,7 @@ from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.sim.disturbance import count_input_terms
 from fuzzyctl.sim.mujoco import MujocoSettings, StepObserver, simulate_mujoco, userdata_needed
 from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.units import Units, analytic_units, mujoco_units
 from fuzzyctl.variants import apply_overrides, compile_spec
 
 Backend = Literal["analytic", "mujoco"]
@@ -66,9 +68,10 @@ def rollout(
     if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     law = config.build_controller(controller)
-    meta = {"experiment": config.name, "controller": controller_name(config, controller),
-            "backend": backend, "law": type(law).__name__}
     check_backend(config, backend)
+    meta = {"experiment": config.name, "controller": controller_name(config, controller),
+            "backend": backend, "law": type(law).__name__,
+            "units": run_units(config, backend).to_data()}
     try:
         if backend == "analytic":
             return simulate(config.build_plant(), law, config.reference, np.array(config.x0),
@@ -87,6 +90,14 @@ def controller_name(config: ExperimentConfig, controller: Controller = None) -> 
     return controller if isinstance(controller, str) else type(controller).__name__
 
 
+def run_units(config: ExperimentConfig, backend: str) -> Units:
+    """The units of the run's output, control and other joints (:mod:`fuzzyctl.units`)."""
+    if backend == "analytic":
+        return analytic_units(config.plant)
+    mj = _mujoco_table(config)
+    return mujoco_units(cached_model(config), mj.joint, mj.actuator, motor=mj.motor is not None)
+
+
 def check_backend(config: ExperimentConfig, backend: str) -> None:
     """Refuse an unknown backend, or MuJoCo for an experiment without a [mujoco] table."""
     if backend not in BACKENDS:
@@ -99,13 +110,16 @@ def check_backend(config: ExperimentConfig, backend: str) -> None:
 def run_experiment(
     config: ExperimentConfig, *, backend: Backend = "analytic", controller: Controller = None,
     out: str | os.PathLike = "results", video: bool = True, progress: bool = False,
-    argv: list[str] | None = None, engine: str | None = None,
+    argv: list[str] | None = None, engine: str | None = None, fps: float = 30,
+    width: int = 640, height: int = 480,
 ) -> RunRecord:
     """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run.
 
     Everything that can be checked before the run is checked before its folder exists
-    (:meth:`ExperimentConfig.check_run`, then the output folder); the folder is marked
-    incomplete until its manifest is written (:func:`fuzzyctl.results.run_folder`).
+    (:meth:`ExperimentConfig.check_run`, the video's ``fps``, ``width`` and ``height``,
+    then the output folder); the folder is marked incomplete until its manifest is written
+    (:func:`fuzzyctl.results.run_folder`). Besides the trajectory (``trajectory.npz``) the
+    folder holds it as ``trajectory.csv`` (and ``.parquet`` when pyarrow is installed).
     ``controller``: as for :func:`rollout` (a law object is recorded by its class name:
     such a run cannot be run again from its folder alone).
     """
@@ -113,6 +127,11 @@ def run_experiment(
     check_backend(config, backend)
     law = config.build_controller(controller)  # once: a factory of your own may design
     config.check_run(backend, law)
+    video = video and backend == "mujoco"
+    if video:
+        from fuzzyctl.render import check_video_options
+
+        check_video_options(fps=fps, width=width, height=height)
     label = f"{backend}-{controllers.label(controller or config.controller)}-seed" \
         f"{config.simulation.seed}"
     with run_folder(out, config.name, label) as run_dir:
@@ -131,18 +150,20 @@ def run_experiment(
         manifest["law_engine"] = traj.meta.get("law_engine", traj.meta["engine"])
         files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
         traj.save(run_dir / "trajectory.npz")
+        files += [p.name for p in write_trajectory(traj, run_dir / "trajectory.csv")]
         metrics = compute_metrics(traj)  # success: the verdict's (it tracked), not "completed"
         metrics |= {"message": traj.message, "n_adapted": int(law.n_adapted)}
         manifest |= {"success": metrics["success"], "summary": metrics["summary"],
                      "message": traj.message}
         write_json(run_dir / "metrics.json", metrics)
         files += _write_plots(run_dir, config, controllers.label(name), traj, metrics)
-        if video and backend == "mujoco" and len(traj) > 1:
+        if video and len(traj) > 1:
             from fuzzyctl.mujoco_plant import configured_model
             from fuzzyctl.render import render_video
 
             render_video(traj, configured_model(config.mujoco), joint=config.mujoco.joint,
-                         path=run_dir / "video.mp4", progress=progress)
+                         path=run_dir / "video.mp4", progress=progress, fps=fps,
+                         width=width, height=height)
             files.append("video.mp4")
         manifest["files"] = files
         write_json(run_dir / "manifest.json", manifest)
@@ -151,8 +172,8 @@ def run_experiment(
 
 def _write_plots(run_dir: Path, config: ExperimentConfig, controller: str,
                  traj: Trajectory, metrics: dict) -> list[str]:
-    """response.png, titled with the verdict when the run did not track."""
-    from fuzzyctl.plots import plot_paper_figure, save_figure
+    """response.png (and .svg), titled with the verdict when the run did not track."""
+    from fuzzyctl.plots import figure_files, plot_paper_figure, save_figure
     from fuzzyctl.studies.figures import adaptive_panels
 
     layout = "split" if controller == "afbc" and len(config.afbc.steps) > 2 else "joint"
@@ -161,7 +182,7 @@ def _write_plots(run_dir: Path, config: ExperimentConfig, controller: str,
     fig = plot_paper_figure({controller: traj}, title=f"{config.name} ({controller}, "
                             f"{traj.meta.get('backend', '')}){status}", adaptive_labels=panels)
     save_figure(fig, run_dir / "response.png")
-    return ["response.png"]
+    return figure_files("response.png")
 
 
 def with_cli_settings(

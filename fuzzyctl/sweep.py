@@ -53,7 +53,7 @@ from typing import Any
 
 from fuzzyctl.config import apply_overrides, from_data
 from fuzzyctl.errors import ConfigError, FuzzyctlError, ResultsError
-from fuzzyctl.io import read_json, writable_dir, write_json, write_text
+from fuzzyctl.io import read_json, writable_dir, write_json
 from fuzzyctl.results import marked_incomplete
 from fuzzyctl.sweep_plots import plot_heatmap, plot_iae_boxplot, write_plots
 from fuzzyctl.sweep_spec import (
@@ -617,8 +617,10 @@ def run_sweep(
                                pool=pool or sweep.spec.pool, scheduler=scheduler)
         elapsed = time.perf_counter() - started
         rows = table_rows(sweep, records)
-        write_text(out / "sweep.csv", rows_to_csv(sweep, rows))
-        files = ["sweep.csv", *write_plots(sweep, rows, out)]
+        from fuzzyctl.export import write_csv
+
+        tables = write_csv(out / "sweep.csv", rows_to_csv(sweep, rows))  # and .parquet
+        files = [p.name for p in tables] + write_plots(sweep, rows, out)
         counts = {s: sum(r["status"] == s for r in rows) for s in (*STATUSES, "pending")}
         _write_manifest(sweep, out, counts, executor, elapsed, len(todo), files, argv)
     return SweepResult(out, rows, counts, len(todo), skipped, [*files, "manifest.json"],

@@ -92,12 +92,12 @@ def _figure_title(caption: str, run: RunResult) -> str:
         note += f"; DIVERGED at t = {traj.t[-1]:.2f} s"
     lines = [caption, note]
     if run.check is not None:
-        lines.append(f"step check {run.check.describe()}")
+        lines.append(run.check.plain())
     return "\n".join(lines)
 
 
 def write_figures(out: Path, results: Mapping[tuple[str, str], RunResult]) -> list[Path]:
-    """fig3.png..fig8.png and compare_<experiment>.png."""
+    """fig3.png..fig8.png and compare_<experiment>.png, each with its .svg."""
     files = []
     for spec in PAPER_FIGURES:
         run = results[(spec.experiment, spec.controller)]
@@ -106,12 +106,14 @@ def write_figures(out: Path, results: Mapping[tuple[str, str], RunResult]) -> li
             {CONTROLLER_NAMES[spec.controller]: traj},
             title=_figure_title(spec.caption, run),
             adaptive_labels=adaptive_panels(run.config, spec.adaptive))
-        files.append(save_figure(fig, out / f"fig{spec.number}.png"))
+        path = save_figure(fig, out / f"fig{spec.number}.png")
+        files += [path, path.with_suffix(".svg")]
     for name in EXPERIMENTS:
         runs = {CONTROLLER_NAMES[c]: r.choice.trajectory for (e, c), r in results.items()
                 if e == name}
         cfg = next(r.config for (e, _), r in results.items() if e == name)
         title = textwrap.fill(f"{cfg.description}: controllers compared", 70)
         fig = plot_comparison(runs, title=title)
-        files.append(save_figure(fig, out / f"compare_{name}.png"))
+        path = save_figure(fig, out / f"compare_{name}.png")
+        files += [path, path.with_suffix(".svg")]
     return files

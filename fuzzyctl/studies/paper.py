@@ -136,12 +136,15 @@ _CSV_FIELDS = ("experiment", "figure", "controller", "status", "printed_step", "
 
 
 def write_iae_table(out: Path, rows: Sequence[Mapping]) -> list[Path]:
-    """``iae_table.md``, ``.csv`` and ``.json`` in ``out``, atomically."""
+    """``iae_table.md``, ``.csv`` (and ``.parquet`` with pyarrow) and ``.json`` in ``out``,
+    atomically."""
+    from fuzzyctl.export import write_csv
+
     rows_csv = [{**r, "steps_diverged": " ".join(f"{s:g}" for s in r["steps_diverged"])}
                 for r in rows]
     return [
         write_text(out / "iae_table.md", "# IAE: ours vs the paper\n\n" + format_iae_table(rows)),
-        write_text(out / "iae_table.csv", csv_text(rows_csv, _CSV_FIELDS)),
+        *write_csv(out / "iae_table.csv", csv_text(rows_csv, _CSV_FIELDS)),
         write_json(out / "iae_table.json", {"rows": list(rows)}),
     ]
 

@@ -38,6 +38,7 @@ import numpy as np
 from fuzzyctl.config import to_data
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.experiment import ExperimentConfig, read_experiment_data
+from fuzzyctl.export import write_csv
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.laws import CONTROLLERS
 from fuzzyctl.metrics import TRANSIENT
@@ -276,9 +277,13 @@ _CSV_FIELDS = ("robot", "experiment", "variant", "changed", "overrides", "contro
 
 def plot_physics_table(rows: Sequence[Mapping], *, title: str):
     """Heat map of log10 IAE per variant (rows) and controller (columns), one panel per
-    robot; a diverged run is annotated with its divergence time, a failed one greyed."""
+    robot, one colour scale for all. Only runs that completed their horizon are coloured;
+    a diverged run's cell says "diverged at t = ..." on light red (its partial-run IAE
+    would look good), a failed one is grey, and a completed run that did not track is
+    framed in orange dashes and says why."""
     from matplotlib import colormaps
     from matplotlib.colors import Normalize
+    from matplotlib.patches import Rectangle
 
     from fuzzyctl.plots import new_figure
 
@@ -287,7 +292,8 @@ def plot_physics_table(rows: Sequence[Mapping], *, title: str):
                 for r in robots}
     controllers = {r: [c for c in CONTROLLERS if any(
         row["robot"] == r and row["controller"] == c for row in rows)] for r in robots}
-    iae = [row["iae"] for row in rows if row["iae"] is not None and row["iae"] > 0]
+    iae = [row["iae"] for row in rows
+           if row["status"] == "bounded" and row["iae"] is not None and row["iae"] > 0]
     low, high = (math.log10(min(iae)), math.log10(max(iae))) if iae else (-2.0, 0.0)
     if high - low < 1e-6:
         low, high = low - 0.5, high + 0.5
@@ -295,6 +301,7 @@ def plot_physics_table(rows: Sequence[Mapping], *, title: str):
     tallest = max((len(v) for v in variants.values()), default=1)
     fig, axes = new_figure(1, max(len(robots), 1), width=5.6, row_height=0.42 * tallest + 1.2,
                            sharex=False)
+    image = None
     for ax, robot in zip(axes[0], robots, strict=False):
         names, ctrls = variants[robot], controllers[robot]
         grid = np.full((len(names), len(ctrls)), np.nan)
@@ -302,41 +309,40 @@ def plot_physics_table(rows: Sequence[Mapping], *, title: str):
             if row["robot"] != robot:
                 continue
             i, j = names.index(row["variant"]), ctrls.index(row["controller"])
-            if row["iae"] is not None and row["iae"] > 0:
+            completed = row["status"] == "bounded"
+            if completed and row["iae"] is not None and row["iae"] > 0:
                 grid[i, j] = math.log10(row["iae"])
-            text = "failed" if row["status"] == "failed" else fmt(row["iae"], 3)
-            if row["status"] == "diverged":
-                text += f"\n✗ t={row['t_diverged']:.1f}s"
+            if row["status"] == "failed":
+                text = "failed"
+            elif row["status"] == "diverged":
+                text = f"diverged\nat t = {row['t_diverged']:.1f} s"
+                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1.0, 1.0, facecolor="#f6c9c4",
+                                       edgecolor="tab:red", linewidth=1.5, zorder=0.5))
+            else:
+                text = fmt(row["iae"], 3)
+                if not row.get("tracked", True):
+                    text += "\nnot tracked"
+                    ax.add_patch(Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False,
+                                           linestyle="--", edgecolor="tab:orange",
+                                           linewidth=1.5, zorder=3))
             value = grid[i, j]
             dark = np.isfinite(value) and norm(value) < 0.55
             ax.text(j, i, text, ha="center", va="center", fontsize=7,
-                    color="white" if dark else "black",
+                    color="white" if dark else "black", zorder=4,
                     fontweight="bold" if row["status"] != "bounded" else "normal")
         image = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap.with_extremes(bad="0.85"),
-                          norm=norm, aspect="auto")
-        for i, name in enumerate(names):
-            for j, ctrl in enumerate(ctrls):
-                row = next((r for r in rows if r["robot"] == robot and r["variant"] == name
-                            and r["controller"] == ctrl), None)
-                if row is not None and row["status"] != "bounded":
-                    ax.add_patch(_cell_frame(ax, j, i))
+                          norm=norm, aspect="auto", zorder=0)
         ax.set_xticks(range(len(ctrls)), [CONTROLLER_NAMES.get(c, c) for c in ctrls],
                       fontsize=8)
         ax.set_yticks(range(len(names)), names, fontsize=8)
         ax.set_title(f"{robot} ({ROBOTS[robot]})", fontsize=10)
-    if robots:
-        fig.colorbar(image, ax=list(axes[0]), label=r"log$_{10}$ IAE (rad s)", shrink=0.8)
+    if image is not None:
+        fig.colorbar(image, ax=list(axes[0]), label=r"log$_{10}$ IAE (rad s), completed runs",
+                     shrink=0.8)
     fig.suptitle(title, fontsize=11)
-    fig.supxlabel("hatched red: diverged (IAE up to the divergence time t); grey: failed run",
-                  fontsize=8)
+    fig.supxlabel("light red: diverged at time t (not coloured by its partial IAE); orange "
+                  "dashes: completed but did not track; grey: failed run", fontsize=8)
     return fig
-
-
-def _cell_frame(ax, x: float, y: float):
-    from matplotlib.patches import Rectangle
-
-    return Rectangle((x - 0.5, y - 0.5), 1.0, 1.0, fill=False, edgecolor="red",
-                     linewidth=1.5, hatch="//", alpha=0.8)
 
 
 # --------------------------------------------------------------------------- driver
@@ -412,12 +418,13 @@ def write_physics_table(
     files = [
         write_text(out / "physics_table.md", "# Physics variants: AFBC, IAFC and ideal "
                    "backstepping on MuJoCo\n\n" + format_physics_table(table, quick=quick)),
-        write_text(out / "physics_table.csv", csv_text(table, _CSV_FIELDS)),
+        *write_csv(out / "physics_table.csv", csv_text(table, _CSV_FIELDS)),  # .parquet too
         write_json(out / "physics_table.json", {"quick": quick, "rows": table}),
     ]
     from fuzzyctl.plots import save_figure
 
-    files.append(save_figure(plot_physics_table(table, title=title), out / "physics_table.png"))
+    png = save_figure(plot_physics_table(table, title=title), out / "physics_table.png")
+    files += [png, png.with_suffix(".svg")]
     elapsed = time.perf_counter() - start
     manifest = {
         "metadata": run_metadata(),

@@ -250,15 +250,25 @@ class ResolutionCheck:
             return False
         return self.adaptive_change is None or self.adaptive_change <= ADAPTIVE_TOLERANCE
 
+    def _changes(self, space: str = "") -> str:
+        parts = [f"IAE {100 * self.iae_change:.1f}{space}%"]
+        if self.adaptive_change is not None:
+            parts.append(f"final estimates {100 * self.adaptive_change:.0f}{space}%")
+        parts.append(f"max |u| {100 * self.max_control_change:.0f}{space}%")
+        return ", ".join(parts)
+
     def describe(self) -> str:
         verdict = "resolved" if self.resolved else "NOT resolved"
         if not self.success:
             return f"at {self.step:g} s: {self.message} ({verdict})"
-        parts = [f"IAE {100 * self.iae_change:.1f}%"]
-        if self.adaptive_change is not None:
-            parts.append(f"final estimates {100 * self.adaptive_change:.0f}%")
-        parts.append(f"max |u| {100 * self.max_control_change:.0f}%")
-        return f"vs {self.step:g} s: " + ", ".join(parts) + f" ({verdict})"
+        return f"vs {self.step:g} s: {self._changes()} ({verdict})"
+
+    def plain(self) -> str:
+        """:meth:`describe` for a figure title: what the rerun at a smaller step changed."""
+        if not self.success:
+            return f"rerun at {self.step:g} s: {self.message}"
+        verdict = "small enough" if self.resolved else "NOT small enough"
+        return f"rerun at {self.step:g} s changes {self._changes(' ')}: the step is {verdict}"
 
     def to_data(self) -> dict:
         return dataclasses.asdict(self) | {"resolved": self.resolved}

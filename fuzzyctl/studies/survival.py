@@ -134,8 +134,9 @@ def iafc_survival(
     fig = plot_survival(
         groups, title=f"Ex. 1, IAFC from {len(seeds)} random initialisations in "
         f"[-2, 2] ({counts['iafc']} adapted parameters; AFBC adapts {counts['afbc']})",
-        second=ghats, second_label=r"$\hat g(x(t))$")
-    files = [save_figure(fig, out / "iafc_survival.png"),
+        second=ghats, second_label=r"$\hat g(x(t))$ (rad/s$^2$ per N)")
+    png = save_figure(fig, out / "iafc_survival.png")
+    files = [png, png.with_suffix(".svg"),
              write_json(out / "iafc_survival.json", summary),
              write_text(out / "iafc_survival.md", format_survival(summary))]
     summary["files"] = [p.name for p in files]
