@@ -24,8 +24,11 @@ def test_the_stamp_changes_with_a_callee_in_another_file(tmp_path, monkeypatch):
     try:
         before = cache.sources_stamp()
         loop = copy / "sim" / "loop.py"
-        loop.write_text(loop.read_text().replace("U, TORQUE, TORQUE_NEXT, NOISE = 0, 1, 2, 3",
-                                                 "U, TORQUE, TORQUE_NEXT, NOISE = 0, 2, 1, 3"))
+        text = loop.read_text()
+        swapped = text.replace("U, TORQUE, TORQUE_NEXT, FORCE = 0, 1, 2, 3",
+                               "U, TORQUE, TORQUE_NEXT, FORCE = 0, 2, 1, 3")
+        assert swapped != text  # the held slots' numbering, swapped (a real change)
+        loop.write_text(swapped)
         cache.sources_stamp.cache_clear()
         assert cache.sources_stamp() != before
         cli = copy / "cli.py"  # not compiled: no recompile for it
