@@ -33,7 +33,7 @@ from fuzzyctl.models import PACKAGE_SCHEME, is_model_path
 from fuzzyctl.plants.analytic import PLANTS, StrictFeedbackPlant
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.resources import data_dir
-from fuzzyctl.sim.analytic import SimulationSettings, whole_steps
+from fuzzyctl.sim.analytic import SimulationSettings, check_law_at, whole_steps
 from fuzzyctl.sim.disturbance import check as check_disturbances
 from fuzzyctl.variants import ModelOverrides
 
@@ -174,6 +174,15 @@ class ExperimentConfig:
         controllers.check_name(self.controller)
         if self.plant is not None:
             self.build_plant()  # validates plant_params
+        if self.mujoco is not None:
+            check_law_at(self.simulation.law_at, self.mujoco.integrator)
+            if self.simulation.law_at == "stages" and self.mujoco.control_period is not None \
+                    and whole_steps(self.mujoco.control_period, self.mujoco.physics_step,
+                                    "mujoco.control_period") != 1:
+                raise ConfigError(
+                    "simulation.law_at = 'stages' runs the law at every RK4 stage of every "
+                    f"physics step: mujoco.control_period must be unset, got "
+                    f"{self.mujoco.control_period}; a control period is law_at = 'steps'")
         seeds = {"simulation.seed (--seed)": self.simulation.seed}
         if self.iafc is not None:
             seeds["iafc.seed"] = self.iafc.seed

@@ -261,7 +261,7 @@ def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
 def _userdata(config: ExperimentConfig) -> int:
     mj = _mujoco_table(config)
     terms = count_input_terms(config.simulation.disturbances, len(mj.input_disturbance.amplitudes))
-    return userdata_needed(mj.motor, terms, mj.integrator)
+    return userdata_needed(mj.motor, terms, mj.integrator, config.simulation.law_at)
 
 
 def _mujoco_table(config: ExperimentConfig) -> MujocoConfig:
@@ -294,7 +294,7 @@ def mujoco_settings(config: ExperimentConfig, *, duration: float | None = None,
         noise_period=sim.noise_period, seed=sim.seed if seed is None else int(seed),
         control_bound=sim.control_bound, control_limit=sim.control_limit,
         state_bound=mj.state_bound, input_disturbance=mj.input_disturbance,
-        disturbances=sim.disturbances)
+        disturbances=sim.disturbances, law_at=sim.law_at)
 
 
 def rollout_mujoco(

@@ -3,10 +3,17 @@
 Two modes:
 
 * ``"rk4"``: plant and adaptive states are integrated together by classical RK4 with
-  step h; the law is evaluated at every stage (continuous-time controller).
+  step h; the law is evaluated at every stage (continuous-time controller): at stage s
+  (times t_k + c_s h, c = 0, 1/2, 1/2, 1) it sees the stage's state plus the output
+  disturbances drawn at t_k (the noise), the reference at the stage's time and the
+  adaptive state's own stage a_k + c_s h a'_{s-1}; its u (limited at each stage) drives
+  that stage's plant rate, and a_{k+1} = a_k + h/6 (a'_0 + 2 a'_1 + 2 a'_2 + a'_3). The
+  logged u, z and y are stage 0's. This is what MuJoCo runs with
+  ``simulation.law_at = "stages"`` (:mod:`fuzzyctl.sim.mujoco`).
 * ``"zoh"``: a digital controller: every control period the law is evaluated once, u is
   held (zero-order hold) while the plant is integrated by RK4 with step h, and the adaptive
-  states advance by one forward-Euler step of the control period.
+  states advance by one forward-Euler step of the control period (MuJoCo's default,
+  ``law_at = "steps"``).
 
 Measurement noise (seeded, Gaussian) is added to x_1 in what the controller sees, one draw
 per control sample, held over the RK4 stages; the disturbances of
@@ -29,7 +36,7 @@ from typing import Literal, NamedTuple
 import numba
 import numpy as np
 
-from fuzzyctl.core.reference import SineSum, signal_derivatives
+from fuzzyctl.core.reference import SineSum
 from fuzzyctl.core.taylor import compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.laws.kernel import PythonLaw, alpha_buffer, evaluate, runnable, uses_jet_arrays
@@ -61,6 +68,11 @@ class SimulationSettings:
             limit) before it reaches the plant, at every evaluation; None = no limit.
         disturbances: on the input, the output and the dynamics, each a table
             (:class:`fuzzyctl.sim.disturbance.Disturbance`); on MuJoCo too.
+        law_at: where the MuJoCo engines evaluate the law (:data:`LAW_AT`): "steps" (once
+            per control period, u held, Euler adaptation: a sampled-data controller) or
+            "stages" (at each of RK4's four stages, the adaptive and motor states
+            integrated with RK4's weights: the continuous-time controller, as ``mode =
+            "rk4"`` here). The analytic simulator follows ``mode``.
     """
 
     duration: float
@@ -74,6 +86,7 @@ class SimulationSettings:
     control_bound: float = 1e8
     control_limit: float | None = None
     disturbances: tuple[Disturbance, ...] = ()
+    law_at: Literal["steps", "stages"] = "steps"
 
     def __post_init__(self) -> None:
         for name in ("duration", "step", "control_bound"):
@@ -89,6 +102,7 @@ class SimulationSettings:
             raise ConfigError(f"noise_variance must be >= 0, got {self.noise_variance}")
         if self.mode not in ("rk4", "zoh"):
             raise ConfigError(f"mode must be 'rk4' or 'zoh', got {self.mode!r}")
+        check_law_at(self.law_at)
         self.substeps, self.noise_steps  # noqa: B018  (validates both periods)
 
     @property
@@ -113,6 +127,23 @@ class SimulationSettings:
     @property
     def n_steps(self) -> int:
         return int(round(self.duration / self.step))
+
+
+#: Where the MuJoCo engines evaluate the law (``simulation.law_at``).
+LAW_AT = ("steps", "stages")
+
+
+def check_law_at(law_at: str, integrator: str | None = None) -> None:
+    """A ConfigError unless ``law_at`` is one of :data:`LAW_AT` and, for "stages", the
+    MuJoCo ``integrator`` (when given) is RK4, the one integrator with stages."""
+    if law_at not in LAW_AT:
+        raise ConfigError(f"simulation.law_at must be one of {', '.join(map(repr, LAW_AT))}, "
+                          f"got {law_at!r}")
+    if law_at == "stages" and integrator is not None and integrator != "RK4":
+        raise ConfigError(
+            f"simulation.law_at = 'stages' evaluates the law at RK4's four stages: it needs "
+            f"mujoco.integrator = 'RK4', got {integrator!r} (accepted with 'stages': RK4; "
+            "law_at = 'steps' runs with Euler, RK4, implicit and implicitfast)")
 
 
 def whole_steps(period: float, step: float, name: str) -> int:
@@ -146,15 +177,12 @@ RK4, ZOH = 0, 1
 
 
 class RK4Work(NamedTuple):
-    """Work space of :func:`_simulate`: the stages of the state and the adaptive state."""
+    """Work space of :func:`_simulate`: the stages' state rates, a stage's state, the
+    adaptive state's stages."""
 
     kx: np.ndarray
-    ka: np.ndarray
     xs: np.ndarray
-    as_: np.ndarray
-
-
-_STAGE = (0.0, 0.5, 0.5, 1.0)
+    stages: loop.StageWork
 
 
 def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
@@ -162,33 +190,29 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
     the chunk, OK at the horizon, else the failing sample (rows 0..k recorded).
 
     One classical RK4 step per sample over the four stages. In "rk4" mode the law runs
-    at every stage on the stage's state (its first stage is the logged sample); in "zoh"
-    mode it runs at the first stage of a control period and u is held. The law and the
-    plant are each called at one place (numba inlines them: one copy each)."""
-    n, p = x.shape[0], st.adaptive.shape[0]
+    at every stage on the stage's state (:func:`fuzzyctl.sim.loop.stage_begin`: the output
+    disturbances held over the step, the reference at the stage's time, the adaptive
+    state's own RK4 stage; its first stage is the logged sample) and the adaptive state
+    takes the RK4 step; in "zoh" mode the law runs at the first stage of a control period
+    and u is held. The law and the plant are each called at one place (numba inlines
+    them: one copy each)."""
+    n = x.shape[0]
     h = plan.h
-    kx, ka, xs, as_ = work.kx, work.ka, work.xs, work.as_
+    kx, xs, stages = work.kx, work.xs, work.stages
     for k in range(k0, min(k1, plan.steps + 1)):
         t = k * h
         due = loop.begin_sample(k, x, plan, st)
         force = generalised_force(plan.disturbances, k, t)  # held over the step
         for stage in range(4):
-            c = _STAGE[stage]
+            c = loop.RK4_C[stage]
             for i in range(n):
                 xs[i] = x[i] + c * h * kx[stage - 1, i] if stage > 0 else x[i]
-            for j in range(p):
-                as_[j] = st.adaptive[j] + c * h * ka[stage - 1, j] if stage > 0 else (
-                    st.adaptive[j])
             u = st.held[loop.U]
             run_law = due if stage == 0 else mode == RK4
-            if run_law:
-                for i in range(n):
-                    st.seen[i] = xs[i] + st.offsets[i]
-                signal_derivatives(plan.reference, t + c * h, st.ref)
-                u = loop.limited(
-                    evaluate(law, t + c * h, st.seen, as_, st.ref, st.rate, st.z, st.alphas),
-                    plan)
-                loop.copy_into(ka[stage], st.rate)
+            if run_law:  # loop.stage_law, spelled out: the law may be in Python here
+                now = loop.stage_begin(t, stage, xs, plan, st, stages)
+                u = loop.stage_end(stage, evaluate(law, now, st.seen, stages.adaptive, st.ref,
+                                                   st.rate, st.z, st.alphas), plan, st, stages)
             if stage == 0:
                 status = loop.end_sample(k, due, u, x, plan, st, log)
                 if status != loop.OK:
@@ -203,9 +227,7 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
         for i in range(n):
             x[i] = x[i] + h / 6 * (kx[0, i] + 2 * kx[1, i] + 2 * kx[2, i] + kx[3, i])
         if mode == RK4:
-            for j in range(p):
-                st.adaptive_next[j] = st.adaptive[j] + h / 6 * (
-                    ka[0, j] + 2 * ka[1, j] + 2 * ka[2, j] + ka[3, j])
+            loop.stage_rates_end(plan, st, stages)
         status = loop.after_step(x, plan, st)
         if status != loop.OK:
             return status, k
@@ -262,7 +284,7 @@ class AnalyticRun:
         self.mode = RK4 if settings.mode == "rk4" else ZOH
         self.plant, self.plant_kernel = plant, plant.kernel()
         p = a0.shape[0]
-        self.work = RK4Work(np.zeros((4, n)), np.zeros((4, p)), np.zeros(n), np.zeros(p))
+        self.work = RK4Work(np.zeros((4, n)), np.zeros(n), loop.stage_work(p))
         self.run = _SIMULATE[uses_jet_arrays(self.kernel)] if compiled else _simulate
         self.meta = dict(meta or {}) | {"engine": "compiled" if compiled else "python"}
         self.k, self.status, self.last = 0, loop.RUNNING, -1

@@ -8,6 +8,9 @@ then runs (:func:`fuzzyctl.laws.kernel.evaluate`, or a law in Python on the call
 engine); :func:`end_sample` takes one forward-Euler step of the
 adaptive state over the period (committed when the next period starts), holds u, records
 the sample and checks u. :func:`control_sample` is the three in one.
+:func:`stage_law` is the law at a stage s = 0..3 of a classical RK4 step (the
+continuous-time controller: the analytic "rk4" mode, MuJoCo's ``law_at = "stages"``), and
+:func:`stage_rates_end` the RK4 step of the adaptive state from the four stages' rates.
 :func:`actuation` turns the held u into the actuator command of a MuJoCo step: with the
 motor, the torque one step later (:func:`fuzzyctl.plants.motor.motor_step`); without, the
 force u + input disturbance (:func:`fuzzyctl.sim.disturbance.input_value`).
@@ -34,6 +37,9 @@ RUNNING = -1  # a chunk ended before the horizon
 
 # Slots of LoopState.held (FORCE: the analytic plants' dynamics disturbance of the step).
 U, TORQUE, TORQUE_NEXT, FORCE = 0, 1, 2, 3
+# Classical RK4: the stages' offsets c_s (times t_k + c_s h) and weights (/ 6).
+RK4_C = (0.0, 0.5, 0.5, 1.0)
+RK4_W = (1.0, 2.0, 2.0, 1.0)
 
 
 class LoopPlan(NamedTuple):
@@ -76,6 +82,22 @@ class LoopState(NamedTuple):
     offsets: np.ndarray  # what the output disturbances add to each measured state
     x: np.ndarray  # the true state at the sample (work space of the MuJoCo engines)
     warned: np.ndarray  # MuJoCo warning counts before a step (work space)
+
+
+class StageWork(NamedTuple):
+    """The adaptive state inside a classical RK4 step (the law at every stage).
+
+    Attributes:
+        rates: (4, p): the adaptive rates a'_s at the four stages.
+        adaptive: (p,): the adaptive state a_s = a_k + c_s h a'_{s-1} of the current stage.
+    """
+
+    rates: np.ndarray
+    adaptive: np.ndarray
+
+
+def stage_work(n_adapted: int) -> StageWork:
+    return StageWork(np.zeros((4, n_adapted)), np.zeros(n_adapted))
 
 
 class Log(NamedTuple):
@@ -168,6 +190,48 @@ def control_sample(k, x, law, plan, st, log):
         u = evaluate(law, k * plan.h, st.seen, st.adaptive, st.ref, st.rate, st.z,
                      st.alphas)
     return end_sample(k, due, u, x, plan, st, log)
+
+
+@njit(**INLINE)
+def stage_begin(t, stage, x, plan, st, work):
+    """What the law sees at stage ``stage`` (0..3) of the RK4 step from t = t_k, at the
+    stage's state ``x``: x plus the output disturbances drawn at t_k, held over the step
+    (``st.seen``), the reference at t + c_s h (``st.ref``) and the adaptive state
+    a_s = a_k + c_s h a'_{s-1} (a_k at stage 0; ``work.adaptive``). Returns t + c_s h."""
+    c = RK4_C[stage]
+    for i in range(x.shape[0]):
+        st.seen[i] = x[i] + st.offsets[i]
+    signal_derivatives(plan.reference, t + c * plan.h, st.ref)
+    for j in range(st.adaptive.shape[0]):
+        work.adaptive[j] = st.adaptive[j] + c * plan.h * work.rates[stage - 1, j] if (
+            stage > 0) else st.adaptive[j]
+    return t + c * plan.h
+
+
+@njit(**INLINE)
+def stage_end(stage, u, plan, st, work):
+    """After the law at a stage: its adaptive rates (``st.rate``) kept for the RK4 step;
+    returns the limited u (:func:`limited`)."""
+    copy_into(work.rates[stage], st.rate)
+    return limited(u, plan)
+
+
+@njit(**INLINE)
+def stage_law(t, stage, x, law, plan, st, work):
+    """A compiled law at an RK4 stage: :func:`stage_begin`, the law, :func:`stage_end`."""
+    now = stage_begin(t, stage, x, plan, st, work)
+    u = evaluate(law, now, st.seen, work.adaptive, st.ref, st.rate, st.z, st.alphas)
+    return stage_end(stage, u, plan, st, work)
+
+
+@njit(**INLINE)
+def stage_rates_end(plan, st, work):
+    """The RK4 step of the adaptive state: a_{k+1} = a_k + h/6 (a'_0 + 2 a'_1 + 2 a'_2 +
+    a'_3), into ``st.adaptive_next`` (committed at the next sample)."""
+    r = work.rates
+    for j in range(st.adaptive.shape[0]):
+        st.adaptive_next[j] = st.adaptive[j] + plan.h / 6 * (
+            r[0, j] + 2 * r[1, j] + 2 * r[2, j] + r[3, j])
 
 
 @njit(**INLINE)

@@ -40,7 +40,21 @@ tau_{k+1} = tau_k + h/6 (k_0 + 2 k_1 + 2 k_2 + k_3) is the RK4 of (q, q', tau) t
 analytic simulator integrates; after the step (an extra forward), tau_{k+1}. So the law
 and the adaptive state advance exactly once per physics step (the law once per control
 period) under Euler, RK4, implicit and implicitfast alike, and the motor once per stage
-of the integrator.
+of the integrator. That is the default, ``simulation.law_at = "steps"``: a sampled-data
+controller.
+
+With ``simulation.law_at = "stages"`` (RK4 only; the continuous-time controller the
+paper's analysis assumes) RK4's three later calls of a step also run the law, at the
+stage's state: (q, q') as MuJoCo's RK4 set them in data, the motor torque tau_s, the
+output disturbances of t_k held, the reference at t_k + c_s h and the adaptive state
+a_k + c_s h a'_{s-1}; its u_s is that stage's command (with the motor: the voltage of the
+stage's torque rate), and after the step a_{k+1} = a_k + h/6 (a'_0 + 2 a'_1 + 2 a'_2 +
+a'_3). The stage is the count of calls since the step was armed (0..3; 4 and more: an
+extra forward after the step, which runs no law). The law at a stage is the sample's
+compiled kernel (:func:`fuzzyctl.sim.loop.stage_law`, whose pieces the analytic "rk4"
+mode runs too); the compiled engine's cfunc reaches it through an entry compiled into its
+loop (:mod:`fuzzyctl.sim.entry`). Four law evaluations per step, against the analytic
+"rk4" mode: round-off (tests/test_law_at_stages.py).
 
 Calls of the callback for another MjModel / MjData (a different model stepped inside the
 run) are handed to the callback that was installed before the rollout, if any.
@@ -90,7 +104,7 @@ from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.plants.motor import limited_torque, limited_voltage
 from fuzzyctl.sim import loop
-from fuzzyctl.sim.analytic import reference_order, whole_steps
+from fuzzyctl.sim.analytic import check_law_at, reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended, control_callback, shared_callback
 from fuzzyctl.sim.disturbance import (
     DYNAMICS,
@@ -104,6 +118,7 @@ from fuzzyctl.sim.disturbance import (
     pack,
     stage_signal,
 )
+from fuzzyctl.sim.entry import call_entry, entry_point_for
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.verdict import actuator_ctrl_limits, bound_arrays, model_bounds
 
@@ -128,16 +143,23 @@ class _ClosedLoop:
 
     def __init__(self, plant: MujocoPlant, data: mujoco.MjData, law: ControlLaw,
                  plan: loop.LoopPlan, st: loop.LoopState, log: loop.Log, kernel,
-                 qpos: np.ndarray, mode: int, context: np.ndarray) -> None:
+                 qpos: np.ndarray, mode: int, context: np.ndarray,
+                 work: loop.StageWork | None = None) -> None:
         self.plant, self.model, self.data = plant, plant.model, data
         self.law, self.plan, self.st, self.log, self.kernel = law, plan, st, log, kernel
         self.jq, self.jv, self.ic = plant.indices
         self.previous: Callable | None = None  # the callback installed before ours
         self.armed: int | None = None
         self.mode, self.context = mode, context  # what changes inside a step, its state
+        self.work = work  # law_at = "stages": the adaptive state's RK4 stages, else None
         self.qpos = qpos  # every joint at each sample, for videos
-        self.sample = _SAMPLE[uses_jet_arrays(kernel)] if kernel is not None else None
+        jets = kernel is not None and uses_jet_arrays(kernel)
+        self.sample = _SAMPLE[jets] if kernel is not None else None
         self.python = PythonLaw(law) if kernel is None else None
+        self.law_stage = _LAW_STAGE[jets]
+        self.call = None if work is None or kernel is None else StageCall(
+            data.qpos, data.qvel, data.ctrl, context, self.jq, self.jv, self.ic, kernel,
+            plan, st, work)
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if model is not self.model or data is not self.data:
@@ -157,6 +179,8 @@ class _ClosedLoop:
             status = self._python_sample(k, data)
         if status != loop.OK:
             raise _ControlDiverged(status)
+        if self.work is not None:  # stage 0's adaptive rates
+            self.work.rates[0] = self.st.rate
         if k == self.plan.steps:  # the last sample: recorded, nothing more to actuate
             if self.mode != NO_STAGES:  # the command after the last step, as compiled
                 self._stage(data)
@@ -168,9 +192,25 @@ class _ClosedLoop:
         data.ctrl[self.ic] = command
 
     def _stage(self, data: mujoco.MjData) -> None:
+        if self.call is not None:
+            self.law_stage(self.call, data.time)
+            return
+        if self.work is not None:  # a law in Python at RK4's stages
+            stage = _stage_enter(self.context, data.time)
+            if 0 < stage < 4:
+                self._python_stage(stage, data)
         command = stage_command(self.context, data.time, data.qvel[self.jv])
         if np.isfinite(command):
             data.ctrl[self.ic] = command
+
+    def _python_stage(self, stage: int, data: mujoco.MjData) -> None:
+        """:func:`_law_stage`'s law part for a law in Python (loop.stage_law spelled out)."""
+        st, work = self.st, self.work
+        now = _stage_begin(self.context, stage, data.qpos, data.qvel, self.jq, self.jv,
+                           self.plan, st, work)
+        u = evaluate(self.python, now, st.seen, work.adaptive, st.ref, st.rate, st.z,
+                     st.alphas)
+        _stage_end(self.context, stage, u, self.plan, st, work)
 
     def _python_sample(self, k: int, data: mujoco.MjData) -> int:
         st = self.st
@@ -248,21 +288,23 @@ _UD_MAGIC, _UD_DATA, _UD_ARMED, _UD_APPLIED, _UD_U, _UD_STEP_T, _UD_STEP_TIME = 
 _UD_CTRL, _UD_TERMS, _UD_OFFSET, _UD_MODE, _UD_DOF, _UD_TAU, _UD_KSUM = 8, 9, 10, 11, 12, 13, 14
 _UD_KPREV, _UD_STAGE, _UD_IND, _UD_H = 15, 16, 17, 18
 _UD_MOTOR = 24  # slots end-24 .. end-19: the motor's kernel (plants.motor.DCMotor.kernel)
-_UD_HEADER = 24
+_UD_ENTRY, _UD_ENTRY_VALUE = 25, 26  # law_at = "stages", compiled engine: sim.entry (int64)
+_UD_HEADER = 26
 _MAGIC = 6.02214076e23 * 1.380649e-23  # an unlikely userdata value
-_RK4_C = (0.0, 0.5, 0.5, 1.0)  # stage offsets
-_RK4_W = (1.0, 2.0, 2.0, 1.0)  # stage weights (/ 6)
+_RK4_C, _RK4_W = loop.RK4_C, loop.RK4_W  # stage offsets, weights (/ 6)
 
 
-def stage_mode(motor: object | None, terms: int, integrator: str) -> int:
+def stage_mode(motor: object | None, terms: int, integrator: str,
+               law_at: str = "steps") -> int:
     """What changes inside a step: the force with ``terms`` periodic input sines (no
-    motor: the other kinds of input disturbance are held over a step); the
-    motor torque at RK4's stages (a motor under RK4); else nothing (NO_STAGES: the motor,
-    under Euler or the implicit integrators, is advanced once per step, exactly for u and
-    q' held: :func:`fuzzyctl.plants.motor.motor_step`)."""
+    motor: the other kinds of input disturbance are held over a step) or with the law at
+    RK4's stages (``law_at = "stages"``); the motor torque at RK4's stages (a motor under
+    RK4); else nothing (NO_STAGES: the motor, under Euler or the implicit integrators, is
+    advanced once per step, exactly for u and q' held:
+    :func:`fuzzyctl.plants.motor.motor_step`)."""
     if motor is not None:
         return MOTOR_STAGES if integrator == "RK4" else NO_STAGES
-    return FORCE_STAGES if terms else NO_STAGES
+    return FORCE_STAGES if terms or law_at == "stages" else NO_STAGES
 
 
 def context_size(mode: int, terms: int) -> int:
@@ -270,12 +312,13 @@ def context_size(mode: int, terms: int) -> int:
     return 0 if mode == NO_STAGES else _UD_HEADER + 3 * terms
 
 
-def userdata_needed(motor: object | None, terms: int, integrator: str) -> int:
+def userdata_needed(motor: object | None, terms: int, integrator: str,
+                    law_at: str = "steps") -> int:
     """userdata slots the compiled engine needs (its compiled mjcb_control keeps the step's
     context there) with ``terms`` periodic input sines
     (:func:`fuzzyctl.sim.disturbance.count_input_terms`): :func:`context_size` of
     :func:`stage_mode`."""
-    return context_size(stage_mode(motor, terms, integrator), terms)
+    return context_size(stage_mode(motor, terms, integrator, law_at), terms)
 
 
 def write_context(ud: np.ndarray, mode: int, plant: MujocoPlant, plan: loop.LoopPlan,
@@ -319,9 +362,10 @@ def arm_kernel(ud, k, plan, st):
 
 
 @njit(**INLINE)
-def stage_command_kernel(ud, now, velocity):
-    """The actuator command at a call of mjcb_control at time ``now`` with the joint
-    velocity q' of that stage, or NaN to leave ctrl as it is (nothing armed yet)."""
+def stage_enter(ud, now):
+    """The stage of a call of mjcb_control at time ``now``: 0 for the first call of a step
+    (at its start state), 1..3 for RK4's later stages, 4 or more after the step (an extra
+    mj_forward or mj_step1), -1 before the first step."""
     end = ud.shape[0]
     if ud[end - _UD_ARMED] != 0.0:  # the step's first call, at its start state
         ud[end - _UD_ARMED] = 0.0
@@ -329,6 +373,31 @@ def stage_command_kernel(ud, now, velocity):
         ud[end - _UD_STAGE] = 0.0
         ud[end - _UD_KSUM] = 0.0
     if ud[end - _UD_APPLIED] == 0.0:
+        return -1
+    return int(ud[end - _UD_STAGE])
+
+
+@njit(**INLINE)
+def stage_torque(ud, stage):
+    """The motor torque at ``stage`` of the step: tau_s = tau_k + c_s h k_{s-1} (tau_k at
+    stage 0), tau_{k+1} = tau_k + h/6 (k_0 + 2 k_1 + 2 k_2 + k_3) after the step, within
+    the motor's torque limits."""
+    end = ud.shape[0]
+    motor = ud[end - _UD_MOTOR:end - _UD_MOTOR + 6]  # [K_m, H, ., V_max, tau_min, tau_max]
+    h, tau_k = ud[end - _UD_H], ud[end - _UD_TAU]
+    if stage >= 4:
+        return limited_torque(motor, tau_k + h / 6.0 * ud[end - _UD_KSUM])
+    tau = tau_k + _RK4_C[stage] * h * ud[end - _UD_KPREV] if stage > 0 else tau_k
+    return limited_torque(motor, tau)
+
+
+@njit(**INLINE)
+def stage_command_kernel(ud, now, velocity):
+    """The actuator command at a call of mjcb_control at time ``now`` with the joint
+    velocity q' of that stage, or NaN to leave ctrl as it is (nothing armed yet)."""
+    end = ud.shape[0]
+    stage = stage_enter(ud, now)
+    if stage < 0:
         return np.nan
     t = ud[end - _UD_STEP_T] + (now - ud[end - _UD_STEP_TIME])
     count = int(ud[end - _UD_TERMS])
@@ -336,20 +405,96 @@ def stage_command_kernel(ud, now, velocity):
     sig = Signal(ud[lo:lo + count], ud[lo + count:lo + 2 * count],
                  ud[lo + 2 * count:lo + 3 * count], ud[end - _UD_OFFSET])
     drive = ud[end - _UD_U] + signal_value(sig, t)
+    if stage < 4:
+        ud[end - _UD_STAGE] = stage + 1
     if ud[end - _UD_MODE] != MOTOR_STAGES:
         return drive
-    motor = ud[end - _UD_MOTOR:end - _UD_MOTOR + 6]  # [K_m, H, ., V_max, tau_min, tau_max]
-    stage, h, tau_k = int(ud[end - _UD_STAGE]), ud[end - _UD_H], ud[end - _UD_TAU]
+    tau = stage_torque(ud, stage)
     if stage >= 4:  # a call after the step (an extra mj_forward): tau_{k+1}
-        return limited_torque(motor, tau_k + h / 6.0 * ud[end - _UD_KSUM])
-    tau = tau_k + _RK4_C[stage] * h * ud[end - _UD_KPREV] if stage > 0 else tau_k
-    tau = limited_torque(motor, tau)
+        return tau
+    motor = ud[end - _UD_MOTOR:end - _UD_MOTOR + 6]
     drive = limited_voltage(motor, drive)
     rate = (drive - motor[1] * tau - motor[0] * velocity) / ud[end - _UD_IND]
     ud[end - _UD_KSUM] += _RK4_W[stage] * rate
     ud[end - _UD_KPREV] = rate
-    ud[end - _UD_STAGE] = stage + 1
     return tau
+
+
+# ------------------------------------- law_at = "stages": the law at RK4's four stages
+#
+# The sample (stage 0) runs the law as in the default mode; each later stage's call of
+# mjcb_control then runs it again (:func:`_law_stage`) at that stage's state: q and q'
+# as MuJoCo's RK4 sets them in data, the motor torque tau_s of :func:`stage_torque`, the
+# noise held, the reference at t_k + c_s h and the adaptive state's own stage
+# (:func:`fuzzyctl.sim.loop.stage_law`); its u_s is the stage's command (plus the input
+# disturbance; with a motor, the voltage of the stage's torque rate). After the step the
+# adaptive state takes RK4's step from the four stages' rates. The callback engine calls
+# _law_stage compiled on its own; the compiled engine compiles it into its loop and
+# reaches it from its cfunc through :mod:`fuzzyctl.sim.entry`.
+
+
+class StageCall(NamedTuple):
+    """What a call of mjcb_control needs to run the law at an RK4 stage: the run's MjData
+    arrays (views), the step's context, the plant's indices and the loop."""
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    ud: np.ndarray
+    jq: int
+    jv: int
+    ic: int
+    law: object
+    plan: loop.LoopPlan
+    st: loop.LoopState
+    work: loop.StageWork
+
+
+@njit(**INLINE)
+def stage_state(qpos, qvel, jq, jv, st, ud, stage):
+    """x at a stage: (q, q') as the stage's data holds them, and the stage's torque."""
+    torque = stage_torque(ud, stage) if ud[ud.shape[0] - _UD_MODE] == MOTOR_STAGES else 0.0
+    return _state(qpos, qvel, jq, jv, st, torque)
+
+
+def _law_stage(call, now):
+    """A call of mjcb_control with the law at RK4's stages (comment above): at stages
+    1..3 the law's u_s becomes the step's u; then the stage's command."""
+    ud, end = call.ud, call.ud.shape[0]
+    stage = stage_enter(ud, now)
+    if 0 < stage < 4:
+        x = stage_state(call.qpos, call.qvel, call.jq, call.jv, call.st, ud, stage)
+        ud[end - _UD_U] = loop.stage_law(ud[end - _UD_STEP_T], stage, x, call.law,
+                                         call.plan, call.st, call.work)
+    command = stage_command_kernel(ud, now, call.qvel[call.jv])
+    if np.isfinite(command):
+        call.ctrl[call.ic] = command
+
+
+_LAW_STAGE = compile_twice(_law_stage)  # the callback engine's (laws on floats, on jets)
+_law_stage_entry = entry_point_for(_law_stage)  # the compiled engine's
+
+
+@njit(**JIT)
+def _stage_enter(ud, now):
+    return stage_enter(ud, now)
+
+
+@njit(**JIT)
+def _stage_begin(ud, stage, qpos, qvel, jq, jv, plan, st, work):
+    """The law at a stage, for a law in Python: what it sees (loop.stage_begin); its t."""
+    x = stage_state(qpos, qvel, jq, jv, st, ud, stage)
+    return loop.stage_begin(ud[ud.shape[0] - _UD_STEP_T], stage, x, plan, st, work)
+
+
+@njit(**JIT)
+def _stage_end(ud, stage, u, plan, st, work):
+    ud[ud.shape[0] - _UD_U] = loop.stage_end(stage, u, plan, st, work)
+
+
+@njit(**JIT)
+def _stage_rates_end(plan, st, work):
+    loop.stage_rates_end(plan, st, work)
 
 
 @njit(**INLINE)
@@ -427,6 +572,9 @@ class MujocoSettings:
             named body, through ``xfrc_applied``): :mod:`fuzzyctl.sim.disturbance`.
         bounds: the joints' bounds (:func:`fuzzyctl.verdict.model_bounds` data); the run
             stops when a joint leaves them. None: derived from the model.
+        law_at: "steps" (the law once per control period: a sampled-data controller) or
+            "stages" (at RK4's four stages: the continuous-time controller; RK4 only);
+            :class:`fuzzyctl.sim.analytic.SimulationSettings`.
     """
 
     duration: float
@@ -440,11 +588,13 @@ class MujocoSettings:
     input_disturbance: SineSum = field(default_factory=SineSum)
     bounds: dict | None = None
     disturbances: tuple[Disturbance, ...] = ()
+    law_at: str = "steps"
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ConfigError(f"duration must be finite and > 0 (s), got {self.duration}")
         _limit(self.control_limit)
+        check_law_at(self.law_at)
 
 
 class PhysicsLog(NamedTuple):
@@ -561,6 +711,11 @@ def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum,
     h = plant.timestep
     substeps = 1 if settings.control_period is None else whole_steps(
         settings.control_period, h, "mujoco.control_period")
+    if settings.law_at == "stages" and substeps != 1:
+        raise ConfigError(
+            f"simulation.law_at = 'stages' runs the law at every RK4 stage of every physics "
+            f"step: mujoco.control_period must be unset (or the step {h}), got "
+            f"{settings.control_period}; a control period is law_at = 'steps'")
     noise_steps = substeps if settings.noise_period is None else whole_steps(
         settings.noise_period, h, "simulation.noise_period")
     steps = int(round(settings.duration / h))
@@ -651,6 +806,10 @@ def _staged_callback(m, d):
     ud = buf[1 + nv + nu:]
     if ud[size - _UD_MAGIC] != _MAGIC or ud.view(np.int64)[size - _UD_DATA] != d:
         return  # another model or data: not ours
+    entry = ud.view(np.int64)[size - _UD_ENTRY]
+    if entry != 0:  # law_at = "stages": the loop's _law_stage, on the run's own arrays
+        call_entry(entry, ud.view(np.int64)[size - _UD_ENTRY_VALUE], buf[0])
+        return
     command = stage_command_kernel(ud, buf[0], buf[1 + int(ud[size - _UD_DOF])])
     if np.isfinite(command):
         buf[1 + nv + int(ud[size - _UD_CTRL])] = command
@@ -658,17 +817,26 @@ def _staged_callback(m, d):
 
 
 def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, force, jq, jv,
-              ic, actuator, mode, law, plan, st, log, phys, low, high, k0, k1):
+              ic, actuator, mode, law, plan, st, log, phys, low, high, k0, k1, work):
     """Physics steps k0..k1 - 1 of the compiled engine. Returns (status, k): RUNNING at
-    the end of the chunk, OK at the horizon, else the failing step."""
+    the end of the chunk, OK at the horizon, else the failing step. ``work``: None, or
+    the law at RK4's stages (law_at = "stages"; its entry in userdata until the caller
+    clears it, :func:`clear_entry`)."""
     warned = st.warned
     loop.copy_into(warned, warnings)
     end = userdata.shape[0]
+    if work is not None:
+        entry, value = _law_stage_entry(
+            StageCall(qpos, qvel, ctrl, userdata, jq, jv, ic, law, plan, st, work))
+        slots = userdata.view(np.int64)
+        slots[end - _UD_ENTRY], slots[end - _UD_ENTRY_VALUE] = entry, value
     for k in range(k0, min(k1, plan.steps + 1)):
         loop.copy_into(phys.qpos[k], qpos)
         status = _sample_compiled(k, qpos, qvel, jq, jv, law, plan, st, log)
         if status != loop.OK:
             return status, k
+        if work is not None:  # stage 0's adaptive rates
+            loop.copy_into(work.rates[0], st.rate)
         if k == plan.steps:
             _mj_forward(mptr, dptr)  # the contacts at t_K, as the callback engine's
             _record_kernel(k, counts, force, actuator, phys)
@@ -684,6 +852,10 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, fo
             return loop.NOT_CALLED, k
         if mode == MOTOR_STAGES and not stages_end_kernel(userdata, plan, st):
             return loop.NOT_CALLED, k
+        if work is not None:
+            if userdata[end - _UD_STAGE] != 4.0:
+                return loop.NOT_CALLED, k
+            loop.stage_rates_end(plan, st, work)
         for w in range(warnings.shape[0]):
             if warnings[w] > warned[w]:
                 return loop.WARNED, k
@@ -698,6 +870,15 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, fo
 
 _COMPILED = compile_twice(_compiled, _sample_compiled=_SAMPLE[1])
 ENGINES = ("compiled", "callback")
+_CONFIG_INTEGRATOR = {"EULER": "Euler", "IMPLICIT": "implicit", "IMPLICITFAST": "implicitfast"}
+
+
+def clear_entry(userdata: np.ndarray) -> None:
+    """Forget the entry of a finished call of the compiled loop (law_at = "stages"): its
+    address was valid only while that call ran."""
+    if userdata.shape[0] >= _UD_HEADER:
+        slots = userdata.view(np.int64)
+        slots[-_UD_ENTRY] = slots[-_UD_ENTRY_VALUE] = 0
 
 
 class MujocoRun:
@@ -714,13 +895,13 @@ class MujocoRun:
             raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
         kernel = compiled_kernel(law)
         integrator = mujoco.mjtIntegrator(int(plant.model.opt.integrator))
+        integrator_name = integrator.name[len("mjINT_"):]
+        check_law_at(settings.law_at, _CONFIG_INTEGRATOR.get(integrator_name, integrator_name))
         x0 = np.asarray(x0, dtype=float)
         seed = int(settings.seed)
         self.plan = plan = _plan(plant, law, reference, settings, seed)
         terms = input_terms(plan.disturbances)
-        mode = stage_mode(plant.motor, terms,
-                          "RK4" if integrator == mujoco.mjtIntegrator.mjINT_RK4
-                          else integrator.name)
+        mode = stage_mode(plant.motor, terms, integrator_name, settings.law_at)
         needed = context_size(mode, terms)
         short = plant.model.nuserdata < needed
         if engine is None:
@@ -738,8 +919,9 @@ class MujocoRun:
                                   "engine='callback' with it")
             if short:
                 raise ConfigError(
-                    f"with a periodic input disturbance (or a motor under RK4) the compiled "
-                    f"engine keeps its callback state in data.userdata: the model needs "
+                    f"with a periodic input disturbance, a motor under RK4 or law_at = "
+                    f"'stages' the compiled engine keeps its callback state in data.userdata: "
+                    f"the model needs "
                     f"nuserdata >= {needed}, it has {plant.model.nuserdata}; build it with "
                     "fuzzyctl.runner.compiled_model")
             _ensure_native()
@@ -751,6 +933,8 @@ class MujocoRun:
         self.st = loop.loop_state(law.initial_adaptive_state(), plant.order,
                                   reference_order(law) + 1, alphas, torque0, len(data.warning))
         self.log = loop.new_log(plan.steps, plant.order, self.st.adaptive.shape[0])
+        self.work = (loop.stage_work(self.st.adaptive.shape[0]) if settings.law_at == "stages"
+                     else None)
         self.phys = _physics_log(plan.steps, plant.model.nq)
         bounds = settings.bounds if settings.bounds is not None else _model_bounds(plant)
         self.low, self.high = bound_arrays(bounds)
@@ -764,7 +948,8 @@ class MujocoRun:
         self.meta = {
             "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
             "actuator": plant.actuator, "timestep": h,
-            "integrator": integrator.name[len("mjINT_"):], "stages": _MODE_NAMES[mode],
+            "integrator": integrator_name, "stages": _MODE_NAMES[mode],
+            "law_at": settings.law_at,
             "control_period": plan.substeps * h, "motor": plant.motor is not None,
             "noise_variance": settings.noise_variance, "noise_period": plan.noise_steps * h,
             "seed": seed, "duration": plan.steps * h, "control_limit": settings.control_limit,
@@ -784,7 +969,7 @@ class MujocoRun:
                 write_context(context, mode, plant, plan)
             self.context = context
             self.closed = _ClosedLoop(plant, data, law, plan, self.st, self.log, kernel,
-                                      self.phys.qpos, mode, context)
+                                      self.phys.qpos, mode, context, self.work)
         self.k, self.status, self.last = 0, loop.RUNNING, -1
 
     def advance(self, k1: int) -> bool:
@@ -801,11 +986,15 @@ class MujocoRun:
         jq, jv, ic = plant.indices
         with (shared_callback(_native["callback"].ctypes) if self.mode != NO_STAGES
               else nullcontext()):
-            return self.compiled(
-                plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
-                data.userdata, data.xfrc_applied, data.warning.number, self.counts,
-                data.actuator_force, jq, jv, ic, plant.actuator_id, self.mode, self.kernel,
-                self.plan, self.st, self.log, self.phys, self.low, self.high, k0, k1)
+            try:
+                return self.compiled(
+                    plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
+                    data.userdata, data.xfrc_applied, data.warning.number, self.counts,
+                    data.actuator_force, jq, jv, ic, plant.actuator_id, self.mode,
+                    self.kernel, self.plan, self.st, self.log, self.phys, self.low,
+                    self.high, k0, k1, self.work)
+            finally:
+                clear_entry(data.userdata)
 
     def _callback_steps(self, k0: int, k1: int) -> tuple[int, int]:
         plant, data, plan, st, closed = self.plant, self.data, self.plan, self.st, self.closed
@@ -832,6 +1021,10 @@ class MujocoRun:
                 if self.mode == MOTOR_STAGES and k < plan.steps and not _stages_end(
                         self.context, plan, st):
                     return loop.NOT_CALLED, k
+                if self.work is not None and k < plan.steps:
+                    if self.context[-_UD_STAGE] != 4.0:
+                        return loop.NOT_CALLED, k
+                    _stage_rates_end(plan, st, self.work)
                 if k == plan.steps:
                     return loop.OK, k
                 if _new_warnings(warnings, data):
