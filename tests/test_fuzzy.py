@@ -157,9 +157,9 @@ def test_jet_second_derivatives_against_finite_differences():
     v0 = np.array([0.4, -0.3])
     sp = taylor.jet_space(2, 2)
     x, y = taylor.variables(sp, v0)
-    root = taylor.sqrt(sp, taylor.shift(taylor.mul(sp, x, x), 1.0))
-    jet = taylor.add(
-        taylor.add(taylor.mul(sp, taylor.mul(sp, taylor.sin(sp, x), taylor.exp(sp, y)),
+    root = taylor.sqrt(sp, taylor.shift(sp, taylor.mul(sp, x, x), 1.0))
+    jet = taylor.add(sp,
+        taylor.add(sp, taylor.mul(sp, taylor.mul(sp, taylor.sin(sp, x), taylor.exp(sp, y)),
                               taylor.reciprocal(sp, root)),
                    taylor.tanh(sp, taylor.mul(sp, x, y))),
         taylor.cos(sp, y))
@@ -233,7 +233,8 @@ def test_elementary_functions_against_closed_forms(name, v):
     # c_(i,j) = f^(i+j)(v) / (i+j)! * binom(i+j, i) 2^i (-0.5)^j
     sp2 = taylor.jet_space(2, 3)
     x, y = taylor.variables(sp2, np.array([0.0, 0.0]))
-    inner = taylor.shift(taylor.add(taylor.scale(x, 2.0), taylor.scale(y, -0.5)), v)
+    inner = taylor.shift(sp2, taylor.add(sp2, taylor.scale(sp2, x, 2.0),
+                                         taylor.scale(sp2, y, -0.5)), v)
     got = dict(zip(taylor.monomials(2, 3), fn(sp2, inner), strict=True))
     for (i, j), c in got.items():
         k = i + j
@@ -248,12 +249,12 @@ def test_products_and_compositions_match_the_reference_jets():
     sp = taylor.jet_space(3, 3)
     a, b, c = taylor.variables(sp, x0)
     ra, rb, rc = JetSpace(3, 3).variables(x0)
-    got = taylor.sub(
+    got = taylor.sub(sp,
         taylor.mul(sp, taylor.tanh(sp, taylor.mul(sp, a, b)), taylor.sin(sp, c)),
-        taylor.scale(taylor.abs_(taylor.mul(sp, b, taylor.exp(sp, c))), 0.7))
+        taylor.scale(sp, taylor.abs_(sp, taylor.mul(sp, b, taylor.exp(sp, c))), 0.7))
     want = (ra * rb).tanh() * ref_sin(rc) - (rb * rc.exp()).abs() * 0.7
     np.testing.assert_allclose(got, want.coef, rtol=1e-12, atol=1e-14)
-    got2 = taylor.mul(sp, taylor.cos(sp, a), taylor.reciprocal(sp, taylor.shift(c, 2.0)))
+    got2 = taylor.mul(sp, taylor.cos(sp, a), taylor.reciprocal(sp, taylor.shift(sp, c, 2.0)))
     want2 = ref_cos(ra) * (rc + 2.0).reciprocal()
     np.testing.assert_allclose(got2, want2.coef, rtol=1e-12, atol=1e-14)
 
@@ -262,6 +263,6 @@ def test_abs_flips_the_whole_jet_where_the_value_is_negative():
     sp = taylor.jet_space(2, 2)
     x, y = taylor.variables(sp, np.array([-0.5, 0.2]))
     p = taylor.mul(sp, x, y)  # -0.1 - ... : negative
-    np.testing.assert_array_equal(taylor.abs_(p), -p)
-    np.testing.assert_array_equal(taylor.abs_(taylor.scale(p, -1.0)), -p)
-    assert taylor.abs_(-0.25) == 0.25
+    np.testing.assert_array_equal(taylor.abs_(sp, p), -p)
+    np.testing.assert_array_equal(taylor.abs_(sp, taylor.scale(sp, p, -1.0)), -p)
+    assert taylor.abs_(sp, -0.25) == 0.25

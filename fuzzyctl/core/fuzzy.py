@@ -192,19 +192,20 @@ def basis_jacobian(table, b, rules, x, grades, xi, jac):
 def _norm_sq_scalar(space, table, b, xs):
     """||xi(x)||^2 of basis b (Eq. 14 on the full grid, factorised: see the module
     docstring), from the values xs[j] of its inputs j = 0..n_inputs - 1 (order 0)."""
-    out = tj.const_like(xs[0], 1.0)
+    out = tj.const_like(space, xs[0], 1.0)
     for j in range(table.count.shape[1]):
         off, cnt = table.offset[b, j], table.count[b, j]
         if cnt == 0:
             break
         top = _top_log_grade(table, off, cnt, tj.value(xs[j]))
-        s1 = tj.const_like(xs[0], 0.0)
-        s2 = tj.const_like(xs[0], 0.0)
+        s1 = tj.const_like(space, xs[0], 0.0)
+        s2 = tj.const_like(space, xs[0], 0.0)
         for c in range(cnt):
-            u = tj.scale(tj.shift(xs[j], -table.centres[off + c]), table.inv_widths[off + c])
-            grade = tj.exp(space, tj.shift(tj.scale(tj.mul(space, u, u), -0.5), -top))
-            s1 = tj.add(s1, grade)
-            s2 = tj.add(s2, tj.mul(space, grade, grade))
+            u = tj.scale(space, tj.shift(space, xs[j], -table.centres[off + c]),
+                         table.inv_widths[off + c])
+            grade = tj.exp(space, tj.shift(space, tj.scale(space, tj.mul(space, u, u), -0.5), -top))
+            s1 = tj.add(space, s1, grade)
+            s2 = tj.add(space, s2, tj.mul(space, grade, grade))
         ratio = tj.mul(space, s2, tj.reciprocal(space, tj.mul(space, s1, s1)))
         out = tj.mul(space, out, ratio)
     return out
@@ -228,15 +229,15 @@ def _norm_sq_array(space, table, b, xs):
     power series in one variable, built from the Gaussians' own series
     mu(x + h) = mu(x) sum_k (-w)^k He_k(v) h^k / k!, v = (x - c) w, w = 1 / width
     (He_k the probabilists' Hermite polynomials: He_{k+1} = v He_k - k He_{k-1}); the jet
-    of the product has coefficient prod_j r_j[a_j] on the monomial h^a. A handful of small
-    arrays per call, where the general jet arithmetic allocates a few per operation."""
+    of the product has coefficient prod_j r_j[a_j] on the monomial h^a (0 where a names a
+    variable that is no input). A few scalar loops per input, where the general jet
+    arithmetic takes a dozen operations per membership; work rows come from the arena
+    (each of size >= order + 1)."""
     order = space.order
     width = table.count.shape[1]
-    factors = np.zeros((width, order + 1))
-    grade = np.empty(order + 1)
-    s1 = np.empty(order + 1)
-    s2 = np.empty(order + 1)
-    inv = np.empty(order + 1)
+    grade, s1, s2 = tj.row(space), tj.row(space), tj.row(space)
+    inv, factor, out = tj.row(space), tj.row(space), tj.row(space)
+    out[:] = 1.0
     n_inputs = 0
     for j in range(width):
         off, cnt = table.offset[b, j], table.count[b, j]
@@ -245,8 +246,8 @@ def _norm_sq_array(space, table, b, xs):
         n_inputs = j + 1
         x = xs[j, 0]
         top = _top_log_grade(table, off, cnt, x)
-        s1[:] = 0.0
-        s2[:] = 0.0
+        s1[: order + 1] = 0.0
+        s2[: order + 1] = 0.0
         for c in range(cnt):
             w = table.inv_widths[off + c]
             v = (x - table.centres[off + c]) * w
@@ -273,17 +274,13 @@ def _norm_sq_array(space, table, b, xs):
                 for e in range(k - a + 1):
                     inv_sq += inv[e] * inv[k - a - e]
                 total += s2[a] * inv_sq
-            factors[j, k] = total
-    out = np.empty(space.size)
+            factor[k] = total
+        for t in range(space.size):
+            out[t] *= factor[space.exponents[t, j]]
     for t in range(space.size):
-        coefficient = 1.0
-        for var in range(space.n_vars):
-            a = space.exponents[t, var]
-            if var < n_inputs:
-                coefficient *= factors[var, a]
-            elif a != 0:
-                coefficient = 0.0
-        out[t] = coefficient
+        for var in range(n_inputs, space.n_vars):
+            if space.exponents[t, var] != 0:
+                out[t] = 0.0
     return out
 
 

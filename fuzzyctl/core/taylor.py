@@ -17,7 +17,9 @@ differentiation where one is. Under ``NUMBA_DISABLE_JIT=1`` the same functions r
 plain Python.
 
 Binary operations take two jets of the same representation; a number and a jet combine
-through :func:`scale` (c a) and :func:`shift` (a + c).
+through :func:`scale` (c a) and :func:`shift` (a + c). Every operation but :func:`value`
+takes the space first: a jet of order >= 1 is written into the space's arena (a ring of
+rows, no allocation per operation; see :func:`row`), a float ignores it.
 """
 
 from __future__ import annotations
@@ -68,6 +70,8 @@ class JetSpace(NamedTuple):
         exponents: (size, n_vars): the multi-index of each coefficient.
         tanh_poly: (order + 1, order + 2): d^k tanh(s)/ds^k = sum_j tanh_poly[k, j] t^j,
             t = tanh(s).
+        arena, top: (ARENA_ROWS, size) and its next row: where the jets of order >= 1 are
+            written (a ring, see :func:`row`); a law owns one (:func:`private_space`).
     """
 
     n_vars: int
@@ -81,6 +85,8 @@ class JetSpace(NamedTuple):
     inv_factorial: np.ndarray
     exponents: np.ndarray
     tanh_poly: np.ndarray
+    arena: np.ndarray
+    top: np.ndarray
 
 
 def monomials(n_vars: int, order: int) -> list[tuple[int, ...]]:
@@ -120,7 +126,21 @@ def jet_space(n_vars: int, order: int) -> JetSpace:
               np.array(monos, dtype=np.int64).reshape(size, n_vars), poly]
     for table in tables:
         table.flags.writeable = False
-    return JetSpace(n_vars, order, size, *tables)
+    return JetSpace(n_vars, order, size, *tables, *_arena(size))
+
+
+#: Rows of a space's arena: more than any one law evaluation writes (a few hundred jets).
+ARENA_ROWS = 4096
+
+
+def _arena(size: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros((ARENA_ROWS, size)), np.zeros(1, dtype=np.int64)
+
+
+def private_space(space: JetSpace) -> JetSpace:
+    """``space`` with an arena of its own: every law kernel holds one, so that laws run
+    side by side (threads of a sweep) never write into each other's jets."""
+    return space._replace(**dict(zip(("arena", "top"), _arena(space.size), strict=True)))
 
 
 def variables(space: JetSpace, x0: np.ndarray) -> np.ndarray:
@@ -163,6 +183,18 @@ def _dispatch(scalar, array):
 # ------------------------------------------------------------------ access and linear
 
 
+@njit(**JIT)
+def row(space):
+    """A fresh jet: the arena's next row, uninitialised. The arena is a ring of
+    :data:`ARENA_ROWS` rows, so a jet stays valid for that many more jets: longer than
+    one law evaluation, which is as long as the laws keep one (they copy what they
+    return). No allocation: a jet per operation from the heap cost more than the
+    arithmetic (about 10x on the laws on jets)."""
+    i = space.top[0]
+    space.top[0] = i + 1 if i + 1 < space.arena.shape[0] else 0
+    return space.arena[i]
+
+
 def _value_scalar(a):
     """The jet's value (its constant coefficient)."""
     return a
@@ -175,13 +207,14 @@ def _value_array(a):
 value = _dispatch(_value_scalar, _value_array)
 
 
-def _const_like_scalar(a, c):
+def _const_like_scalar(space, a, c):
     """The constant c in the representation of jet a."""
     return c + 0.0 * a
 
 
-def _const_like_array(a, c):
-    out = np.zeros_like(a)
+def _const_like_array(space, a, c):
+    out = row(space)
+    out[:] = 0.0
     out[0] = c
     return out
 
@@ -189,13 +222,14 @@ def _const_like_array(a, c):
 const_like = _dispatch(_const_like_scalar, _const_like_array)
 
 
-def _shift_scalar(a, c):
+def _shift_scalar(space, a, c):
     """a + c for a number c."""
     return a + c
 
 
-def _shift_array(a, c):
-    out = a.copy()
+def _shift_array(space, a, c):
+    out = row(space)
+    out[:] = a
     out[0] += c
     return out
 
@@ -203,54 +237,66 @@ def _shift_array(a, c):
 shift = _dispatch(_shift_scalar, _shift_array)
 
 
-def _scale_scalar(a, c):
+def _scale_scalar(space, a, c):
     """c a for a number c."""
     return a * c
 
 
-def _scale_array(a, c):
-    return a * c
+def _scale_array(space, a, c):
+    out = row(space)
+    for k in range(a.shape[0]):
+        out[k] = a[k] * c
+    return out
 
 
 scale = _dispatch(_scale_scalar, _scale_array)
 
 
-def _add_scalar(a, b):
+def _add_scalar(space, a, b):
     """a + b."""
     return a + b
 
 
-def _add_array(a, b):
-    return a + b
+def _add_array(space, a, b):
+    out = row(space)
+    for k in range(a.shape[0]):
+        out[k] = a[k] + b[k]
+    return out
 
 
 add = _dispatch(_add_scalar, _add_array)
 
 
-def _sub_scalar(a, b):
+def _sub_scalar(space, a, b):
     """a - b."""
     return a - b
 
 
-def _sub_array(a, b):
-    return a - b
+def _sub_array(space, a, b):
+    out = row(space)
+    for k in range(a.shape[0]):
+        out[k] = a[k] - b[k]
+    return out
 
 
 sub = _dispatch(_sub_scalar, _sub_array)
 
 
-def _abs_scalar(a):
+def _abs_scalar(space, a):
     """|a|: exact wherever a != 0 (the subgradient 0 at a = 0)."""
     return abs(a)
 
 
-def _abs_array(a):
+def _abs_array(space, a):
     sign = 1.0
     if a[0] < 0.0:
         sign = -1.0
     elif a[0] == 0.0:
         sign = 0.0
-    return a * sign
+    out = row(space)
+    for k in range(a.shape[0]):
+        out[k] = a[k] * sign
+    return out
 
 
 abs_ = _dispatch(_abs_scalar, _abs_array)
@@ -263,7 +309,7 @@ def _deriv_scalar(space, a, var):
 
 
 def _deriv_array(space, a, var):
-    out = np.empty_like(a)
+    out = row(space)
     for k in range(a.shape[0]):
         out[k] = a[space.deriv_src[var, k]] * space.deriv_scale[var, k]
     return out
@@ -282,7 +328,8 @@ def _mul_scalar(space, a, b):
 
 @njit(**JIT)
 def _mul_array(space, a, b):
-    out = np.zeros_like(a)
+    out = row(space)
+    out[:] = 0.0
     for t in range(space.mul_a.shape[0]):
         out[space.mul_c[t]] += a[space.mul_a[t]] * b[space.mul_b[t]]
     return out
@@ -293,16 +340,20 @@ mul = _dispatch(_mul_scalar, _mul_array)
 
 @njit(**JIT)
 def _compose(space, a, d):
-    """f(a) from d[k] = f^(k)(a[0]), k = 0..order (Taylor composition)."""
-    h = a.copy()
-    h[0] = 0.0
-    out = np.zeros_like(a)
-    out[0] = d[0]
-    power = h.copy()
-    for k in range(1, space.order + 1):
-        if k > 1:
-            power = _mul_array(space, power, h)
-        out += power * (d[k] * space.inv_factorial[k])
+    """f(a) from d[k] = f^(k)(a[0]), k = 0..order (Taylor composition): with h = a - a[0],
+    f(a) = sum_k d[k] / k! h^k by Horner's rule (``order`` products by h)."""
+    order = space.order
+    out = row(space)
+    out[:] = 0.0
+    out[0] = d[order] * space.inv_factorial[order]
+    for k in range(order - 1, -1, -1):
+        nxt = row(space)
+        nxt[:] = 0.0
+        for t in range(space.mul_a.shape[0]):
+            if space.mul_b[t] != 0:  # times h: a without its constant coefficient
+                nxt[space.mul_c[t]] += out[space.mul_a[t]] * a[space.mul_b[t]]
+        nxt[0] += d[k] * space.inv_factorial[k]
+        out = nxt
     return out
 
 
@@ -312,7 +363,9 @@ def _exp_scalar(space, a):
 
 
 def _exp_array(space, a):
-    return _compose(space, a, np.full(space.order + 1, math.exp(a[0])))
+    d = row(space)  # size >= order + 1: room for the derivatives
+    d[:] = math.exp(a[0])
+    return _compose(space, a, d)
 
 
 exp = _dispatch(_exp_scalar, _exp_array)
@@ -325,7 +378,7 @@ def _tanh_scalar(space, a):
 
 def _tanh_array(space, a):
     t = math.tanh(a[0])
-    d = np.empty(space.order + 1)
+    d = row(space)
     for k in range(space.order + 1):
         v = 0.0
         for j in range(space.order + 1, -1, -1):  # Horner on P_k(t)
@@ -339,7 +392,7 @@ tanh = _dispatch(_tanh_scalar, _tanh_array)
 
 @njit(**JIT)
 def _power_array(space, a, p):
-    d = np.empty(space.order + 1)
+    d = row(space)
     falling = 1.0
     for k in range(space.order + 1):
         d[k] = falling * a[0] ** (p - k)
@@ -372,11 +425,11 @@ reciprocal = _dispatch(_reciprocal_scalar, _reciprocal_array)
 
 
 @njit(**JIT)
-def _cycle(value, start, order):
+def _cycle(space, value, start):
     """d^k/ds^k of sin (start 0) or cos (start 1) at value, k = 0..order."""
     s, c = math.sin(value), math.cos(value)
-    d = np.empty(order + 1)
-    for k in range(order + 1):
+    d = row(space)
+    for k in range(space.order + 1):
         r = (start + k) % 4
         d[k] = s if r == 0 else (c if r == 1 else (-s if r == 2 else -c))
     return d
@@ -388,7 +441,7 @@ def _sin_scalar(space, a):
 
 
 def _sin_array(space, a):
-    return _compose(space, a, _cycle(a[0], 0, space.order))
+    return _compose(space, a, _cycle(space, a[0], 0))
 
 
 sin = _dispatch(_sin_scalar, _sin_array)
@@ -400,7 +453,7 @@ def _cos_scalar(space, a):
 
 
 def _cos_array(space, a):
-    return _compose(space, a, _cycle(a[0], 1, space.order))
+    return _compose(space, a, _cycle(space, a[0], 1))
 
 
 cos = _dispatch(_cos_scalar, _cos_array)

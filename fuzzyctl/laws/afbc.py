@@ -144,9 +144,11 @@ class AFBCKernel(NamedTuple):
 @njit(**INLINE)
 def _varphi(p, xs, i):
     """varphi_i = constant + gain |x_state| (Assumption 4.4), as a jet."""
-    bound = tj.const_like(xs[0], p.bound_constant[i])
+    space = p.space
+    bound = tj.const_like(space, xs[0], p.bound_constant[i])
     if p.bound_gain[i] != 0.0:
-        bound = tj.add(bound, tj.scale(tj.abs_(xs[p.bound_state[i]]), p.bound_gain[i]))
+        gain = tj.scale(space, tj.abs_(space, xs[p.bound_state[i]]), p.bound_gain[i])
+        bound = tj.add(space, bound, gain)
     return bound
 
 
@@ -159,34 +161,35 @@ def afbc(p, x, adaptive, ref, rate, z, alphas):
     space = p.space
     xs = tj.variables_like(p.seed, x)
     n = x.shape[0]
-    z_prev = tj.const_like(xs[0], 0.0)
-    alpha_prev = tj.const_like(xs[0], 0.0)
+    z_prev = tj.const_like(space, xs[0], 0.0)
+    alpha_prev = tj.const_like(space, xs[0], 0.0)
     for i in range(n):
         # z_1 = x_1 - y_m, z_i = x_i - alpha_{i-1}
-        zi = tj.shift(xs[0], -ref[0]) if i == 0 else tj.sub(xs[i], alpha_prev)
+        zi = tj.shift(space, xs[0], -ref[0]) if i == 0 else tj.sub(space, xs[i], alpha_prev)
         # alpha_i = -c_i z_{i-1} - k_i z_i ... (27), (44), (52), (61)
-        alpha = tj.scale(zi, -p.k[i])
+        alpha = tj.scale(space, zi, -p.k[i])
         if i > 0:
-            alpha = tj.sub(alpha, tj.scale(z_prev, p.coupling[i]))
+            alpha = tj.sub(space, alpha, tj.scale(space, z_prev, p.coupling[i]))
         elif p.feedforward:
-            alpha = tj.shift(alpha, ref[1])
+            alpha = tj.shift(space, alpha, ref[1])
         rate[2 * i] = 0.0
         rate[2 * i + 1] = 0.0
         if p.fuzzy[i]:
             psi, theta = adaptive[2 * i], adaptive[2 * i + 1]
             sq = norm_sq(space, p.memberships, i, xs)  # ||xi_i||^2, (14)
             # phi_i = 1 + ||xi_i|| + varphi_i + sum_l |d alpha_{i-1}/d x_l| varphi_l  (24, 41, 51)
-            phi = tj.add(tj.shift(tj.sqrt(space, sq), 1.0), _varphi(p, xs, i))
+            phi = tj.add(space, tj.shift(space, tj.sqrt(space, sq), 1.0), _varphi(p, xs, i))
             if p.uses_derivatives[i]:
                 for l in range(i):
-                    slope = tj.abs_(tj.deriv(space, alpha_prev, l))
-                    phi = tj.add(phi, tj.mul(space, slope, _varphi(p, xs, l)))
+                    slope = tj.abs_(space, tj.deriv(space, alpha_prev, l))
+                    phi = tj.add(space, phi, tj.mul(space, slope, _varphi(p, xs, l)))
             # - psi_i / (4 gamma_i^p) ||xi_i||^2 z_i
-            alpha = tj.sub(alpha, tj.scale(tj.mul(space, sq, zi), psi * p.psi_gain[i]))
+            alpha = tj.sub(space, alpha,
+                           tj.scale(space, tj.mul(space, sq, zi), psi * p.psi_gain[i]))
             # - thetahat_i phi_i tanh(thetahat_i phi_i z_i / lambda_i)
-            s = tj.scale(phi, theta)
-            smooth = tj.tanh(space, tj.scale(tj.mul(space, s, zi), p.inv_lam[i]))
-            alpha = tj.sub(alpha, tj.mul(space, s, smooth))
+            s = tj.scale(space, phi, theta)
+            smooth = tj.tanh(space, tj.scale(space, tj.mul(space, s, zi), p.inv_lam[i]))
+            alpha = tj.sub(space, alpha, tj.mul(space, s, smooth))
             sq0, phi0, z0 = tj.value(sq), tj.value(phi), tj.value(zi)
             # psi_i' = Gamma_i1 [||xi_i||^2 z_i^2 / (4 gamma_i^2) - delta_i1 (psi_i - psi_i^0)]
             rate[2 * i] = p.rate_psi[i] * (
@@ -274,7 +277,7 @@ class AdaptiveFuzzyBackstepping:
 
     def _pack(self, order: int) -> AFBCKernel:
         n, steps = self.order, self.steps
-        space = tj.jet_space(n, order)
+        space = tj.private_space(tj.jet_space(n, order))
 
         def column(get, dtype=float) -> np.ndarray:
             return np.array([get(i, s) for i, s in enumerate(steps)], dtype=dtype)

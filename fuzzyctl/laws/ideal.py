@@ -46,27 +46,27 @@ def ideal(p, x, ref, z):
     point[:n] = x
     point[n:] = ref[:n]
     v = tj.variables_like(p.seed, point)  # x_1..x_n, then y_m..y_m^(n-1)
-    alpha_prev = tj.const_like(v[0], 0.0)
-    z_prev = tj.const_like(v[0], 0.0)
+    alpha_prev = tj.const_like(space, v[0], 0.0)
+    z_prev = tj.const_like(space, v[0], 0.0)
     for i in range(n):
         if i == 0:
-            zi = tj.sub(v[0], v[n])
-            rate = v[n + 1] if n > 1 else tj.const_like(v[0], ref[1])  # y_m'
+            zi = tj.sub(space, v[0], v[n])
+            rate = v[n + 1] if n > 1 else tj.const_like(space, v[0], ref[1])  # y_m'
         else:
-            zi = tj.sub(v[i], alpha_prev)
-            rate = tj.const_like(v[0], 0.0)  # alpha_{i-1}' along the exact model
+            zi = tj.sub(space, v[i], alpha_prev)
+            rate = tj.const_like(space, v[0], 0.0)  # alpha_{i-1}' along the exact model
             for l in range(i):
                 f, g = plant_fg(space, p.plant, l, v)
-                drift = tj.add(f, tj.mul(space, g, v[l + 1]))
-                rate = tj.add(rate, tj.mul(space, tj.deriv(space, alpha_prev, l), drift))
+                drift = tj.add(space, f, tj.mul(space, g, v[l + 1]))
+                rate = tj.add(space, rate, tj.mul(space, tj.deriv(space, alpha_prev, l), drift))
             for k in range(i + 1):  # alpha_{i-1} depends on y_m..y_m^(i)
-                nxt = v[n + k + 1] if k + 1 < n else tj.const_like(v[0], ref[k + 1])
-                rate = tj.add(rate, tj.mul(space, tj.deriv(space, alpha_prev, n + k), nxt))
+                nxt = v[n + k + 1] if k + 1 < n else tj.const_like(space, v[0], ref[k + 1])
+                rate = tj.add(space, rate, tj.mul(space, tj.deriv(space, alpha_prev, n + k), nxt))
         f, g = plant_fg(space, p.plant, i, v)
-        rhs = tj.add(tj.sub(tj.scale(zi, -p.gains[i]), f), rate)
+        rhs = tj.add(space, tj.sub(space, tj.scale(space, zi, -p.gains[i]), f), rate)
         if i > 0:
             _, g_prev = plant_fg(space, p.plant, i - 1, v)
-            rhs = tj.sub(rhs, tj.mul(space, g_prev, z_prev))
+            rhs = tj.sub(space, rhs, tj.mul(space, g_prev, z_prev))
         alpha_prev = tj.mul(space, rhs, tj.reciprocal(space, g))
         z[i] = tj.value(zi)
         z_prev = zi
@@ -89,7 +89,7 @@ class IdealBackstepping:
         self.plant = plant
         self.gains = tuple(float(k) for k in gains)
         n = plant.order
-        space = tj.jet_space(2 * n, max(n - 1, 0))
+        space = tj.private_space(tj.jet_space(2 * n, max(n - 1, 0)))
         self._kernel = IdealKernel(space, tj.variables(space, np.zeros(2 * n)),
                                    np.array(self.gains), plant.kernel())
 

@@ -147,35 +147,39 @@ PLANTS: dict[str, type[StrictFeedbackPlant]] = {
 def plant_fg(space, plant, i, xs):
     """(f_i, g_i) of ``plant`` at the jets xs[0..i] (numbers at order 0)."""
     p = plant.params
-    one = tj.const_like(xs[0], 1.0)
-    zero = tj.const_like(xs[0], 0.0)
+    one = tj.const_like(space, xs[0], 1.0)
+    zero = tj.const_like(space, xs[0], 0.0)
     if plant.kind == CARTPOLE:  # gravity, m_c, m, l, disturbance amplitude, frequency
         if i == 0:  # x_1' = x_2
             return zero, one
         total = p[1] + p[2]
         s, c = tj.sin(space, xs[0]), tj.cos(space, xs[0])
-        den = tj.scale(tj.shift(tj.scale(tj.mul(space, c, c), p[2] / total), -4.0 / 3.0),
+        cos_sq = tj.scale(space, tj.mul(space, c, c), p[2] / total)
+        den = tj.scale(space, tj.shift(space, cos_sq, -4.0 / 3.0),
                        -p[3])  # l (4/3 - m cos^2 x_1 / (m_c + m))
         inv = tj.reciprocal(space, den)
         coriolis = tj.mul(space, tj.mul(space, tj.mul(space, xs[1], xs[1]), c), s)
-        num = tj.sub(tj.scale(s, p[0]), tj.scale(coriolis, p[2] * p[3] / total))
-        return tj.mul(space, num, inv), tj.mul(space, tj.scale(c, 1.0 / total), inv)
+        num = tj.sub(space, tj.scale(space, s, p[0]),
+                     tj.scale(space, coriolis, p[2] * p[3] / total))
+        return tj.mul(space, num, inv), tj.mul(space, tj.scale(space, c, 1.0 / total), inv)
     if plant.kind == SECOND_ORDER:
         if i == 0:  # x_1 exp(-x_1 / 2),  1 + x_1^2
-            return (tj.mul(space, xs[0], tj.exp(space, tj.scale(xs[0], -0.5))),
-                    tj.shift(tj.mul(space, xs[0], xs[0]), 1.0))
+            return (tj.mul(space, xs[0], tj.exp(space, tj.scale(space, xs[0], -0.5))),
+                    tj.shift(space, tj.mul(space, xs[0], xs[0]), 1.0))
         # x_1 x_2^2,  3 + cos(x_1 x_2)
         return (tj.mul(space, xs[0], tj.mul(space, xs[1], xs[1])),
-                tj.shift(tj.cos(space, tj.mul(space, xs[0], xs[1])), 3.0))
+                tj.shift(space, tj.cos(space, tj.mul(space, xs[0], xs[1])), 3.0))
     # ONE_LINK_ARM: inertia D, damping B, N, inductance M, resistance H, back-EMF K_m
     if i == 0:
         return zero, one
     if i == 1:  # (-B q' - N sin q) / D,  1 / D
-        return (tj.sub(tj.scale(tj.sin(space, xs[0]), -p[2] / p[0]), tj.scale(xs[1], p[1] / p[0])),
-                tj.scale(one, 1.0 / p[0]))
+        return (tj.sub(space, tj.scale(space, tj.sin(space, xs[0]), -p[2] / p[0]),
+                       tj.scale(space, xs[1], p[1] / p[0])),
+                tj.scale(space, one, 1.0 / p[0]))
     # (-H tau - K_m q') / M,  1 / M
-    return (tj.sub(tj.scale(xs[2], -p[4] / p[3]), tj.scale(xs[1], p[5] / p[3])),
-            tj.scale(one, 1.0 / p[3]))
+    return (tj.sub(space, tj.scale(space, xs[2], -p[4] / p[3]),
+                   tj.scale(space, xs[1], p[5] / p[3])),
+            tj.scale(space, one, 1.0 / p[3]))
 
 
 @njit(**INLINE)
