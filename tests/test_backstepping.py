@@ -4,7 +4,9 @@ exact derivatives against finite differences, the printed variants and validatio
 Values against the numpy reference and by hand: tests/test_laws_reference.py.
 """
 
+import dataclasses
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -13,7 +15,9 @@ from reference.afbc import ReferenceAFBC
 from fuzzyctl.core import taylor
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.errors import ConfigError
+from fuzzyctl.experiment import load_experiment
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, DisturbanceBound, StepDesign
+from fuzzyctl.sim.analytic import simulate
 
 ONE = GaussianMemberships(centres=(0.0,), widths=(1.0,))  # a single rule: xi = 1
 
@@ -171,3 +175,48 @@ def test_wrong_dimensions_are_refused():
         AdaptiveFuzzyBackstepping([StepDesign(k=1.0, memberships=(ONE,))], gamma_power=3)
     with pytest.raises(ConfigError, match="disturbance bound must be nonnegative"):
         DisturbanceBound(gain=-1.0)
+
+
+# --------------------------------------------------------------------------- jet arena
+
+
+def _phi_law(cfg):
+    bound = DisturbanceBound(constant=1e-3, gain=1e-3)
+    steps = [dataclasses.replace(s, bound=bound) for s in cfg.afbc.steps]
+    return AdaptiveFuzzyBackstepping(steps, gamma_power=cfg.afbc.gamma_power)
+
+
+@pytest.mark.parametrize("name, controller", [("ex3_arm_tracking", "afbc_phi"),
+                                              ("ex3_arm_tracking", "ideal")])
+def test_a_law_evaluation_stays_well_inside_its_jet_ring(name, controller):
+    """The jets live in a ring of taylor.ARENA_ROWS rows (fuzzyctl.core.taylor.row): one
+    evaluation of the largest shipped laws on jets (Ex. 3, n = 3, order 2) must write far
+    fewer rows, or a jet still in use could be overwritten."""
+    cfg = load_experiment(name)
+    law = _phi_law(cfg) if controller == "afbc_phi" else cfg.build_controller(controller)
+    space = law.kernel().space if controller == "afbc_phi" else law._kernel.space
+    x = np.array(cfg.x0, dtype=float)
+    ref = cfg.reference.derivatives(0.0, law.order)
+    before = int(space.top[0])
+    law(0.0, x, law.initial_adaptive_state(), ref)
+    used = int(space.top[0]) - before
+    assert 20 < used < taylor.ARENA_ROWS // 8, used
+
+
+def test_runs_of_one_law_on_jets_side_by_side_share_no_jets():
+    """Four threads run one ideal-backstepping object at once (the compiled loops release
+    the GIL); each run has its own arena (laws.kernel.compiled_kernel), so every run
+    equals the run made alone, bit for bit."""
+    cfg = load_experiment("ex1_pendulum")
+    law = cfg.build_controller("ideal")
+    settings = dataclasses.replace(cfg.simulation, duration=3.0, noise_variance=0.0)
+    plant, x0 = cfg.build_plant(), np.array(cfg.x0, dtype=float)
+
+    def run(_):
+        return simulate(plant, law, cfg.reference, x0, settings).x
+
+    alone = run(None)
+    with ThreadPoolExecutor(2) as pool:
+        side_by_side = list(pool.map(run, range(4)))
+    for got in side_by_side:
+        np.testing.assert_array_equal(got, alone)

@@ -13,7 +13,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba.extending import overload
 
-from fuzzyctl.core.taylor import JIT
+from fuzzyctl.core.taylor import JIT, private_space
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.afbc import AFBCKernel, afbc
 from fuzzyctl.laws.iafc import IAFCKernel, iafc
@@ -118,7 +118,8 @@ def _evaluate(law, t, x, adaptive, ref, rate, z, alphas):
 def compiled_kernel(law):
     """The law's compiled kernel (``law.kernel()``: a built-in law's, or a
     :class:`CompiledLaw`), or None for a law written in Python (the simulators' Python
-    paths run it).
+    paths run it). A built-in law's jets get an arena of their own, so that runs of one
+    law object side by side (threads) never share one.
 
     Raises:
         ConfigError: ``kernel()`` returned a CompiledLaw whose function is not compiled.
@@ -131,6 +132,8 @@ def compiled_kernel(law):
             f"{getattr(kernel.function, '__name__', kernel.function)!r} is not compiled: "
             "decorate it with numba's @njit, or give the law no kernel() (it then runs "
             "in Python)")
+    if isinstance(kernel, AFBCKernel | IdealKernel) and kernel.space.order > 0:
+        kernel = kernel._replace(space=private_space(kernel.space))
     return kernel if isinstance(kernel, KERNELS) else None
 
 
