@@ -156,10 +156,9 @@ def finite(obj):
 def bare_rollout(model: mujoco.MjModel, cfg, steps: int) -> Callable[[], object]:
     """Open-loop ``mujoco.rollout.rollout`` (MuJoCo's C loop, no Python per step, no
     callback, zero control) of ``steps`` steps from the experiment's initial state."""
-    from fuzzyctl.mujoco_plant import MujocoPlant
+    from fuzzyctl.runner import mujoco_plant
 
-    mj = cfg.mujoco
-    plant = MujocoPlant(model, joint=mj.joint, actuator=mj.actuator, motor=mj.motor)
+    plant = mujoco_plant(cfg, model)  # one joint, or a multi-joint spec's JointsPlant
     data = mujoco.MjData(model)
     plant.set_state(data, np.asarray(cfg.x0, dtype=float))
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -317,6 +316,8 @@ MUJOCO_CASES = (  # (label, experiment, law)
     ("robots/dmc_cartpole AFBC", "robots/dmc_cartpole", "afbc"),
     ("robots/dmc_pendulum AFBC", "robots/dmc_pendulum", "afbc"),
     ("robots/geared_arm AFBC", "robots/geared_arm", "afbc"),
+    # decentralised AFBC on 6 joints (issue 12): 6 x 25 rules per step
+    ("robots/jaco_arm AFBC, 6 joints", "robots/jaco_arm", "afbc"),
 )
 
 

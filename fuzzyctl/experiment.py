@@ -23,9 +23,10 @@ import numpy as np
 from fuzzyctl import controllers
 from fuzzyctl.config import apply_overrides, from_data, read_toml
 from fuzzyctl.core.fuzzy import GaussianMemberships
-from fuzzyctl.core.reference import SineSum
+from fuzzyctl.core.reference import SineSum, Waypoints
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
+from fuzzyctl.laws.decentralised import DecentralisedAFBC
 from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.laws.ideal import IdealBackstepping
 from fuzzyctl.laws.protocol import ControlLaw
@@ -84,6 +85,77 @@ class PaperResult:
     note: str = ""
 
 
+#: What ``mujoco.joints = "actuated"`` stands for: every hinge and slide driven by an
+#: actuator of the model (through a joint transmission), in the model's joint order.
+ACTUATED = "actuated"
+
+
+@dataclass(frozen=True)
+class JointConfig:
+    """One joint of a multi-joint plant spec (``[[mujoco.joints]]``): its own chain
+    x^j = (q_j, q_j'[, tau_j]), actuator, reference and AFBC design.
+
+    Attributes:
+        name: the hinge or slide joint.
+        actuator: the actuator driving it (a joint transmission on this joint); "" adds
+            one through MjSpec (:func:`fuzzyctl.mujoco_plant.add_joint_actuators`), a
+            ``<motor>`` named :attr:`actuator_name` with ``gear`` and ``ctrlrange``.
+        gear, ctrlrange: the added actuator's gear (default 1) and ctrl limits (N m or N
+            in ctrl units; default unlimited). Only for an added actuator: change a
+            model's own with ``mujoco.overrides``.
+        motor: this joint's Python DC motor (x_3 = its torque, u_j a voltage).
+        reference: y_m^j as a sine sum, or
+        trajectory: y_m^j through waypoints (:class:`~fuzzyctl.core.reference.Waypoints`);
+            exactly one of the two.
+        state_bound: |x^j_i| above this stops the run (one number, or one per state).
+        control_limit: u_j is clipped to +-this (None: no limit).
+        afbc: this joint's design; missing or partial: derived from the model as for a
+            one-joint spec (:mod:`fuzzyctl.robot_spec`).
+    """
+
+    name: str
+    actuator: str = ""
+    gear: float | None = None
+    ctrlrange: tuple[float, float] | None = None
+    motor: DCMotor | None = None
+    reference: SineSum | None = None
+    trajectory: Waypoints | None = None
+    state_bound: float | tuple[float, ...] = 1e3
+    control_limit: float | None = None
+    afbc: AFBCConfig | None = None
+
+    def __post_init__(self) -> None:
+        if (self.reference is None) == (self.trajectory is None):
+            raise ConfigError(f"joint {self.name!r}: give a reference (a sine sum) or a "
+                              "trajectory (waypoints), exactly one")
+        if self.actuator and (self.gear is not None or self.ctrlrange is not None):
+            raise ConfigError(
+                f"joint {self.name!r}: gear and ctrlrange describe an actuator fuzzyctl adds "
+                f"(actuator = \"\"); {self.actuator!r} is the model's: change it with "
+                "mujoco.overrides.actuators")
+        if self.gear is not None and not (np.isfinite(self.gear) and self.gear != 0):
+            raise ConfigError(f"joint {self.name!r}: gear must be finite and nonzero, got "
+                              f"{self.gear}")
+        if self.ctrlrange is not None and not self.ctrlrange[0] < 0 < self.ctrlrange[1]:
+            raise ConfigError(f"joint {self.name!r}: ctrlrange must contain 0 (lo < 0 < hi), "
+                              f"got {list(self.ctrlrange)}")
+
+    @property
+    def actuator_name(self) -> str:
+        """The actuator's name: the given one, or the added one's (``<joint>_fuzzyctl``)."""
+        return self.actuator or f"{self.name}_fuzzyctl"
+
+    @property
+    def added(self) -> bool:
+        """Whether fuzzyctl adds this joint's actuator."""
+        return not self.actuator
+
+    @property
+    def path(self) -> SineSum | Waypoints:
+        """y_m^j: the reference or the trajectory."""
+        return self.reference if self.reference is not None else self.trajectory
+
+
 @dataclass(frozen=True)
 class MujocoConfig:
     """The MuJoCo backend: which model, which names, and how to step it.
@@ -92,6 +164,11 @@ class MujocoConfig:
         model: packaged model name (``cartpole``) or path to an MJCF file.
         joint: the hinge or slide joint whose position is y = x_1 and velocity x_2.
         actuator: the actuator that applies u (or, with a motor, the motor torque x_3).
+        joints: a multi-joint spec instead (joint and actuator then empty): one
+            :class:`JointConfig` per controlled joint, decentralised AFBC
+            (:mod:`fuzzyctl.laws.decentralised`); the file may say ``joints =
+            "actuated"`` with one shared ``[mujoco.every_joint]`` table, expanded when
+            the file is loaded.
         timestep: physics step h (s), written into the compiled model.
         integrator: MuJoCo integrator name.
         control_period: the law runs every this many seconds (a whole number of physics
@@ -105,8 +182,9 @@ class MujocoConfig:
     """
 
     model: str
-    joint: str
-    actuator: str
+    joint: str = ""
+    actuator: str = ""
+    joints: tuple[JointConfig, ...] = ()
     timestep: float = 0.01
     integrator: Literal["Euler", "RK4", "implicit", "implicitfast"] = "RK4"
     control_period: float | None = None
@@ -118,8 +196,33 @@ class MujocoConfig:
     def __post_init__(self) -> None:
         if not np.isfinite(self.timestep) or self.timestep <= 0:
             raise ConfigError(f"mujoco.timestep must be finite and > 0, got {self.timestep}")
+        if self.joints:
+            single = [key for key, unset in (
+                ("joint", not self.joint), ("actuator", not self.actuator),
+                ("motor", self.motor is None),
+                ("input_disturbance", not self.input_disturbance.amplitudes),
+                ("state_bound", self.state_bound == 1e3)) if not unset]
+            if single:
+                raise ConfigError(
+                    f"mujoco.joints lists the joints of a multi-joint spec; "
+                    f"mujoco.{single[0]} is a one-joint key: give it per joint in "
+                    "[[mujoco.joints]] (input disturbances are one-joint only)")
+            seen: dict[str, int] = {}
+            for i, joint in enumerate(self.joints):
+                if joint.name in seen:
+                    raise ConfigError(f"joint {joint.name!r} is named twice in mujoco.joints "
+                                      f"(entries {seen[joint.name] + 1} and {i + 1})")
+                seen[joint.name] = i
+        elif not (self.joint and self.actuator):
+            raise ConfigError("the [mujoco] table needs joint and actuator (one joint), or "
+                              "joints (a list of [[mujoco.joints]] tables, or \"actuated\")")
         if self.control_period is not None:
             whole_steps(self.control_period, self.physics_step, "mujoco.control_period")
+
+    @property
+    def multi(self) -> bool:
+        """A multi-joint spec (:attr:`joints` given)."""
+        return bool(self.joints)
 
     @property
     def physics_step(self) -> float:
@@ -128,7 +231,7 @@ class MujocoConfig:
         return self.timestep if step is None else step
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ExperimentConfig:
     """One experiment: plant, reference, initial state, simulation and controllers.
 
@@ -141,10 +244,10 @@ class ExperimentConfig:
     """
 
     name: str
-    reference: SineSum
+    reference: SineSum = field(default_factory=SineSum)
     x0: tuple[float, ...]
     simulation: SimulationSettings
-    afbc: AFBCConfig
+    afbc: AFBCConfig | None = None
     plant: str | None = None
     description: str = ""
     controller: str = "afbc"
@@ -156,6 +259,18 @@ class ExperimentConfig:
     mujoco: MujocoConfig | None = None
 
     def __post_init__(self) -> None:
+        if self.multi:
+            if self.plant is not None or self.controller != "afbc" or self.afbc is not None:
+                raise ConfigError(
+                    f"experiment {self.name!r} is a multi-joint spec (mujoco.joints): MuJoCo "
+                    "only (no plant), controller afbc, and [afbc] per joint "
+                    "([mujoco.joints.afbc]), not at the top level")
+            missing = [j.name for j in self.mujoco.joints if j.afbc is None]
+            if missing:
+                raise ConfigError(f"joint {missing[0]!r} has no [afbc] design; load the file "
+                                  "with load_experiment, which derives it")
+        elif self.afbc is None:
+            raise ConfigError("missing required key afbc")
         if self.plant is None:
             if self.mujoco is None:
                 raise ConfigError(
@@ -235,21 +350,38 @@ class ExperimentConfig:
         cls = PLANTS[self.plant]
         return from_data(cls, self.plant_params, where="plant_params")
 
-    def build_controller(self, name: controllers.Controller = None) -> ControlLaw:
+    @property
+    def multi(self) -> bool:
+        """A multi-joint spec (``mujoco.joints``)."""
+        return self.mujoco is not None and self.mujoco.multi
+
+    @property
+    def references(self) -> tuple[SineSum | Waypoints, ...]:
+        """y_m of each joint of a multi-joint spec; (reference,) for one joint."""
+        if self.multi:
+            return tuple(j.path for j in self.mujoco.joints)
+        return (self.reference,)
+
+    def build_controller(self, name: controllers.Controller = None
+                         ) -> ControlLaw | DecentralisedAFBC:
         """The controller ``name`` (default: the experiment's own) as a pure law: a
         built-in, a law of your own by its spec (:mod:`fuzzyctl.controllers`), or a law
-        object (checked and returned as it is)."""
+        object (checked and returned as it is); for a multi-joint spec the decentralised AFBC
+        of its joints."""
         name = name or self.controller
+        if self.multi:
+            if name != "afbc":
+                raise ConfigError(f"experiment {self.name!r} is a multi-joint spec: its "
+                                  f"controller is decentralised afbc, not {name!r}")
+            return DecentralisedAFBC([_afbc_law(j.afbc) for j in self.mujoco.joints],
+                                     names=[j.name for j in self.mujoco.joints])
         if not isinstance(name, str):
             controllers.check_law(name)
             return name
         if controllers.is_spec(name):
             return controllers.build(name, self)
         if name == "afbc":
-            c = self.afbc
-            return AdaptiveFuzzyBackstepping(
-                c.steps, gamma_power=c.gamma_power, feedforward=c.feedforward
-            )
+            return _afbc_law(self.afbc)
         if name == "iafc":
             if self.iafc is None:
                 raise ConfigError(f"experiment {self.name!r} has no [iafc] table")
@@ -290,6 +422,11 @@ class ExperimentConfig:
     def default_backend(self) -> str:
         """"analytic" when the experiment has an analytic plant, else "mujoco"."""
         return "analytic" if self.plant is not None else "mujoco"
+
+
+def _afbc_law(c: AFBCConfig) -> AdaptiveFuzzyBackstepping:
+    return AdaptiveFuzzyBackstepping(c.steps, gamma_power=c.gamma_power,
+                                     feedforward=c.feedforward)
 
 
 def _check_memory(duration: float, step: float, floats_per_sample: int) -> None:

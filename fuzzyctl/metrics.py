@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.verdict import trapezoid, verdict
+from fuzzyctl.verdict import combined_verdict, joint_view, trapezoid, verdict
 
 #: max |e| is taken after this time (s): the transient excluded (every study uses it).
 TRANSIENT = 5.0
@@ -33,7 +33,14 @@ def compute_metrics(
       ``status`` ("tracked" / "failed"), ``summary`` ("failed: <criterion> at t = ... s"),
       ``failed`` (each failed criterion with its time), ``saturation_fraction``,
       ``chattering_hz`` and ``warnings``.
+
+    A multi-joint run (``traj.joints``) gets these per joint under ``joints`` (name ->
+    metrics of :func:`fuzzyctl.verdict.joint_view`), the verdict's fields of
+    :func:`fuzzyctl.verdict.combined_verdict`, and ``iae`` / ``max_control`` as one list
+    entry per joint.
     """
+    if traj.joints is not None:
+        return _joint_metrics(traj, transient=transient, sample_period=sample_period)
     e = np.abs(traj.error)
     # for each point of the sample_period grid, the first sample at or after it (exact
     # when the step divides the period; a coarser step counts a sample once per grid point
@@ -54,3 +61,18 @@ def compute_metrics(
         "transient": float(transient),
         "sample_period": float(sample_period),
     } | {key: judged[key] for key in VERDICT_FIELDS}
+
+
+def _joint_metrics(traj: Trajectory, *, transient: float, sample_period: float
+                   ) -> dict[str, Any]:
+    per_joint = {j["joint"]: compute_metrics(joint_view(traj, i), transient=transient,
+                                             sample_period=sample_period)
+                 for i, j in enumerate(traj.joints or ())}
+    combined = combined_verdict(per_joint)
+    return {
+        "iae": [m["iae"] for m in per_joint.values()],
+        "max_control": [m["max_control"] for m in per_joint.values()],
+        "duration": float(traj.t[-1]) if len(traj.t) else 0.0,
+        "transient": float(transient), "sample_period": float(sample_period),
+        "joints": per_joint,
+    } | {key: combined[key] for key in VERDICT_FIELDS}

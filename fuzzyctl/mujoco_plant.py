@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import mujoco
@@ -91,7 +92,8 @@ def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) 
         )
     if model is None:
         with callbacks_suspended():
-            spec = apply_overrides(load_spec(config.model), config.overrides)
+            spec = add_joint_actuators(apply_overrides(load_spec(config.model),
+                                                       config.overrides), config)
             try:
                 model = compile_spec(spec)
             except ModelError as error:  # name the file (and the overrides) it came from
@@ -107,6 +109,41 @@ def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) 
     return model
 
 
+def add_joint_actuators(spec: mujoco.MjSpec, config: MujocoConfig) -> mujoco.MjSpec:
+    """Add a ``<motor>`` for every joint of a multi-joint spec that names no actuator
+    (:class:`~fuzzyctl.experiment.JointConfig`): on the joint itself, named
+    ``<joint>_fuzzyctl``, with the joint's gear (default 1) and ctrlrange (default none).
+    Returns ``spec``, changed in place (a one-joint config leaves it as it is).
+
+    Raises:
+        ModelError: the joint does not exist (the model's joints listed), or an actuator
+            of the added name already does.
+    """
+    added = [j for j in config.joints if j.added]
+    if not added:
+        return spec
+    names = {j.name for j in spec.joints}
+    actuators = {a.name for a in spec.actuators}
+    for joint in added:
+        if joint.name not in names:
+            raise ModelError(f"mujoco.joints: no joint {joint.name!r} in {config.model}; its "
+                             f"joints: {sorted(n for n in names if n)}")
+        if joint.actuator_name in actuators:
+            raise ModelError(f"joint {joint.name!r} names no actuator, but the model already "
+                             f"has one called {joint.actuator_name!r}; name it (actuator = "
+                             f"\"{joint.actuator_name}\") or rename it")
+        act = spec.add_actuator()
+        act.name, act.target = joint.actuator_name, joint.name
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.gear = [1.0 if joint.gear is None else float(joint.gear), 0, 0, 0, 0, 0]
+        if joint.ctrlrange is not None:
+            act.ctrlrange = [float(v) for v in joint.ctrlrange]
+            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        else:
+            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+    return spec
+
+
 def variant_config(config: MujocoConfig, overrides: ModelOverrides) -> MujocoConfig:
     """``config`` whose model is changed by ``overrides`` (they replace any it had)."""
     return dataclasses.replace(config, overrides=overrides)
@@ -116,6 +153,29 @@ def build_variant_model(config: MujocoConfig, overrides: ModelOverrides) -> mujo
     """``config.model`` with ``overrides`` applied, compiled and configured: ready for
     ``rollout_mujoco(..., model=...)`` (or run ``variant_config(config, overrides)``)."""
     return configured_model(variant_config(config, overrides))
+
+
+def single_dof_joint(model: mujoco.MjModel, joint: str) -> int:
+    """The id of ``joint``, which must be a hinge or a slide.
+
+    Raises:
+        ModelError: no such joint (the model's listed), or a ball or free joint (the
+            model's hinges and slides listed).
+    """
+    jid = joint_id(model, joint)
+    kind = mujoco.mjtJoint(int(model.jnt_type[jid]))
+    if kind not in _SINGLE_DOF:
+        usable = [
+            label
+            for i, label in enumerate(element_labels(model, mujoco.mjtObj.mjOBJ_JOINT,
+                                                     model.njnt))
+            if mujoco.mjtJoint(int(model.jnt_type[i])) in _SINGLE_DOF
+        ]
+        raise ModelError(
+            f"joint {joint!r} is a {_JOINT_TYPES.get(kind, kind)} joint; x_1 needs a "
+            f"single-degree-of-freedom hinge or slide joint; the model's are {usable}"
+        )
+    return jid
 
 
 class MujocoPlant:
@@ -138,20 +198,8 @@ class MujocoPlant:
     ) -> None:
         self.model = model
         self.joint, self.actuator, self.motor = joint, actuator, motor
-        self._joint = joint_id(model, joint)
+        self._joint = single_dof_joint(model, joint)
         self._actuator = actuator_id(model, actuator)
-        kind = mujoco.mjtJoint(int(model.jnt_type[self._joint]))
-        if kind not in _SINGLE_DOF:
-            usable = [
-                label
-                for i, label in enumerate(element_labels(model, mujoco.mjtObj.mjOBJ_JOINT,
-                                                         model.njnt))
-                if mujoco.mjtJoint(int(model.jnt_type[i])) in _SINGLE_DOF
-            ]
-            raise ModelError(
-                f"joint {joint!r} is a {_JOINT_TYPES.get(kind, kind)} joint; x_1 needs a "
-                f"single-degree-of-freedom hinge or slide joint; the model's are {usable}"
-            )
         transmission = mujoco.mjtTrn(int(model.actuator_trntype[self._actuator]))
         target = int(model.actuator_trnid[self._actuator, 0])
         if not self._reaches(transmission, target, direct=motor is not None):
@@ -215,8 +263,15 @@ class MujocoPlant:
         return False
 
     @classmethod
-    def from_config(cls, config: MujocoConfig, model: mujoco.MjModel | None = None) -> MujocoPlant:
-        """The plant of a ``[mujoco]`` table, on :func:`configured_model` (``model`` copied)."""
+    def from_config(cls, config: MujocoConfig, model: mujoco.MjModel | None = None
+                    ) -> MujocoPlant | JointsPlant:
+        """The plant of a ``[mujoco]`` table, on :func:`configured_model` (``model`` copied):
+        a :class:`JointsPlant` for a multi-joint spec."""
+        if config.multi:
+            return JointsPlant(configured_model(config, model),
+                               joints=[j.name for j in config.joints],
+                               actuators=[j.actuator_name for j in config.joints],
+                               motors=[j.motor for j in config.joints])
         return cls(
             configured_model(config, model),
             joint=config.joint,
@@ -315,3 +370,104 @@ class MujocoPlant:
         return self.motor.step(
             torque=torque, voltage=voltage, velocity=self.joint_velocity(data), dt=self.timestep
         )
+
+
+class JointsPlant:
+    """N hinge/slide joints of one model, each with the actuator that drives it directly:
+    the plant of a decentralised controller (:mod:`fuzzyctl.laws.decentralised`).
+
+    Joint j is a :class:`MujocoPlant` of its own (state x^j = (q_j, q_j'[, tau_j]), its
+    optional motor); the stacked state is x = (x^1, ..., x^N) and u = (u_1, ..., u_N).
+    Every joint not in the list is passive: the run leaves the ctrl of its actuators at 0.
+
+    Raises:
+        ConfigError: a joint or an actuator named twice, lists of different lengths.
+        ModelError: a joint that is not a hinge or slide (ball, free), an actuator that
+            does not drive its joint itself (one driving a joint outside the list, or
+            another joint of the list), or one acting through a tendon or site.
+    """
+
+    def __init__(self, model: mujoco.MjModel, *, joints: Sequence[str],
+                 actuators: Sequence[str],
+                 motors: Sequence[DCMotor | None] | None = None) -> None:
+        motors = tuple(motors) if motors is not None else (None,) * len(joints)
+        if not len(joints) == len(actuators) == len(motors):
+            raise ConfigError(f"{len(joints)} joints, {len(actuators)} actuators and "
+                              f"{len(motors)} motors: give one actuator (and motor) per joint")
+        if not joints:
+            raise ConfigError("the joint list is empty: name at least one hinge or slide")
+        for kind, names in (("joint", joints), ("actuator", actuators)):
+            seen: dict[str, int] = {}
+            for i, name in enumerate(names):
+                if name in seen:
+                    raise ConfigError(f"{kind} {name!r} is named twice in the joint list "
+                                      f"(entries {seen[name] + 1} and {i + 1}); each joint "
+                                      "is one chain with its own actuator")
+                seen[name] = i
+        ids = {single_dof_joint(model, name): name for name in joints}  # else ModelError
+        for joint, actuator in zip(joints, actuators, strict=True):
+            aid = actuator_id(model, actuator)
+            transmission = mujoco.mjtTrn(int(model.actuator_trntype[aid]))
+            target = int(model.actuator_trnid[aid, 0])
+            if transmission in _JOINT_TRANSMISSIONS and target != joint_id(model, joint):
+                target_name = element_label(model, mujoco.mjtObj.mjOBJ_JOINT, target)
+                where = (f"joint {ids[target]!r}, listed with another actuator"
+                         if target in ids else
+                         f"joint {target_name!r}, which is not in the joint list "
+                         f"{list(joints)}")
+                raise ModelError(
+                    f"actuator {actuator!r} (listed for joint {joint!r}) drives {where}; in a "
+                    "decentralised controller each joint's actuator drives that joint itself")
+        self.model = model
+        self.plants = tuple(MujocoPlant(model, joint=j, actuator=a, motor=m)
+                            for j, a, m in zip(joints, actuators, motors, strict=True))
+        self.joints, self.actuators, self.motors = tuple(joints), tuple(actuators), motors
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.plants)
+
+    @property
+    def orders(self) -> tuple[int, ...]:
+        return tuple(p.order for p in self.plants)
+
+    @property
+    def order(self) -> int:
+        """The stacked state's length, sum of n_j."""
+        return sum(self.orders)
+
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def split(self, x: np.ndarray) -> list[np.ndarray]:
+        """The stacked x as each joint's x^j."""
+        ends = np.cumsum([0, *self.orders])
+        return [np.asarray(x, dtype=float)[lo:hi] for lo, hi in zip(ends[:-1], ends[1:],
+                                                                    strict=True)]
+
+    def set_state(self, data: mujoco.MjData, x0: np.ndarray) -> None:
+        """``mj_resetData``, every listed joint at its x^j (the others at ``qpos0``, at
+        rest), the motors' torques into their ctrl; then ``mj_forward`` with no callback.
+
+        Raises:
+            ConfigError: x0 does not have :attr:`order` finite entries.
+        """
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (self.order,) or not np.all(np.isfinite(x0)):
+            raise ConfigError(
+                f"x0 must be {self.order} finite numbers, each joint's (q, q'[, motor "
+                f"torque]) in turn (orders {self.orders} for {list(self.joints)}), got {x0}")
+        mujoco.mj_resetData(self.model, data)
+        for plant, xj in zip(self.plants, self.split(x0), strict=True):
+            qpos, qvel, ctrl = plant.indices
+            data.qpos[qpos], data.qvel[qvel] = xj[0], xj[1]
+            if plant.motor is not None:
+                data.ctrl[ctrl] = xj[2]
+        with callbacks_suspended():
+            mujoco.mj_forward(self.model, data)
+
+    def state(self, data: mujoco.MjData, torques: Sequence[float]) -> np.ndarray:
+        """The stacked x; ``torques``: each joint's motor torque (ignored without a motor)."""
+        return np.concatenate([p.state(data, tau if p.motor is not None else None)
+                               for p, tau in zip(self.plants, torques, strict=True)])

@@ -234,6 +234,31 @@ def plot_comparison(traj_by_label: Mapping[str, Trajectory], *, title: str) -> F
     return fig
 
 
+def plot_joints(traj_by_label: Mapping[str, Trajectory], *, title: str) -> Figure:
+    """A multi-joint run per joint (one row each): y_m^j and q_j (as :func:`plot_output`),
+    and u_j (:func:`plot_control`); several runs on the same joints overlay (a controller
+    against baselines). Each row is titled with the joint and, for one run, its verdict
+    when it failed (``summaries``)."""
+    if not traj_by_label:
+        raise ValueError("plot_joints needs at least one trajectory")
+    first = next(iter(traj_by_label.values()))
+    if first.joints is None:
+        raise ValueError("plot_joints needs a multi-joint run (traj.joints)")
+    names = [j["joint"] for j in first.joints]
+    fig, axes = new_figure(len(names), 2, width=5.2, row_height=2.0)
+    for row, name in enumerate(names):
+        views = {label: traj.joint(name) for label, traj in traj_by_label.items()}
+        plot_output(axes[row, 0], views, show_measured=False)
+        axes[row, 0].set_title(f"{name}: $y_m$ (solid) and $q$ (dashed)", loc="left",
+                               fontsize=9)
+        plot_control(axes[row, 1], views)
+        axes[row, 1].set_title(f"{name}: $u$", loc="left", fontsize=9)
+    axes[-1, 0].set_xlabel("t (s)")
+    axes[-1, 1].set_xlabel("t (s)")
+    fig.suptitle(title, fontsize=11)
+    return fig
+
+
 def _robust_limits(values: Sequence[np.ndarray], floor: float) -> tuple[float, float]:
     """Symmetric y-limits covering the bulk of the data (a diverged run would flatten it)."""
     finite = np.concatenate([np.asarray(v, float)[np.isfinite(v)] for v in values] or [[0.0]])

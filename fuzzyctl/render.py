@@ -473,8 +473,21 @@ class _Video:
                  overlay: bool, plot: bool, reflection: bool, antialias: bool = False):
         _check_size(width, height)
         self.times, self._samples = frame_samples(traj.t, fps)
+        # a multi-joint run: the ghost poses every joint at its y_m, the text and the strip
+        # show the first joint (its view: Trajectory.joint)
+        self._ghosts: list[tuple[int, np.ndarray]] = []
+        if traj.joints is not None:
+            names = [j["joint"] for j in traj.joints]
+            if joint not in names:
+                raise ModelError(f"joint {joint!r} is not one of this run's joints {names}")
+            tracks = [_track(model, name) for name in names]
+            self._ghosts = [(tr.qadr, np.asarray(traj.y_m[:, i], dtype=float))
+                            for i, tr in enumerate(tracks)]
+            ghost_bodies = frozenset().union(*(tr.bodies for tr in tracks))
+            traj = traj.joint(joint)
         _check_trajectory(traj, model)
         self._track = _track(model, joint)
+        self._ghost_bodies = ghost_bodies if self._ghosts else self._track.bodies
         self._x1 = np.asarray(traj.x, dtype=float)[:, 0]
         self._y_m = np.asarray(traj.y_m, dtype=float)
         self._qpos = None if traj.qpos is None else np.asarray(traj.qpos, dtype=float)
@@ -553,8 +566,11 @@ class _Video:
         if self._ghost:
             self._reference.qpos[:] = data.qpos
             self._reference.qpos[track.qadr] = self._y_m[k]
+            for qadr, y_m in self._ghosts:  # a multi-joint run: the whole reference pose
+                self._reference.qpos[qadr] = y_m[k]
             mujoco.mj_forward(model, self._reference)
-            _add_ghost(model, self._reference, self._option, renderer.scene, track.bodies)
+            _add_ghost(model, self._reference, self._option, renderer.scene,
+                       self._ghost_bodies)
         frame = renderer.render()
         if self._text is not None:
             positions = [float(self._qpos[k, address]) for _, address, _ in self._others]
@@ -727,7 +743,9 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
     Args:
         traj: the saved rollout; ``traj.qpos`` is used when present.
         model: the model the run used (same ``nq`` as ``traj.qpos``).
-        joint: the tracked hinge/slide joint, whose position is x_1.
+        joint: the tracked hinge/slide joint, whose position is x_1; of a multi-joint run
+            (``traj.joints``), the joint the text and the strip show, while the ghost
+            poses every joint at its reference.
         path: output ``.mp4``; its folder is created. A partial file never appears.
         fps: frames per second; frame k shows the sample nearest ``t_0 + k / fps``.
         width, height: size of the 3D view (even; within the model's offwidth/offheight).

@@ -6,8 +6,12 @@
   study (:func:`fuzzyctl.studies.paper.reproduce_paper`);
 * ``out/<experiment>/<run-id>/``: Examples 1 and 3 simulated in MuJoCo with the paper's
   controller (and IAFC on the cart-pole), and the robot specs of ``experiments/robots/``
-  (dm_control's cart-pole and pendulum, a geared arm), each with trajectory, metrics,
-  plots and video;
+  (dm_control's cart-pole and pendulum, a geared arm; the multi-joint two-link arm,
+  dm_control's reacher and the Kinova JACO), each with trajectory, metrics, plots and
+  video;
+* ``out/multijoint/``: decentralised AFBC against computed torque and independent PD on
+  the two-link arm and the JACO, nominal and with a payload
+  (:mod:`fuzzyctl.studies.baselines`);
 * ``out/physics/``: the real-physics variants table (friction, end stops, limits...);
 * ``out/pushes/``: the largest push each controller recovers from, on the pole and on the
   arm's link (:mod:`fuzzyctl.studies.pushes`): table, plot, a video for AFBC;
@@ -36,17 +40,21 @@ MUJOCO_RUNS = (
     ("ex1_pendulum", "afbc"), ("ex1_pendulum", "iafc"), ("ex3_arm_tracking", "afbc"),
     ("robots/dmc_cartpole", "afbc"), ("robots/dmc_pendulum", "afbc"),
     ("robots/geared_arm", "afbc"),
+    # multi-joint specs (decentralised AFBC, one chain per joint: issue 12)
+    ("robots/two_link_arm", "afbc"), ("robots/dmc_reacher", "afbc"),
+    ("robots/jaco_arm", "afbc"),
 )
 
 
 def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     """Run everything; returns {"text": a summary, "sections": timings and paths}."""
+    from fuzzyctl.studies.baselines import write_baselines
     from fuzzyctl.studies.paper import reproduce_paper
     from fuzzyctl.studies.physics import write_physics_table
     from fuzzyctl.studies.pushes import write_push_study
 
     out = Path(out)
-    kept = keep_previous(out, ("paper", "physics", "pushes", "summary.md"))
+    kept = keep_previous(out, ("paper", "physics", "pushes", "multijoint", "summary.md"))
     sections: dict[str, dict] = {}
     started = time.perf_counter()
     warm_cache(log=lambda line: print(line, file=sys.stderr, flush=True))  # on every core
@@ -71,6 +79,11 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     bar.close()
 
     t0 = time.perf_counter()
+    write_baselines(out / "multijoint", quick=quick)
+    sections["multi-joint baselines"] = {"path": str(out / "multijoint"),
+                                         "seconds": time.perf_counter() - t0}
+
+    t0 = time.perf_counter()
     write_physics_table(out / "physics", quick=quick, progress=True)  # the sweep's pool
     sections["physics variants"] = {"path": str(out / "physics"),
                                     "seconds": time.perf_counter() - t0}
@@ -88,11 +101,13 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
         if "success" in info:  # the verdict: tracked, or failed: <criterion> at t = ...
             result = (info["summary"] if info["success"] else f"**{info['summary']}**"
                       if info["completed"] else f"**DIVERGED: {info['summary']}**")
-            result += f", IAE {info['iae']:.3g}"
+            iae = info["iae"]  # a multi-joint run: one per joint
+            result += (f", IAE {iae:.3g}" if not isinstance(iae, list) else
+                       ", IAE per joint [" + ", ".join(f"{v:.3g}" for v in iae) + "]")
         lines.append(f"| {key} | {info['path']} | {info['seconds']:.0f} | {result} |")
     if kept is not None:
-        lines += ["", f"The previous paper/, physics/, pushes/ and summary.md were moved to "
-                  f"{kept}."]
+        lines += ["", f"The previous paper/, physics/, pushes/, multijoint/ and summary.md "
+                  f"were moved to {kept}."]
     lines += ["", f"The report, with every figure, table and video: {out / 'index.html'}"]
     text = "\n".join(lines) + "\n"
     write_text(out / "summary.md", text)
@@ -135,5 +150,6 @@ def render_run(run_dir: Path, *, fps: float = 30, width: int = 640, height: int 
         raise ConfigError(f"{run_dir}: the experiment has no [mujoco] table to render")
     path = Path(output) if output is not None else run_dir / "video.mp4"
     writable_dir(path.parent, "--output")
-    return render_video(traj, configured_model(config.mujoco), joint=config.mujoco.joint,
+    joint = config.mujoco.joints[0].name if config.multi else config.mujoco.joint
+    return render_video(traj, configured_model(config.mujoco), joint=joint,
                         path=path, fps=fps, width=width, height=height, progress=True)

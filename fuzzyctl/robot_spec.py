@@ -89,7 +89,7 @@ from fuzzyctl.experiment import (
 )
 from fuzzyctl.laws.afbc import StepDesign
 from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
-from fuzzyctl.mujoco_plant import MujocoPlant
+from fuzzyctl.mujoco_plant import JointsPlant, MujocoPlant
 from fuzzyctl.sim.analytic import reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.verdict import actuator_ctrl_limits, model_bounds
@@ -283,7 +283,7 @@ def afbc_is_complete(table: Any) -> bool:
         for s in steps)
 
 
-def _order_note(mujoco_config: MujocoConfig) -> str:
+def order_note(mujoco_config: MujocoConfig) -> str:
     return "with mujoco.motor" if mujoco_config.motor is not None else "without mujoco.motor"
 
 
@@ -294,7 +294,7 @@ def _given_steps(given: Any, n: int, mujoco_config: MujocoConfig) -> dict[int, M
         if len(given) != n:
             raise ConfigError(
                 f"afbc.steps has {len(given)} entries but the MuJoCo plant has order {n} "
-                f"({_order_note(mujoco_config)}); give {n} step tables (each may hold only the "
+                f"({order_note(mujoco_config)}); give {n} step tables (each may hold only the "
                 "keys it changes), or none to derive them all"
             )
         pairs = list(enumerate(given))
@@ -304,7 +304,7 @@ def _given_steps(given: Any, n: int, mujoco_config: MujocoConfig) -> dict[int, M
             if not (str(key).isdigit() and int(key) < n):
                 raise ConfigError(
                     f"afbc.steps.{key}: steps are numbered 0..{n - 1} for this plant of order "
-                    f"{n} ({_order_note(mujoco_config)})"
+                    f"{n} ({order_note(mujoco_config)})"
                 )
             pairs.append((int(key), entry))
     else:
@@ -341,6 +341,11 @@ def complete_experiment_data(data: Mapping[str, Any]) -> dict[str, Any]:
         ConfigError: no [mujoco] table to derive from, or steps of the wrong count.
         ModelError: the model cannot be loaded, or its joint or actuator does not fit.
     """
+    table = data.get("mujoco")
+    if isinstance(table, Mapping) and "joints" in table:
+        from fuzzyctl.joint_spec import complete_joints  # (it imports this module)
+
+        return complete_joints(data)
     given = data.get("afbc")
     if afbc_is_complete(given):
         return dict(data)
@@ -348,17 +353,24 @@ def complete_experiment_data(data: Mapping[str, Any]) -> dict[str, Any]:
         raise ConfigError(f"afbc must be a table, got {given!r}")
     mujoco_config, plant = _plant_for(data)
     reference = from_data(SineSum, data.get("reference", {}), where="reference")
-    table, inputs = _derived(plant, reference.offset)
+    out = dict(data)
+    out["afbc"] = completed_afbc(plant, reference.offset, given, mujoco_config)
+    return out
+
+
+def completed_afbc(plant: MujocoPlant, centre: float, given: Mapping | None, owner: Any
+               ) -> dict[str, Any]:
+    """The derived [afbc] table of one joint's plant with the given keys replacing the
+    derived ones; ``owner``: its config (a MujocoConfig or JointConfig), for messages."""
+    table, inputs = _derived(plant, centre)
     given = dict(given or {})
     steps = table.pop("steps")
-    for i, entry in _given_steps(given.pop("steps", None), plant.order, mujoco_config).items():
+    for i, entry in _given_steps(given.pop("steps", None), plant.order, owner).items():
         steps[i] = {**steps[i], **copy.deepcopy(dict(entry))}
     for i, step in enumerate(steps):
         if step.get("fuzzy", True) and "memberships" not in step:
             step["memberships"] = copy.deepcopy(inputs[: i + 1])
-    out = dict(data)
-    out["afbc"] = {**table, **copy.deepcopy(given), "steps": steps}
-    return out
+    return {**table, **copy.deepcopy(given), "steps": steps}
 
 
 # --------------------------------------------------------------------------- checking
@@ -407,8 +419,9 @@ def input_gain(plant: MujocoPlant, x0: np.ndarray) -> float:
     return (qacc[1] - qacc[0]) / step
 
 
-def validate_mujoco(config: ExperimentConfig) -> MujocoPlant:
-    """Every check of the module docstring on ``config``'s MuJoCo side; the plant if it passes.
+def validate_mujoco(config: ExperimentConfig) -> MujocoPlant | JointsPlant:
+    """Every check of the module docstring on ``config``'s MuJoCo side; the plant if it passes
+    (a multi-joint spec's: :func:`fuzzyctl.joint_spec.validate_joints`).
 
     Raises:
         ConfigError: no [mujoco] table, inconsistent steps, x0 or [afbc] of the wrong order.
@@ -430,19 +443,33 @@ def validate_mujoco(config: ExperimentConfig) -> MujocoPlant:
     if sim.duration < h:
         raise ConfigError(f"simulation.duration {sim.duration} s is shorter than one physics "
                           f"step ({h} s); lengthen it or shorten mujoco.timestep")
+    if mj.multi:
+        from fuzzyctl.joint_spec import validate_joints  # (it imports this module)
+
+        return validate_joints(config, plant)
     names = "(q, q')" if plant.motor is None else "(q, q', motor torque)"
     if len(config.x0) != plant.order:
         raise ConfigError(
             f"x0 must have {plant.order} entries {names} for this MuJoCo plant "
-            f"({_order_note(mj)}), got {len(config.x0)}: {list(config.x0)}"
+            f"({order_note(mj)}), got {len(config.x0)}: {list(config.x0)}"
         )
     if len(config.afbc.steps) != plant.order:
         raise ConfigError(
             f"[afbc] has {len(config.afbc.steps)} steps, the MuJoCo plant has order "
-            f"{plant.order} ({_order_note(mj)}); give {plant.order} steps, or leave [afbc] "
+            f"{plant.order} ({order_note(mj)}); give {plant.order} steps, or leave [afbc] "
             "out to derive it"
         )
-    gain = input_gain(plant, np.asarray(config.x0, dtype=float))
+    check_input_gain(plant, np.asarray(config.x0, dtype=float))
+    return plant
+
+
+def check_input_gain(plant: MujocoPlant, x0: np.ndarray) -> float:
+    """:func:`input_gain` at x0, which must be > 0 (Assumption 4.2).
+
+    Raises:
+        ModelError: it is not, with the gear override that flips the actuator.
+    """
+    gain = input_gain(plant, x0)
     if not gain > 0:
         aid = plant.actuator_id
         gear = _gear(plant.model, aid)
@@ -459,14 +486,14 @@ def validate_mujoco(config: ExperimentConfig) -> MujocoPlant:
             f"(Assumption 4.2); flip the actuator in the spec's [mujoco] table: overrides = "
             f'{{ actuators = [{{ name = "{plant.actuator}", gear = {-gear:g} }}] }}'
         )
-    return plant
+    return gain
 
 
-def _fmt(values: Any) -> str:
+def format_values(values: Any) -> str:
     return "[" + ", ".join(f"{float(v):.4g}" for v in values) + "]"
 
 
-def _step_line(i: int, step: StepDesign, feedforward: bool) -> str:
+def step_line(i: int, step: StepDesign, feedforward: bool) -> str:
     if not step.fuzzy:
         coupling = f"-{step.coupling:g} z_{i} " if i > 0 else ""
         extra = " + y_m'" if i == 0 and feedforward else ""
@@ -488,6 +515,10 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
     path = experiment_path(name_or_path)
     raw = apply_overrides(read_experiment_data(path, derive=False), overrides)
     config = load_experiment(path, overrides)
+    if config.multi:
+        from fuzzyctl.joint_spec import check_joints  # (it imports this module)
+
+        return check_joints(path, config, raw)
     plant = validate_mujoco(config)
     mj = config.mujoco
     model = plant.model
@@ -517,12 +548,12 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
         f"model: {mj.model} -> {model_path(mj.model)}",
         f"  overrides: {mj.overrides.summary()}",
         f"  joint {plant.joint!r}: {kind}, " + (
-            "range " + _range_text(kind, *(float(v) for v in model.jnt_range[jid]), degree)
+            "range " + range_text(kind, *(float(v) for v in model.jnt_range[jid]), degree)
             if model.jnt_limited[jid] else "unlimited"),
         f"  actuator {plant.actuator!r}: drives joint {target!r}"
         + ("" if target == plant.joint else " (a parent joint)")
         + f", gear {gear:g}, limits "
-        + (", ".join(f"{k} {_fmt(v)}" for k, v in limits.items()) if limits else "none"),
+        + (", ".join(f"{k} {format_values(v)}" for k, v in limits.items()) if limits else "none"),
         f"  input gain at x0: d q''/d {'x_3' if plant.motor is not None else 'u'} = "
         f"{gain:.4g} (> 0, Assumption 4.2 holds there)",
         f"physics: step {plant.timestep:g} s (the model file says {file_step:g} s), "
@@ -538,11 +569,11 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
     ]
     ranges = state_ranges(plant, centre=config.reference.offset)
     for i, step in enumerate(config.afbc.steps):
-        lines.append(_step_line(i, step, config.afbc.feedforward))
+        lines.append(step_line(i, step, config.afbc.feedforward))
         if step.fuzzy:
             for j, m in enumerate(step.memberships):
-                lines.append(f"          memberships x_{j + 1}: centres {_fmt(m.centres)}, "
-                             f"widths {_fmt(m.widths)}")
+                lines.append(f"          memberships x_{j + 1}: centres "
+                             f"{format_values(m.centres)}, widths {format_values(m.widths)}")
     label = ("ranges a derived design would use (unused: the spec gives all of [afbc])"
              if afbc_is_complete(raw_afbc) else "derived ranges")
     lines.append(f"  {label}: " + "; ".join(
@@ -552,7 +583,7 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
     lines.append(f"verdict bounds of x_1: [{_bound(x1['low'])}, {_bound(x1['high'])}] "
                  f"{pos_unit} ({x1['source']}); angles in the model file are in "
                  f"{'degrees' if degree else 'radians'}")
-    others = _dof_lines(model, bounds, degree)
+    others = dof_lines(model, bounds, degree)
     lines.append("degrees of freedom outside the controller's state:"
                  + (" none" if not others else ""))
     lines += [f"  {line}" for line, _ in others]
@@ -583,7 +614,7 @@ def file_uses_degrees(model: str | Path) -> bool:
     return bool(load_spec(model).compiler.degree)
 
 
-def _range_text(kind: str, lo: float, hi: float, degree: bool) -> str:
+def range_text(kind: str, lo: float, hi: float, degree: bool) -> str:
     """A compiled range with what the file wrote: ``[-0.01745, 0.01745] rad (range="-1 1"
     in the file, in degrees: ...)``."""
     if kind != "hinge":
@@ -632,7 +663,7 @@ def _touches(model: mujoco.MjModel, body: int) -> list[str]:
     return sorted(set(names))
 
 
-def _dof_lines(model: mujoco.MjModel, bounds: Mapping[str, Any], degree: bool
+def dof_lines(model: mujoco.MjModel, bounds: Mapping[str, Any], degree: bool
                ) -> list[tuple[str, str | None]]:
     """One line per joint outside the controller's state (what it is, what drives and what
     bounds it), each with a warning when nothing bounds it."""
@@ -658,10 +689,10 @@ def _dof_lines(model: mujoco.MjModel, bounds: Mapping[str, Any], degree: bool
                     "drive it, the run leaves their ctrl at 0")
         bounded = []
         if j["range"] is not None and j["kind"] in ("hinge", "slide"):
-            bounded.append("its range " + _range_text(j["kind"], *j["range"], degree) + (
+            bounded.append("its range " + range_text(j["kind"], *j["range"], degree) + (
                 "" if j["enforced"] else " (NOT enforced: the model disables joint limits)"))
         elif j["range"] is not None:
-            bounded.append(f"a {j['kind']} limit {_fmt(j['range'])}")
+            bounded.append(f"a {j['kind']} limit {format_values(j['range'])}")
         if "upright" in j:
             bounded.append(f"the verdict's +-{bounds['tip_bound']:.4g} rad around upright "
                            f"({j['upright']:.4g} rad: gravity tips it; leaving it fails the "
@@ -697,7 +728,7 @@ def _range_warnings(config: ExperimentConfig, plant: MujocoPlant, bounds: Mappin
             continue
         lo, hi = j["range"]
         unit = "rad" if j["kind"] == "hinge" else "m"
-        text = _range_text(j["kind"], lo, hi, degree)
+        text = range_text(j["kind"], lo, hi, degree)
         if j["role"] == "controlled":
             if not lo <= x0 <= hi:
                 hint = ""
@@ -817,7 +848,7 @@ def _warnings(config: ExperimentConfig, plant: MujocoPlant,
     aid = plant.actuator_id
     if limits and plant.motor is None:
         out.append("MuJoCo clamps u to the actuator's " + " and ".join(
-            f"{k} {_fmt(v)}" for k, v in limits.items()) + "; the law does not know it: a "
+            f"{k} {format_values(v)}" for k, v in limits.items()) + "; the law does not know it: a "
             "reference that needs more saturates the input")
     if limits and plant.motor is not None:
         out.append("MuJoCo clamps the motor torque x_3 to the actuator's limits when it "

@@ -25,7 +25,13 @@ from fuzzyctl.io import write_json
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.models import load_spec, model_path
-from fuzzyctl.mujoco_plant import INTEGRATORS, MujocoPlant, configured_model
+from fuzzyctl.mujoco_plant import (
+    INTEGRATORS,
+    JointsPlant,
+    MujocoPlant,
+    add_joint_actuators,
+    configured_model,
+)
 from fuzzyctl.provenance import run_metadata
 from fuzzyctl.results import run_folder
 from fuzzyctl.sim.analytic import simulate
@@ -161,7 +167,8 @@ def run_experiment(
             from fuzzyctl.mujoco_plant import configured_model
             from fuzzyctl.render import render_video
 
-            render_video(traj, configured_model(config.mujoco), joint=config.mujoco.joint,
+            joint = (config.mujoco.joints[0].name if config.multi else config.mujoco.joint)
+            render_video(traj, configured_model(config.mujoco), joint=joint,
                          path=run_dir / "video.mp4", progress=progress, fps=fps,
                          width=width, height=height)
             files.append("video.mp4")
@@ -172,10 +179,17 @@ def run_experiment(
 
 def _write_plots(run_dir: Path, config: ExperimentConfig, controller: str,
                  traj: Trajectory, metrics: dict) -> list[str]:
-    """response.png (and .svg), titled with the verdict when the run did not track."""
-    from fuzzyctl.plots import figure_files, plot_paper_figure, save_figure
+    """response.png (and .svg), titled with the verdict when the run did not track (a
+    multi-joint run: one row per joint)."""
+    from fuzzyctl.plots import figure_files, plot_joints, plot_paper_figure, save_figure
     from fuzzyctl.studies.figures import adaptive_panels
 
+    if traj.joints is not None:
+        status = "" if metrics["success"] else f" — {metrics['summary']}"
+        fig = plot_joints({controller: traj}, title=f"{config.name} (decentralised "
+                          f"{controller}, mujoco){status}")
+        save_figure(fig, run_dir / "response.png")
+        return ["response.png"]
     layout = "split" if controller == "afbc" and len(config.afbc.steps) > 2 else "joint"
     panels = adaptive_panels(config, layout) if controller == "afbc" else []
     status = "" if metrics["success"] else f" — {metrics['summary']}"
@@ -221,7 +235,7 @@ def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
     so sweeps and studies compile each model variant once per worker."""
     mj = _mujoco_table(config)
     with callbacks_suspended():
-        spec = apply_overrides(load_spec(mj.model), mj.overrides)
+        spec = add_joint_actuators(apply_overrides(load_spec(mj.model), mj.overrides), mj)
         spec.nuserdata = spec.nuserdata + _userdata(config)
         return configured_model(mj, compile_spec(spec))
 
@@ -272,29 +286,46 @@ def _mujoco_table(config: ExperimentConfig) -> MujocoConfig:
     return config.mujoco
 
 
-def mujoco_plant(config: ExperimentConfig, model: mujoco.MjModel | None = None) -> MujocoPlant:
+def mujoco_plant(config: ExperimentConfig, model: mujoco.MjModel | None = None
+                 ) -> MujocoPlant | JointsPlant:
     """The experiment's MuJoCo plant on ``model`` (default: :func:`cached_model`), used as
-    it is when it has the config's step and integrator, else on a configured copy."""
+    it is when it has the config's step and integrator, else on a configured copy; a
+    :class:`JointsPlant` for a multi-joint spec."""
     mj = _mujoco_table(config)
     if model is None:
         model = cached_model(config)
     if (mj.integrator in INTEGRATORS and model.opt.timestep == mj.physics_step
             and model.opt.integrator == INTEGRATORS[mj.integrator]):
+        if mj.multi:
+            return JointsPlant(model, joints=[j.name for j in mj.joints],
+                               actuators=[j.actuator_name for j in mj.joints],
+                               motors=[j.motor for j in mj.joints])
         return MujocoPlant(model, joint=mj.joint, actuator=mj.actuator, motor=mj.motor)
     return MujocoPlant.from_config(mj, model)  # compiles here, before any callback of ours
 
 
 def mujoco_settings(config: ExperimentConfig, *, duration: float | None = None,
-                    seed: int | None = None) -> MujocoSettings:
-    """The experiment's [simulation] and [mujoco] tables as the MuJoCo loop's settings."""
+                    seed: int | None = None) -> MujocoSettings | tuple[MujocoSettings, ...]:
+    """The experiment's [simulation] and [mujoco] tables as the MuJoCo loop's settings; for
+    a multi-joint spec one per joint (joint j's noise from seed + j, its own state bound
+    and control limit, else the simulation's; every joint gets the input and output
+    disturbances, joint 1's settings alone the dynamics pushes, applied once)."""
     mj, sim = _mujoco_table(config), config.simulation
-    return MujocoSettings(
+    base = MujocoSettings(
         duration=sim.duration if duration is None else float(duration),
         control_period=mj.control_period, noise_variance=sim.noise_variance,
         noise_period=sim.noise_period, seed=sim.seed if seed is None else int(seed),
         control_bound=sim.control_bound, control_limit=sim.control_limit,
         state_bound=mj.state_bound, input_disturbance=mj.input_disturbance,
         disturbances=sim.disturbances)
+    if not mj.multi:
+        return base
+    once = tuple(d for d in base.disturbances if d.entry != "dynamics")
+    return tuple(dataclasses.replace(
+        base, seed=base.seed + i, state_bound=j.state_bound,
+        control_limit=base.control_limit if j.control_limit is None else j.control_limit,
+        disturbances=base.disturbances if i == 0 else once)  # a push is applied once
+        for i, j in enumerate(mj.joints))
 
 
 def rollout_mujoco(
@@ -327,6 +358,7 @@ def rollout_mujoco(
     plant = mujoco_plant(config, model)
     settings = mujoco_settings(config, duration=duration, seed=seed)
     meta = {"experiment": config.name, "model": mj.model, "integrator": mj.integrator}
-    return simulate_mujoco(plant, law, config.reference, np.array(config.x0, dtype=float),
+    reference = config.references if config.multi else config.reference
+    return simulate_mujoco(plant, law, reference, np.array(config.x0, dtype=float),
                            settings, progress=progress, on_step=on_step, engine=engine,
                            meta=meta)

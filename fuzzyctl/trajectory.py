@@ -24,9 +24,11 @@ class Trajectory:
     Attributes:
         t: times (s), shape (K,).
         x: true plant states, shape (K, n).
-        y: measured output x_1 + noise, shape (K,).
-        y_m: reference, shape (K,).
-        u: control applied from t_k on, shape (K,).
+        y: measured output x_1 + noise, shape (K,) (a multi-joint run: (K, N), one
+            column per joint; x, z and adaptive then hold the joints' columns side by side,
+            ``meta["joints"]`` says where: :meth:`joint`).
+        y_m: reference, shape (K,) (multi-joint: (K, N)).
+        u: control applied from t_k on, shape (K,) (multi-joint: (K, N)).
         z: the law's error variables z_1..z_n, shape (K, n).
         adaptive: adaptive states (psi_1, thetahat_1, ... or IAFC parameters), shape (K, p).
         success: False when the rollout stopped early; ``message`` says why.
@@ -56,9 +58,54 @@ class Trajectory:
     actuator_force: np.ndarray | None = None
 
     @property
+    def joints(self) -> list[dict] | None:
+        """A multi-joint run's layout (``meta["joints"]``: each joint's names, columns of
+        x / z (``states``) and adaptive, bounds), else None."""
+        joints = self.meta.get("joints")
+        return joints if isinstance(joints, list) else None
+
+    @property
     def error(self) -> np.ndarray:
-        """Tracking error x_1 - y_m (true output)."""
-        return self.x[:, 0] - self.y_m
+        """Tracking error x_1 - y_m (true output); a multi-joint run's has one column per
+        joint, q_j - y_m^j."""
+        if self.joints is None:
+            return self.x[:, 0] - self.y_m
+        return self.x[:, [j["states"][0] for j in self.joints]] - self.y_m
+
+    def joint(self, which: int | str) -> Trajectory:
+        """Joint ``which`` (index or name) of a multi-joint run as a single-joint
+        trajectory: its x^j, y_j, y_m^j, u_j, z^j, adaptive^j and actuator force, the
+        run's qpos, contacts and limits, and a meta with the joint's own bounds. A run
+        stopped by another joint stops this one early ("stopped_early").
+
+        Raises:
+            ValueError: not a multi-joint run, or no such joint (the joints are listed).
+        """
+        joints = self.joints
+        if joints is None:
+            raise ValueError("not a multi-joint run (meta has no 'joints')")
+        names = [j["joint"] for j in joints]
+        if isinstance(which, str):
+            if which not in names:
+                raise ValueError(f"no joint {which!r} in this run; its joints: {names}")
+            which = names.index(which)
+        if not 0 <= which < len(joints):
+            raise ValueError(f"joint index {which} outside 0..{len(joints) - 1} ({names})")
+        entry = joints[which]
+        (x0, x1), (a0, a1) = entry["states"], entry["adaptive"]
+        meta = {k: v for k, v in self.meta.items() if k not in ("joints", "joint", "actuator")}
+        meta |= {k: v for k, v in entry.items() if k not in ("states", "adaptive")}
+        stop = self.meta.get("stop")
+        if isinstance(stop, dict) and stop.get("joint") not in (None, entry["joint"]):
+            meta["stop"] = {"criterion": "stopped_early", "t": stop["t"],
+                            "detail": f"the run stopped: {stop.get('detail', '')}"}
+        force = self.actuator_force
+        return Trajectory(
+            t=self.t, x=self.x[:, x0:x1], y=self.y[:, which], y_m=self.y_m[:, which],
+            u=self.u[:, which], z=self.z[:, x0:x1], adaptive=self.adaptive[:, a0:a1],
+            success=self.success, message=self.message, meta=meta, qpos=self.qpos,
+            contacts=self.contacts, limits=self.limits,
+            actuator_force=None if force is None else force[:, which])
 
     def __len__(self) -> int:
         return len(self.t)

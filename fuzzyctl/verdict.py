@@ -189,7 +189,8 @@ def _actuator_bounds(model: mujoco.MjModel, aid: int, motor: bool) -> dict[str, 
 
 
 def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | None = None,
-                 *, motor: bool = False, tip_bound: float | None = TIP_BOUND) -> Bounds:
+                 *, motor: bool = False, tip_bound: float | None = TIP_BOUND,
+                 held: Sequence[int] = ()) -> Bounds:
     """The bounds of every degree of freedom of ``model``, as plain JSON data.
 
     Args:
@@ -202,6 +203,8 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
             (:func:`upright_angle` within pi/2 of its zero, the other joints at their
             zero): the controlled pole, and a passive one such as an acrobot's shoulder
             upright at zero; None leaves such hinges bounded by their ranges only.
+        held: joint ids a controller holds (the listed joints of a multi-joint run): an
+            arm's joint is bounded by its range, not by a tip bound around upright.
 
     Returns:
         ``joint`` (name), ``x1`` ({low, high, source}: the controlled joint's bound, None
@@ -243,7 +246,7 @@ def model_bounds(model: mujoco.MjModel, joint: str | int, actuator: str | int | 
         elif limited:
             entry["range"] = [float(v) for v in model.jnt_range[j]]
             entry["source"] = f"a {kind} joint's angle limit (not checked per qpos)"
-        if kind == "hinge" and tip_bound is not None:
+        if kind == "hinge" and tip_bound is not None and j not in held:
             top = upright_angle(model, j)
             q0 = float(model.qpos0[qadr])
             if top is not None and abs(_wrap(top - q0)) < math.pi / 2:
@@ -591,4 +594,61 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
         "summary": summary, "failed": failed, "criteria": checked,
         "saturation_fraction": sat, "chattering_hz": chatter, "max_control": max_u,
         "control_energy": energy, "passive_ranges": passive_ranges, "warnings": warnings,
+    }
+
+
+def joint_view(traj: Trajectory, which: int | str) -> Trajectory:
+    """Joint ``which`` of a multi-joint run as the verdict judges it: the
+    :meth:`~fuzzyctl.trajectory.Trajectory.joint` view with bounds that leave out the other
+    listed joints (each is judged in its own view; the joints no controller sees stay in
+    every view) and, for ``on_limit``, this joint's own range ends (from qpos) in place of
+    the model-wide count of active limits."""
+    view = traj.joint(which)
+    bounds = view.meta.get("bounds")
+    if not isinstance(bounds, Mapping):
+        return view
+    listed = {j["joint"] for j in traj.joints or ()} - {view.meta["joint"]}
+    bounds = dict(bounds) | {"joints": [j for j in bounds["joints"]
+                                        if j["name"] not in listed]}
+    view.meta = view.meta | {"bounds": bounds}
+    qpos = _qpos(view)
+    if view.limits is not None and qpos is not None:
+        own = [j for j in bounds["joints"] if j["name"] == view.meta["joint"]]
+        active, _ = _at_range_end(qpos, own)
+        view.limits = active.astype(np.int32)
+    return view
+
+
+def joint_verdicts(traj: Trajectory, *, transient: float | None = None
+                   ) -> dict[str, dict[str, Any]]:
+    """A multi-joint run's verdict per joint: :func:`verdict` of each :func:`joint_view`
+    against that joint's own bounds."""
+    return {j["joint"]: verdict(joint_view(traj, i), transient=transient)
+            for i, j in enumerate(traj.joints or ())}
+
+
+def combined_verdict(per_joint: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The run's verdict from its joints' (:func:`joint_verdicts`, or metrics carrying the
+    verdict's fields): tracked only if every joint tracked; ``failed`` lists each joint's
+    failures (criterion, t, detail, joint), earliest first; the summary names the joint
+    that failed first."""
+    failed = sorted(({**f, "joint": name} for name, v in per_joint.items()
+                     for f in v["failed"]), key=lambda f: f["t"])
+    success = all(v["success"] for v in per_joint.values())
+    if success:
+        summary = "tracked"
+    else:
+        f = failed[0] if failed else {"criterion": "failed", "t": 0.0, "joint": "?"}
+        others = sorted({g["joint"] for g in failed} - {f["joint"]})
+        more = f" (also: {', '.join(others)})" if others else ""
+        summary = f"failed: joint {f['joint']!r}: {f['criterion']} at t = {f['t']:.3f} s{more}"
+    saturation = [v["saturation_fraction"] for v in per_joint.values()
+                  if v.get("saturation_fraction") is not None]
+    return {
+        "success": success, "status": "tracked" if success else "failed",
+        "summary": summary, "failed": failed,
+        "saturation_fraction": max(saturation) if saturation else None,
+        "chattering_hz": max((v["chattering_hz"] for v in per_joint.values()), default=0.0),
+        "warnings": [f"joint {name!r}: {w}" for name, v in per_joint.items()
+                     for w in v["warnings"]],
     }

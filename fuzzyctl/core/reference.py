@@ -1,4 +1,5 @@
-"""Reference signals y_m(t) with their exact time derivatives (paper Sec. 6)."""
+"""Reference signals y_m(t) with their exact time derivatives (paper Sec. 6): sine sums
+(:class:`SineSum`) and joint-space trajectories through waypoints (:class:`Waypoints`)."""
 
 from __future__ import annotations
 
@@ -73,6 +74,10 @@ class SineSum:
                 f"{n}, {len(self.frequencies)}, {len(self.phases)}"
             )
 
+    def reference_kernel(self) -> Reference:
+        """The sum as a closed loop's reference (:class:`Reference`, no path)."""
+        return sine_reference(self)
+
     def kernel(self) -> Signal:
         a = np.asarray(self.amplitudes, dtype=float)
         p = np.asarray(self.phases, dtype=float) if self.phases else np.zeros_like(a)
@@ -90,3 +95,149 @@ class SineSum:
         w = np.asarray(self.frequencies, dtype=float)
         p = np.asarray(self.phases, dtype=float) if self.phases else np.zeros_like(a)
         return self.offset + np.sum(a * np.sin(np.multiply.outer(t, w) + p), axis=-1)
+
+
+# ------------------------------------------------- joint-space trajectories (issue 12)
+
+
+class Reference(NamedTuple):
+    """A reference packed for the closed loop: a sine sum plus a piecewise polynomial
+    (none: ``breaks`` empty). Segment i covers [breaks[i], breaks[i + 1]] with
+    y = sum_k coefficients[i, k] (t - breaks[i])^k; before the first break the path holds
+    its first value, after the last ``final``."""
+
+    sines: Signal
+    breaks: np.ndarray
+    coefficients: np.ndarray
+    final: float
+
+
+_NO_BREAKS = np.zeros(0)
+_NO_PIECES = np.zeros((0, 6))
+
+
+@njit(**INLINE)
+def reference_derivatives(ref, t, out):
+    """[y_m, y_m', ..., y_m^(len(out) - 1)] at t into out: the sine sum's
+    (:func:`signal_derivatives`) plus the path's, each derivative of the polynomial exact
+    (d^j/dt^j tau^k = k!/(k-j)! tau^(k-j))."""
+    signal_derivatives(ref.sines, t, out)
+    m = ref.breaks.shape[0]
+    if m == 0:
+        return
+    if t >= ref.breaks[m - 1]:
+        out[0] += ref.final
+        return
+    if t <= ref.breaks[0]:
+        out[0] += ref.coefficients[0, 0]
+        return
+    i = 0
+    while i + 2 < m and t >= ref.breaks[i + 1]:
+        i += 1
+    tau = t - ref.breaks[i]
+    for j in range(out.shape[0]):
+        acc = 0.0
+        for k in range(ref.coefficients.shape[1] - 1, j - 1, -1):  # Horner in tau
+            falling = 1.0
+            for r in range(j):
+                falling *= k - r
+            acc = acc * tau + ref.coefficients[i, k] * falling
+        out[j] += acc
+
+
+@njit(**JIT)
+def _reference_derivatives(ref, t, out):
+    reference_derivatives(ref, t, out)
+
+
+def sine_reference(sines: SineSum) -> Reference:
+    """A sine sum as a loop reference (no path)."""
+    return Reference(sines.kernel(), _NO_BREAKS, _NO_PIECES, 0.0)
+
+
+TRAJECTORY_KINDS = ("minimum_jerk", "cubic")
+
+
+@dataclass(frozen=True)
+class Waypoints:
+    """A joint-space trajectory through ``positions`` at ``times`` (s, increasing).
+
+    ``kind``:
+
+    * ``"minimum_jerk"``: rest to rest on every segment, y = y_a + (y_b - y_a)
+      (10 s^3 - 15 s^4 + 6 s^5), s = (t - t_a) / (t_b - t_a): zero velocity and
+      acceleration at each waypoint (Flash & Hogan 1985), jerk piecewise continuous;
+    * ``"cubic"``: the C^2 cubic spline through the waypoints with zero velocity at the
+      first and the last (scipy's ``CubicSpline(bc_type="clamped")``); its jerk is
+      piecewise constant, and its acceleration jumps where it meets the holds before the
+      first and after the last waypoint.
+
+    Before ``times[0]`` the reference holds ``positions[0]``, after ``times[-1]`` the last
+    position. Units are the joint's (rad or m).
+    """
+
+    times: tuple[float, ...]
+    positions: tuple[float, ...]
+    kind: str = "minimum_jerk"
+
+    def __post_init__(self) -> None:
+        if self.kind not in TRAJECTORY_KINDS:
+            raise ConfigError(f"unknown trajectory kind {self.kind!r}; available: "
+                              f"{', '.join(TRAJECTORY_KINDS)}")
+        if len(self.times) != len(self.positions) or len(self.times) < 2:
+            raise ConfigError(
+                f"a trajectory needs >= 2 waypoints with one time per position, got "
+                f"{len(self.times)} times and {len(self.positions)} positions")
+        t = np.asarray(self.times, dtype=float)
+        if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+            raise ConfigError(f"trajectory times must be finite and increasing, got "
+                              f"{list(self.times)}")
+        if not np.all(np.isfinite(np.asarray(self.positions, dtype=float))):
+            raise ConfigError(f"trajectory positions must be finite, got "
+                              f"{list(self.positions)}")
+
+    @property
+    def offset(self) -> float:
+        """Where the trajectory starts (the centre a derived design uses, as a sine sum's
+        offset)."""
+        return float(self.positions[0])
+
+    def coefficients(self) -> np.ndarray:
+        """(segments, 6) polynomial coefficients in t - t_a, lowest power first."""
+        t = np.asarray(self.times, dtype=float)
+        y = np.asarray(self.positions, dtype=float)
+        out = np.zeros((len(t) - 1, 6))
+        if self.kind == "minimum_jerk":
+            span, rise = np.diff(t), np.diff(y)
+            out[:, 0] = y[:-1]
+            out[:, 3] = 10.0 * rise / span**3
+            out[:, 4] = -15.0 * rise / span**4
+            out[:, 5] = 6.0 * rise / span**5
+            return out
+        from scipy.interpolate import CubicSpline
+
+        spline = CubicSpline(t, y, bc_type="clamped")
+        out[:, :4] = spline.c[::-1].T  # scipy: highest power first
+        return out
+
+    def reference_kernel(self) -> Reference:
+        return Reference(SineSum().kernel(), np.asarray(self.times, dtype=float),
+                         np.ascontiguousarray(self.coefficients()), float(self.positions[-1]))
+
+    def derivatives(self, t: float, order: int = 2) -> np.ndarray:
+        """[y_m, y_m', ..., y_m^(order)] at time t."""
+        out = np.empty(order + 1)
+        _reference_derivatives(self.reference_kernel(), float(t), out)
+        return out
+
+    def __call__(self, t: float | np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        kernel = self.reference_kernel()
+        flat = np.array([_value(kernel, float(v)) for v in t.ravel()])
+        return flat.reshape(t.shape)
+
+
+def _value(kernel: Reference, t: float) -> float:
+    out = np.empty(1)
+    _reference_derivatives(kernel, t, out)
+    return float(out[0])

@@ -35,6 +35,22 @@ class ControlLaw(Protocol):
     ) -> LawOutput: ...
 
 
+class JointShape:
+    """One joint of a multi-joint law written in Python (a baseline such as computed
+    torque): the order of its chain, no adaptive state. Such a law has ``laws``, one
+    JointShape per joint, and is called as ``law(t, x, adaptive, refs)`` on the stacked x
+    with one row of refs per joint, returning u with one entry per joint (it runs on the
+    MuJoCo callback engine)."""
+
+    def __init__(self, order: int) -> None:
+        self.order = int(order)
+
+    n_adapted = 0
+
+    def initial_adaptive_state(self) -> np.ndarray:
+        return np.zeros(0)
+
+
 class LawWrapper:
     """Base for a law that wraps another: forwards order, n_adapted and the initial
     adaptive state to ``self.law`` (a saturation, a compiled copy, a test recorder)."""

@@ -29,7 +29,7 @@ from typing import Literal, NamedTuple
 import numba
 import numpy as np
 
-from fuzzyctl.core.reference import SineSum, signal_derivatives
+from fuzzyctl.core.reference import SineSum, Waypoints, reference_derivatives
 from fuzzyctl.core.taylor import compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.laws.kernel import PythonLaw, alpha_buffer, evaluate, runnable, uses_jet_arrays
@@ -184,7 +184,7 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
             if run_law:
                 for i in range(n):
                     st.seen[i] = xs[i] + st.offsets[i]
-                signal_derivatives(plan.reference, t + c * h, st.ref)
+                reference_derivatives(plan.reference, t + c * h, st.ref)
                 u = loop.limited(
                     evaluate(law, t + c * h, st.seen, as_, st.ref, st.rate, st.z, st.alphas),
                     plan)
@@ -254,7 +254,8 @@ class AnalyticRun:
         self.plan = loop.LoopPlan(
             h=float(h), steps=steps, substeps=substeps, noise_steps=noise_steps,
             control_bound=float(settings.control_bound), state_bound=self.bound,
-            reference=reference.kernel(), disturbances=disturbances, motor=np.zeros(0),
+            reference=reference.reference_kernel(), disturbances=disturbances,
+            motor=np.zeros(0),
             control_limit=settings.limit)
         self.st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(self.kernel))
         self.log = loop.new_log(steps, n, a0.shape[0])
@@ -316,7 +317,7 @@ class AnalyticRun:
 def simulate(
     plant: StrictFeedbackPlant,
     law: ControlLaw,
-    reference: SineSum,
+    reference: SineSum | Waypoints,
     x0: np.ndarray,
     settings: SimulationSettings,
     *,

@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from fuzzyctl.core.reference import Signal, signal_derivatives
+from fuzzyctl.core.reference import Reference, reference_derivatives
 from fuzzyctl.core.taylor import INLINE
 from fuzzyctl.laws.kernel import evaluate
 from fuzzyctl.plants.motor import motor_step
@@ -43,8 +43,9 @@ class LoopPlan(NamedTuple):
         h: step (s); steps: samples 0..steps; substeps: steps per control period;
         noise_steps: steps per sample of the measurement noise (for the record);
         control_bound: |u| above this is divergence; state_bound: per-state bound;
-        reference: y_m; disturbances: every disturbance of the run, on the input (volts
-        with a motor, else the actuator's force or torque), the output and the dynamics
+        reference: y_m (a sine sum and/or a path through waypoints); disturbances: every
+        disturbance of the run, on the input (volts with a motor, else the actuator's
+        force or torque), the output and the dynamics
         (:func:`fuzzyctl.sim.disturbance.pack`); motor: [K_m, H, 1 - exp(-h H / M)] or
         empty; control_limit: the law's u is clipped to +-control_limit (an amplifier's
         limit; inf for none), and the clipped u is what is applied and recorded.
@@ -56,7 +57,7 @@ class LoopPlan(NamedTuple):
     noise_steps: int
     control_bound: float
     state_bound: np.ndarray
-    reference: Signal
+    reference: Reference
     disturbances: DisturbancePlan
     motor: np.ndarray
     control_limit: float = np.inf
@@ -122,7 +123,7 @@ def begin_sample(k, x, plan, st):
     measurement(plan.disturbances, k, t, st.offsets)
     for i in range(x.shape[0]):
         st.seen[i] = x[i] + st.offsets[i]
-    signal_derivatives(plan.reference, t, st.ref)
+    reference_derivatives(plan.reference, t, st.ref)
     due = k % plan.substeps == 0
     if due:
         copy_into(st.adaptive, st.adaptive_next)

@@ -60,11 +60,12 @@ from __future__ import annotations
 
 import copy
 import ctypes
+import dataclasses
 import glob
 import os
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -75,9 +76,10 @@ import numba
 import numpy as np
 from numba import cfunc, njit, types
 
-from fuzzyctl.core.reference import Signal, SineSum, signal_value
+from fuzzyctl.core.reference import Signal, SineSum, Waypoints, signal_value
 from fuzzyctl.core.taylor import INLINE, JIT, compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
+from fuzzyctl.laws.decentralised import DecentralisedAFBC
 from fuzzyctl.laws.kernel import (
     PythonLaw,
     alpha_buffer,
@@ -87,7 +89,7 @@ from fuzzyctl.laws.kernel import (
     uses_jet_arrays,
 )
 from fuzzyctl.laws.protocol import ControlLaw
-from fuzzyctl.mujoco_plant import MujocoPlant
+from fuzzyctl.mujoco_plant import JointsPlant, MujocoPlant
 from fuzzyctl.plants.motor import limited_torque, limited_voltage
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import reference_order, whole_steps
@@ -111,8 +113,9 @@ StepObserver = Callable[[mujoco.MjModel, mujoco.MjData, int], None]
 
 
 class _ControlDiverged(Exception):
-    """Raised inside the callback for a singular control; the loop turns it into a
-    DivergenceError (the callback cannot build the partial trajectory's message context)."""
+    """Raised inside the callback for a singular control (args: status, joint); the loop
+    turns it into a DivergenceError (the callback cannot build the partial trajectory's
+    message context)."""
 
 
 class CallbackNotCalledError(FuzzyctlError, RuntimeError):
@@ -120,24 +123,41 @@ class CallbackNotCalledError(FuzzyctlError, RuntimeError):
     ``mjcb_control`` during the run (only :func:`fuzzyctl.sim.callback.control_callback` may)."""
 
 
+class Joints(NamedTuple):
+    """The controlled joints of a run, each with its own loop (one entry per joint): the
+    single-joint plant, compiled law, plan, state and log, and the joint's qpos / qvel /
+    ctrl / actuator indices as arrays the compiled loop indexes by joint."""
+
+    plants: tuple[MujocoPlant, ...]
+    kernels: tuple
+    plans: tuple[loop.LoopPlan, ...]
+    sts: tuple[loop.LoopState, ...]
+    logs: tuple[loop.Log, ...]
+    jq: np.ndarray
+    jv: np.ndarray
+    ic: np.ndarray
+    actuators: np.ndarray
+
+
 class _ClosedLoop:
     """The callback engine: controller, adaptive and motor state, driven by mjcb_control.
 
-    The compiled sample step does the work (:func:`_sample`); a law written in Python runs
-    between :func:`fuzzyctl.sim.loop.begin_sample` and ``end_sample``."""
+    The compiled sample step does the work (:func:`_sample`), once per joint; a law
+    written in Python (one joint) runs between :func:`fuzzyctl.sim.loop.begin_sample` and
+    ``end_sample``."""
 
-    def __init__(self, plant: MujocoPlant, data: mujoco.MjData, law: ControlLaw,
-                 plan: loop.LoopPlan, st: loop.LoopState, log: loop.Log, kernel,
-                 qpos: np.ndarray, mode: int, context: np.ndarray) -> None:
-        self.plant, self.model, self.data = plant, plant.model, data
-        self.law, self.plan, self.st, self.log, self.kernel = law, plan, st, log, kernel
-        self.jq, self.jv, self.ic = plant.indices
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, law: ControlLaw,
+                 joints: Joints, qpos: np.ndarray, mode: int, context: np.ndarray) -> None:
+        self.model, self.data, self.law, self.joints = model, data, law, joints
+        self.plan, self.st = joints.plans[0], joints.sts[0]  # the steps; the staged joint
         self.previous: Callable | None = None  # the callback installed before ours
         self.armed: int | None = None
         self.mode, self.context = mode, context  # what changes inside a step, its state
         self.qpos = qpos  # every joint at each sample, for videos
+        kernel = joints.kernels[0]
         self.sample = _SAMPLE[uses_jet_arrays(kernel)] if kernel is not None else None
-        self.python = PythonLaw(law) if kernel is None else None
+        self.multi = isinstance(getattr(law, "laws", None), tuple)  # a law of N joints
+        self.python = PythonLaw(law) if kernel is None and not self.multi else None
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         if model is not self.model or data is not self.data:
@@ -150,36 +170,74 @@ class _ClosedLoop:
             return
         k, self.armed = self.armed, None
         self.qpos[k] = data.qpos
-        if self.kernel is not None:
-            status = self.sample(k, data.qpos, data.qvel, self.jq, self.jv, self.kernel,
-                                 self.plan, self.st, self.log)
+        js = self.joints
+        bad = None
+        if self.sample is not None:
+            for j in range(len(js.plans)):  # every joint samples (and logs) before a failure
+                status = self.sample(k, data.qpos, data.qvel, js.jq[j], js.jv[j],
+                                     js.kernels[j], js.plans[j], js.sts[j], js.logs[j])
+                if status != loop.OK and bad is None:
+                    bad = (status, j)
+        elif self.multi:
+            bad = self._python_joints(k, data)
         else:
             status = self._python_sample(k, data)
-        if status != loop.OK:
-            raise _ControlDiverged(status)
+            bad = None if status == loop.OK else (status, 0)
+        if bad is not None:
+            raise _ControlDiverged(*bad)
         if k == self.plan.steps:  # the last sample: recorded, nothing more to actuate
             if self.mode != NO_STAGES:  # the command after the last step, as compiled
                 self._stage(data)
             return
-        command = _actuation(k, data.qvel[self.jv], self.plan, self.st)
-        if self.mode != NO_STAGES:  # this call is the step's first stage
+        commands = [_actuation(k, data.qvel[js.jv[j]], js.plans[j], js.sts[j])
+                    for j in range(len(js.plans))]
+        if self.mode != NO_STAGES:  # this call is the step's first stage (one joint)
             _arm(self.context, k, self.plan, self.st)
-            command = stage_command(self.context, data.time, data.qvel[self.jv])
-        data.ctrl[self.ic] = command
+            commands[0] = stage_command(self.context, data.time, data.qvel[js.jv[0]])
+        for j, command in enumerate(commands):
+            data.ctrl[js.ic[j]] = command
 
     def _stage(self, data: mujoco.MjData) -> None:
-        command = stage_command(self.context, data.time, data.qvel[self.jv])
+        js = self.joints
+        command = stage_command(self.context, data.time, data.qvel[js.jv[0]])
         if np.isfinite(command):
-            data.ctrl[self.ic] = command
+            data.ctrl[js.ic[0]] = command
 
     def _python_sample(self, k: int, data: mujoco.MjData) -> int:
-        st = self.st
-        due = _begin(k, data.qpos, data.qvel, self.jq, self.jv, self.plan, st)
+        st, js = self.st, self.joints
+        due = _begin(k, data.qpos, data.qvel, js.jq[0], js.jv[0], self.plan, st)
         u = st.held[loop.U]
         if due:
             u = evaluate(self.python, k * self.plan.h, st.seen, st.adaptive, st.ref, st.rate,
                          st.z, st.alphas)
-        return _end(k, due, u, self.plan, st, self.log)
+        return _end(k, due, u, self.plan, st, js.logs[0])
+
+    def _python_joints(self, k: int, data: mujoco.MjData) -> tuple[int, int] | None:
+        """Sample k of a multi-joint law in Python: every joint's measurement, one call of
+        the law on the stacked (x, adaptive) and refs (one row per joint), every joint's
+        end of sample; the first failing (status, joint) or None."""
+        js, t = self.joints, k * self.plan.h
+        dues = [_begin(k, data.qpos, data.qvel, js.jq[j], js.jv[j], js.plans[j], js.sts[j])
+                for j in range(len(js.plans))]
+        us = [st.held[loop.U] for st in js.sts]
+        if any(dues):
+            out = self.law(t, np.concatenate([st.seen for st in js.sts]),
+                           np.concatenate([st.adaptive for st in js.sts]),
+                           np.array([st.ref for st in js.sts]))
+            rate, z = (np.asarray(v, dtype=float) for v in (out.adaptive_rate, out.z))
+            a_at = x_at = 0
+            for j, st in enumerate(js.sts):
+                a_end, x_end = a_at + st.rate.shape[0], x_at + st.z.shape[0]
+                if dues[j]:
+                    st.rate[:], st.z[:] = rate[a_at:a_end], z[x_at:x_end]
+                    us[j] = float(out.u[j])
+                a_at, x_at = a_end, x_end
+        bad = None
+        for j in range(len(js.plans)):
+            status = _end(k, dues[j], us[j], js.plans[j], js.sts[j], js.logs[j])
+            if status != loop.OK and bad is None:
+                bad = (status, j)
+        return bad
 
 
 @njit(**INLINE)
@@ -453,13 +511,13 @@ class PhysicsLog(NamedTuple):
     qpos: np.ndarray  # every joint at t_k, for videos
     contacts: np.ndarray  # data.ncon during the step from t_k
     limits: np.ndarray  # data.nl (active joint-limit constraints) during the step from t_k
-    actuator_force: np.ndarray  # the controlled actuator's force during the step from t_k
+    actuator_force: np.ndarray  # each controlled actuator's force during the step from t_k
 
 
-def _physics_log(steps: int, nq: int) -> PhysicsLog:
+def _physics_log(steps: int, nq: int, n_joints: int = 1) -> PhysicsLog:
     count = steps + 1
     return PhysicsLog(np.empty((count, nq)), np.zeros(count, np.int32),
-                      np.zeros(count, np.int32), np.zeros(count))
+                      np.zeros(count, np.int32), np.zeros((count, n_joints)))
 
 
 # data.ncon, ne, nf, nl, nefc: consecutive ints after data.timer in mjData (mjdata.h)
@@ -523,16 +581,17 @@ def _outside(qpos, low, high):
 
 
 @njit(**INLINE)
-def _record_kernel(k, counts, force, actuator, phys):
+def _record_kernel(k, counts, force, actuators, phys):
     phys.contacts[k] = counts[_NCON]
     phys.limits[k] = counts[_NL]
-    phys.actuator_force[k] = force[actuator]
+    for j in range(actuators.shape[0]):
+        phys.actuator_force[k, j] = force[actuators[j]]
 
 
 @njit(**JIT)
-def _record(k, counts, force, actuator, phys):
+def _record(k, counts, force, actuators, phys):
     """Row k of the physics log after the step from t_k (or the last forward at t_K)."""
-    _record_kernel(k, counts, force, actuator, phys)
+    _record_kernel(k, counts, force, actuators, phys)
 
 
 def actuator_torque_range(model: mujoco.MjModel, actuator: int) -> tuple[float, float]:
@@ -546,7 +605,7 @@ def actuator_torque_range(model: mujoco.MjModel, actuator: int) -> tuple[float, 
     return low, high
 
 
-def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum,
+def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum | Waypoints,
           settings: MujocoSettings, seed: int) -> loop.LoopPlan:
     """Check the law fits the plant, turn the periods into whole step counts.
 
@@ -567,8 +626,8 @@ def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum,
     bound = np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (plant.order,))
     return loop.LoopPlan(
         h=h, steps=steps, substeps=substeps, noise_steps=noise_steps,
-        control_bound=float(settings.control_bound), state_bound=np.ascontiguousarray(bound),
-        reference=reference.kernel(),
+        control_bound=float(settings.control_bound), state_bound=np.array(bound, dtype=float),
+        reference=reference.reference_kernel(),
         disturbances=pack(settings.disturbances, h=h, steps=steps, seed=seed,
                           order=plant.order, body_id=body_resolver(plant.model),
                           noise_variance=settings.noise_variance, noise_steps=noise_steps,
@@ -658,42 +717,53 @@ def _staged_callback(m, d):
 
 
 def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, force, jq, jv,
-              ic, actuator, mode, law, plan, st, log, phys, low, high, k0, k1):
-    """Physics steps k0..k1 - 1 of the compiled engine. Returns (status, k): RUNNING at
-    the end of the chunk, OK at the horizon, else the failing step."""
-    warned = st.warned
+              ic, actuators, mode, laws, plans, sts, logs, phys, low, high, k0, k1):
+    """Physics steps k0..k1 - 1 of the compiled engine, every joint j's sample step on
+    (laws[j], plans[j], sts[j], logs[j]). Returns (status, k, j): RUNNING at the end of
+    the chunk, OK at the horizon, else the failing step and joint."""
+    warned = sts[0].warned
     loop.copy_into(warned, warnings)
     end = userdata.shape[0]
-    for k in range(k0, min(k1, plan.steps + 1)):
+    n = jq.shape[0]
+    last = plans[0].steps
+    for k in range(k0, min(k1, last + 1)):
         loop.copy_into(phys.qpos[k], qpos)
-        status = _sample_compiled(k, qpos, qvel, jq, jv, law, plan, st, log)
-        if status != loop.OK:
-            return status, k
-        if k == plan.steps:
+        bad, culprit = loop.OK, 0
+        for j in range(n):  # every joint samples (and logs) before a failure stops the run
+            status = _sample_compiled(k, qpos, qvel, jq[j], jv[j], laws[j], plans[j], sts[j],
+                                      logs[j])
+            if status != loop.OK and bad == loop.OK:
+                bad, culprit = status, j
+        if bad != loop.OK:
+            return bad, k, culprit
+        if k == last:
             _mj_forward(mptr, dptr)  # the contacts at t_K, as the callback engine's
-            _record_kernel(k, counts, force, actuator, phys)
-            return loop.OK, k
-        command = _actuation(k, qvel[jv], plan, st)
+            _record_kernel(k, counts, force, actuators, phys)
+            return loop.OK, k, 0
+        for j in range(n):
+            ctrl[ic[j]] = _actuation(k, qvel[jv[j]], plans[j], sts[j])
         if mode != NO_STAGES:  # the compiled mjcb_control sets each stage's command
-            arm_kernel(userdata, k, plan, st)
-        ctrl[ic] = command
-        apply_wrenches(plan.disturbances, k, k * plan.h, xfrc)
+            arm_kernel(userdata, k, plans[0], sts[0])
+        for j in range(n):  # the dynamics pushes of the step (held over it)
+            apply_wrenches(plans[j].disturbances, k, k * plans[j].h, xfrc)
         _mj_step(mptr, dptr)
-        _record_kernel(k, counts, force, actuator, phys)
+        _record_kernel(k, counts, force, actuators, phys)
         if mode != NO_STAGES and userdata[end - _UD_ARMED] != 0.0:
-            return loop.NOT_CALLED, k
-        if mode == MOTOR_STAGES and not stages_end_kernel(userdata, plan, st):
-            return loop.NOT_CALLED, k
+            return loop.NOT_CALLED, k, 0
+        if mode == MOTOR_STAGES and not stages_end_kernel(userdata, plans[0], sts[0]):
+            return loop.NOT_CALLED, k, 0
         for w in range(warnings.shape[0]):
             if warnings[w] > warned[w]:
-                return loop.WARNED, k
-        status = loop.after_step(_state(qpos, qvel, jq, jv, st, st.held[loop.TORQUE_NEXT]),
-                                 plan, st)
-        if status != loop.OK:
-            return status, k
+                return loop.WARNED, k, 0
+        for j in range(n):
+            st = sts[j]
+            status = loop.after_step(
+                _state(qpos, qvel, jq[j], jv[j], st, st.held[loop.TORQUE_NEXT]), plans[j], st)
+            if status != loop.OK:
+                return status, k, j
         if _outside_kernel(qpos, low, high) >= 0:
-            return loop.OUTSIDE_MODEL, k
-    return loop.RUNNING, min(k1, plan.steps + 1) - 1
+            return loop.OUTSIDE_MODEL, k, 0
+    return loop.RUNNING, min(k1, last + 1) - 1, 0
 
 
 _COMPILED = compile_twice(_compiled, _sample_compiled=_SAMPLE[1])
@@ -703,24 +773,37 @@ ENGINES = ("compiled", "callback")
 class MujocoRun:
     """One closed loop on MuJoCo, set up and advanced in pieces: :func:`simulate_mujoco`
     runs it to the horizon, the Gymnasium environment (:mod:`fuzzyctl.gym_env`) one
-    control period at a time. Arguments, engines and errors as :func:`simulate_mujoco`'s.
+    control period at a time. Arguments, engines and errors as :func:`simulate_mujoco`'s;
+    a :class:`~fuzzyctl.mujoco_plant.JointsPlant` runs one loop per joint (:class:`Joints`).
     """
 
-    def __init__(self, plant: MujocoPlant, law: ControlLaw, reference: SineSum,
-                 x0: np.ndarray, settings: MujocoSettings, *,
+    def __init__(self, plant: MujocoPlant | JointsPlant, law: ControlLaw | DecentralisedAFBC,
+                 reference: SineSum | Waypoints | Sequence[SineSum | Waypoints],
+                 x0: np.ndarray, settings: MujocoSettings | Sequence[MujocoSettings], *,
                  on_step: StepObserver | None = None, engine: str | None = None,
                  meta: dict | None = None) -> None:
         if engine is not None and engine not in ENGINES:
             raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
-        kernel = compiled_kernel(law)
+        self.multi = multi = isinstance(plant, JointsPlant)
+        plants, laws, kernels, references, per_joint = _joint_parts(plant, law, reference,
+                                                                    settings)
+        kernel, first = kernels[0], per_joint[0]
         integrator = mujoco.mjtIntegrator(int(plant.model.opt.integrator))
+        stages = "RK4" if integrator == mujoco.mjtIntegrator.mjINT_RK4 else integrator.name
         x0 = np.asarray(x0, dtype=float)
-        seed = int(settings.seed)
-        self.plan = plan = _plan(plant, law, reference, settings, seed)
+        plans = tuple(_plan(p, lw, r, s, int(s.seed))
+                      for p, lw, r, s in zip(plants, laws, references, per_joint, strict=True))
+        self.plan = plan = plans[0]
+        modes = [stage_mode(p.motor, input_terms(pl.disturbances), stages)
+                 for p, pl in zip(plants, plans, strict=True)]
+        mode = modes[0]
+        if len(plants) > 1 and any(m != NO_STAGES for m in modes):
+            raise ConfigError(
+                "with more than one joint, no joint's command may change inside a physics "
+                "step: drop the periodic input disturbance of a joint without a motor, and "
+                "run motors under Euler or implicitfast (under RK4 the motor torque changes "
+                "at each stage)")
         terms = input_terms(plan.disturbances)
-        mode = stage_mode(plant.motor, terms,
-                          "RK4" if integrator == mujoco.mjtIntegrator.mjINT_RK4
-                          else integrator.name)
         needed = context_size(mode, terms)
         short = plant.model.nuserdata < needed
         if engine is None:
@@ -746,71 +829,90 @@ class MujocoRun:
         self.plant, self.engine, self.mode, self.on_step = plant, engine, mode, on_step
         self.data = data = mujoco.MjData(plant.model)
         plant.set_state(data, x0)  # checks x0; its mj_forward runs with no callback installed
-        alphas = np.zeros(1) if kernel is None else alpha_buffer(kernel)
-        torque0 = float(x0[2]) if plant.motor is not None else 0.0
-        self.st = loop.loop_state(law.initial_adaptive_state(), plant.order,
-                                  reference_order(law) + 1, alphas, torque0, len(data.warning))
-        self.log = loop.new_log(plan.steps, plant.order, self.st.adaptive.shape[0])
-        self.phys = _physics_log(plan.steps, plant.model.nq)
-        bounds = settings.bounds if settings.bounds is not None else _model_bounds(plant)
-        self.low, self.high = bound_arrays(bounds)
-        if plant.motor is not None:  # where the motor saturates (verdict: saturation)
-            volts, t_low, t_high = (float(v) for v in plan.motor[3:6])
-            bounds = bounds | {"motor": {
-                "voltage_limit": volts if np.isfinite(volts) else None,
-                "torque_range": [v if np.isfinite(v) else None for v in (t_low, t_high)]}}
-        self.bounds, self.settings = bounds, settings
+        starts = plant.split(x0) if multi else [x0]
+        sts = tuple(loop.loop_state(
+            lw.initial_adaptive_state(), p.order, reference_order(lw) + 1,
+            np.zeros(1) if kn is None else alpha_buffer(kn),
+            float(xj[2]) if p.motor is not None else 0.0, len(data.warning))
+            for p, lw, kn, xj in zip(plants, laws, kernels, starts, strict=True))
+        logs = tuple(loop.new_log(plan.steps, p.order, st.adaptive.shape[0])
+                     for p, st in zip(plants, sts, strict=True))
+        self.st, self.log = sts[0], logs[0]
+        self.phys = _physics_log(plan.steps, plant.model.nq, len(plants))
+        # an arm's joints are held by their controllers: no tip bound (one joint: as ever)
+        held = tuple(p.joint_id for p in plants) if len(plants) > 1 else ()
+        self.all_bounds = [_joint_bounds(p, s, pl, held)
+                           for p, s, pl in zip(plants, per_joint, plans, strict=True)]
+        self.bounds = self.all_bounds[0]
+        self.low, self.high = bound_arrays(self.bounds)  # the same qpos arrays for all
+        self.joints = joints = Joints(
+            plants, kernels, plans, sts, logs,
+            *(np.array([p.indices[i] for p in plants], dtype=np.int64) for i in range(3)),
+            np.array([p.actuator_id for p in plants], dtype=np.int64))
+        if multi:
+            _check_types(joints)
+        self.settings, self.per_joint = first, per_joint
         h = plan.h
-        self.meta = {
-            "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
-            "actuator": plant.actuator, "timestep": h,
-            "integrator": integrator.name[len("mjINT_"):], "stages": _MODE_NAMES[mode],
-            "control_period": plan.substeps * h, "motor": plant.motor is not None,
-            "noise_variance": settings.noise_variance, "noise_period": plan.noise_steps * h,
-            "seed": seed, "duration": plan.steps * h, "control_limit": settings.control_limit,
-            "bounds": bounds,
-        } | dict(meta or {}) | {"engine": engine,
-                                "law_engine": "python" if kernel is None else "compiled"}
+        name = integrator.name[len("mjINT_"):]
+        if multi:
+            self.meta = {
+                "backend": "mujoco", "law": type(law).__name__, "timestep": h,
+                "integrator": name, "stages": _MODE_NAMES[mode],
+                "noise_variance": first.noise_variance, "seed": int(first.seed),
+                "duration": plan.steps * h,
+            } | _joints_meta(plants, laws, per_joint, plans, self.all_bounds)
+        else:
+            self.meta = {
+                "backend": "mujoco", "law": type(law).__name__, "joint": plant.joint,
+                "actuator": plant.actuator, "timestep": h, "integrator": name,
+                "stages": _MODE_NAMES[mode], "control_period": plan.substeps * h,
+                "motor": plant.motor is not None, "noise_variance": first.noise_variance,
+                "noise_period": plan.noise_steps * h, "seed": int(first.seed),
+                "duration": plan.steps * h, "control_limit": first.control_limit,
+                "bounds": self.bounds,
+            }
+        self.meta |= dict(meta or {}) | {
+            "engine": engine, "law_engine": "python" if kernel is None else "compiled"}
         self.counts = _counts_view(data)
         self.before = _warning_counts(data)
         if engine == "compiled":
             if mode != NO_STAGES:
-                write_context(data.userdata, mode, plant, plan, data._address)
-            self.kernel = kernel
+                write_context(data.userdata, mode, plants[0], plan, data._address)
             self.compiled = _COMPILED[uses_jet_arrays(kernel)]
         else:
             context = np.zeros(max(context_size(mode, terms), 1))
             if mode != NO_STAGES:
-                write_context(context, mode, plant, plan)
+                write_context(context, mode, plants[0], plan)
             self.context = context
-            self.closed = _ClosedLoop(plant, data, law, plan, self.st, self.log, kernel,
-                                      self.phys.qpos, mode, context)
-        self.k, self.status, self.last = 0, loop.RUNNING, -1
+            self.closed = _ClosedLoop(plant.model, data, law, joints, self.phys.qpos, mode,
+                                      context)
+        self.k, self.status, self.last, self.culprit = 0, loop.RUNNING, -1, 0
 
     def advance(self, k1: int) -> bool:
         """Run physics steps up to k1 (exclusive); False once the run has ended (its
         horizon reached, or a stop: :meth:`result` says which)."""
         if self.status == loop.RUNNING and k1 > self.k:
             run = self._compiled_steps if self.engine == "compiled" else self._callback_steps
-            self.status, self.last = run(self.k, k1)
+            self.status, self.last, self.culprit = run(self.k, k1)
             self.k = self.last + 1
         return self.status == loop.RUNNING
 
-    def _compiled_steps(self, k0: int, k1: int) -> tuple[int, int]:
-        plant, data = self.plant, self.data
-        jq, jv, ic = plant.indices
+    def _compiled_steps(self, k0: int, k1: int) -> tuple[int, int, int]:
+        data, js = self.data, self.joints
         with (shared_callback(_native["callback"].ctypes) if self.mode != NO_STAGES
               else nullcontext()):
             return self.compiled(
-                plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
+                self.plant.model._address, data._address, data.qpos, data.qvel, data.ctrl,
                 data.userdata, data.xfrc_applied, data.warning.number, self.counts,
-                data.actuator_force, jq, jv, ic, plant.actuator_id, self.mode, self.kernel,
-                self.plan, self.st, self.log, self.phys, self.low, self.high, k0, k1)
+                data.actuator_force, js.jq, js.jv, js.ic, js.actuators, self.mode,
+                js.kernels, js.plans, js.sts, js.logs, self.phys, self.low, self.high, k0, k1)
 
-    def _callback_steps(self, k0: int, k1: int) -> tuple[int, int]:
-        plant, data, plan, st, closed = self.plant, self.data, self.plan, self.st, self.closed
-        counts, actuator, phys = self.counts, plant.actuator_id, self.phys
-        pushes = bool(np.any(plan.disturbances.rows[:, ENTRY] == DYNAMICS))
+    def _callback_steps(self, k0: int, k1: int) -> tuple[int, int, int]:
+        model, data, plan, js, closed = (self.plant.model, self.data, self.plan, self.joints,
+                                         self.closed)
+        counts, phys = self.counts, self.phys
+        pushes = any(bool(np.any(pl.disturbances.rows[:, ENTRY] == DYNAMICS))
+                     for pl in js.plans)
         with control_callback(closed) as previous:
             closed.previous = previous
             for k in range(k0, min(k1, plan.steps + 1)):
@@ -819,41 +921,52 @@ class MujocoRun:
                 try:
                     if k < plan.steps:
                         if pushes:
-                            _wrenches(plan, k, data.xfrc_applied)
-                        mujoco.mj_step(plant.model, data)
+                            for pl in js.plans:
+                                _wrenches(pl, k, data.xfrc_applied)
+                        mujoco.mj_step(model, data)
                     else:
-                        mujoco.mj_forward(plant.model, data)  # records the last sample
+                        mujoco.mj_forward(model, data)  # records the last sample
                 except _ControlDiverged as error:
-                    return error.args[0], k
+                    status, culprit = error.args
+                    return status, k, culprit
                 if closed.armed is not None:
                     closed.armed = None
-                    return loop.NOT_CALLED, k
-                _record(k, counts, data.actuator_force, actuator, phys)
+                    return loop.NOT_CALLED, k, 0
+                _record(k, counts, data.actuator_force, js.actuators, phys)
                 if self.mode == MOTOR_STAGES and k < plan.steps and not _stages_end(
-                        self.context, plan, st):
-                    return loop.NOT_CALLED, k
+                        self.context, plan, self.st):
+                    return loop.NOT_CALLED, k, 0
                 if k == plan.steps:
-                    return loop.OK, k
+                    return loop.OK, k, 0
                 if _new_warnings(warnings, data):
-                    return loop.WARNED, k
-                x = plant.state(data, st.held[loop.TORQUE_NEXT])
-                if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= plan.state_bound)):
-                    return loop.BAD_STATE, k
-                if not np.all(np.isfinite(st.adaptive_next)):
-                    return loop.BAD_ADAPTIVE, k
+                    return loop.WARNED, k, 0
+                for j, (p, pl, st) in enumerate(zip(js.plants, js.plans, js.sts,
+                                                    strict=True)):
+                    x = p.state(data, st.held[loop.TORQUE_NEXT])
+                    if not (np.all(np.isfinite(x)) and np.all(np.abs(x) <= pl.state_bound)):
+                        return loop.BAD_STATE, k, j
+                    if not np.all(np.isfinite(st.adaptive_next)):
+                        return loop.BAD_ADAPTIVE, k, j
                 if _outside(data.qpos, self.low, self.high) >= 0:
-                    return loop.OUTSIDE_MODEL, k
+                    return loop.OUTSIDE_MODEL, k, 0
                 if self.on_step is not None:
-                    self.on_step(plant.model, data, k)
-        return loop.RUNNING, min(k1, plan.steps + 1) - 1
+                    self.on_step(model, data, k)
+        return loop.RUNNING, min(k1, plan.steps + 1) - 1, 0
 
     def measurement(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x as the law measures it, ref = [y_m, y_m', ...], the true x) at the next
         physics step k: the engines' own :func:`_begin`, which they run again at k and which
-        changes nothing there."""
-        jq, jv, _ = self.plant.indices
-        _begin(self.k, self.data.qpos, self.data.qvel, jq, jv, self.plan, self.st)
-        return self.st.seen.copy(), self.st.ref.copy(), self.st.x.copy()
+        changes nothing there (a multi-joint run: the joints' stacked, refs one row each)."""
+        js, out = self.joints, []
+        for j in range(len(js.plans)):
+            st = js.sts[j]
+            _begin(self.k, self.data.qpos, self.data.qvel, js.jq[j], js.jv[j], js.plans[j],
+                   st)
+            out.append((st.seen.copy(), st.ref.copy(), st.x.copy()))
+        if not self.multi:
+            return out[0]
+        return (np.concatenate([o[0] for o in out]), np.array([o[1] for o in out]),
+                np.concatenate([o[2] for o in out]))
 
     def result(self) -> Trajectory:
         """The trajectory of a finished run (a partial one, not a success, if it is still
@@ -863,16 +976,20 @@ class MujocoRun:
             DivergenceError: the run left its bounds; carries the partial trajectory.
             CallbackNotCalledError: something replaced the control callback during the run.
         """
-        log, plan, meta, data, st = self.log, self.plan, self.meta, self.data, self.st
+        plan, meta, data, js = self.plan, self.meta, self.data, self.joints
         h, steps, status = plan.h, plan.steps, self.status
 
         def trajectory(count: int, *, success: bool, message: str) -> Trajectory:
-            return loop.trajectory(log, count, success=success, message=message, meta=meta,
-                                   physics=self.phys)
+            if self.multi:
+                return loop.trajectory(_stacked(js.logs), count, success=success,
+                                       message=message, meta=meta, physics=self.phys)
+            return loop.trajectory(js.logs[0], count, success=success, message=message,
+                                   meta=meta, physics=self.phys._replace(
+                                       actuator_force=self.phys.actuator_force[:, 0]))
 
         if status == loop.OK:
             return trajectory(steps + 1, success=True, message="completed")
-        k, t_next = self.last, (self.last + 1) * h
+        k, t_next, j = self.last, (self.last + 1) * h, self.culprit
         if status == loop.RUNNING:
             return trajectory(k + 1, success=False, message=f"stopped at t = {k * h:.3f} s")
         if status == loop.NOT_CALLED:
@@ -880,11 +997,13 @@ class MujocoRun:
                 f"MuJoCo did not call the rollout's control callback at step {k}: "
                 "mjcb_control was replaced during the run (use "
                 "fuzzyctl.sim.callback.control_callback, which restores it)")
+        who = f"joint {js.plants[j].joint!r}: " if self.multi else ""
         t_stop, criterion = t_next, "outside_bounds"
         if status == loop.BAD_CONTROL:
             t_stop, criterion = k * h, "control_unbounded"
-            message = (f"control became singular or unbounded (u = {log.u[k]:.3g}, bound "
-                       f"{self.settings.control_bound:g}) at t = {k * h:.3f} s")
+            message = (f"{who}control became singular or unbounded (u = "
+                       f"{js.logs[j].u[k]:.3g}, bound {self.per_joint[j].control_bound:g}) "
+                       f"at t = {k * h:.3f} s")
         elif status == loop.WARNED:
             criterion = "simulation_unstable"
             new = _new_warnings(self.before, data)
@@ -892,26 +1011,28 @@ class MujocoRun:
                        "s (the simulation is unstable; MuJoCo resets the state after a bad "
                        "qacc)")
         elif status == loop.BAD_STATE:
-            x = self.plant.state(data, st.held[loop.TORQUE_NEXT])
+            x = js.plants[j].state(data, js.sts[j].held[loop.TORQUE_NEXT])
             if not np.all(np.isfinite(x)):
                 criterion = "non_finite"
-            message = (f"state {np.array2string(x, precision=3)} left |x| <= "
-                       f"{plan.state_bound} at t = {t_next:.3f} s")
+            message = (f"{who}state {np.array2string(x, precision=3)} left |x| <= "
+                       f"{js.plans[j].state_bound} at t = {t_next:.3f} s")
         elif status == loop.OUTSIDE_MODEL:
             message = _outside_message(self.bounds, data.qpos, t_next)
         else:
             criterion = "non_finite"
-            message = f"adaptive state became non-finite at t = {t_next:.3f} s"
+            message = f"{who}adaptive state became non-finite at t = {t_next:.3f} s"
         meta["stop"] = {"criterion": criterion, "t": t_stop, "detail": message}
+        if self.multi and status not in (loop.WARNED, loop.OUTSIDE_MODEL):
+            meta["stop"]["joint"] = js.plants[j].joint
         raise DivergenceError(message, trajectory(k + 1, success=False, message=message))
 
 
 def simulate_mujoco(
-    plant: MujocoPlant,
-    law: ControlLaw,
-    reference: SineSum,
+    plant: MujocoPlant | JointsPlant,
+    law: ControlLaw | DecentralisedAFBC,
+    reference: SineSum | Waypoints | Sequence[SineSum | Waypoints],
     x0: np.ndarray,
-    settings: MujocoSettings,
+    settings: MujocoSettings | Sequence[MujocoSettings],
     *,
     progress: bool = False,
     on_step: StepObserver | None = None,
@@ -923,13 +1044,20 @@ def simulate_mujoco(
 
     Args:
         plant: the plant; its model is only read (compile it with the userdata the
-            compiled engine needs for a staged disturbance: :func:`userdata_needed`).
-        law: a control law of the plant's order: one with a compiled kernel (the built-in
-            laws, :class:`fuzzyctl.laws.kernel.CompiledLaw`), or one written in Python
-            (callback engine only).
-        reference: y_m.
-        x0: the initial state (q, q') or (q, q', torque).
-        settings: horizon, control period, noise, bounds, limit, input disturbance.
+            compiled engine needs for a staged disturbance: :func:`userdata_needed`). A
+            :class:`~fuzzyctl.mujoco_plant.JointsPlant` runs N joints, each with its own
+            single-joint loop inside the one physics step (decentralised control).
+        law: a control law of the plant's order: a built-in one (compiled), or one
+            written in Python (callback engine only); for a JointsPlant a
+            :class:`~fuzzyctl.laws.decentralised.DecentralisedAFBC`, one law per joint.
+        reference: y_m, a sine sum or a trajectory through waypoints (for a JointsPlant:
+            one per joint).
+        x0: the initial state (q, q') or (q, q', torque); for a JointsPlant each joint's
+            in turn.
+        settings: horizon, control period, noise, bounds, limit, input disturbance. For
+            a JointsPlant one per joint (equal durations), or one for all: joint j then
+            draws its noise from seed + j and a ``state_bound`` of the stacked length is
+            split by joint.
         progress: show a progress bar on a terminal.
         on_step: ``on_step(model, data, k)`` after each physics step (callback engine).
         engine: "compiled", "callback" (module docstring: the same numbers), or None
@@ -942,11 +1070,15 @@ def simulate_mujoco(
     Returns:
         One sample per physics step, t_k = k h for k = 0..round(duration / h); ``u`` is
         the law's (held, limited) output, without the input disturbance; the physics
-        record (qpos, contacts, limits, actuator_force) of every sample.
+        record (qpos, contacts, limits, actuator_force) of every sample. For a
+        JointsPlant y, y_m, u and actuator_force have one column per joint, x, z and
+        adaptive the joints' columns side by side, ``meta["joints"]`` the layout and each
+        joint's bounds (:meth:`~fuzzyctl.trajectory.Trajectory.joint` takes one out).
 
     Raises:
         ConfigError: a period that is not a whole number of physics steps, an x0 or law
-            of the wrong order, an unknown engine, a Python law on the compiled engine.
+            of the wrong order, an unknown engine, a Python law on the compiled engine,
+            a JointsPlant of N > 1 joints with a command that changes inside a step.
         DivergenceError: the run left its bounds; carries the partial trajectory.
         CallbackNotCalledError: something replaced the control callback during the run.
     """
@@ -955,22 +1087,123 @@ def simulate_mujoco(
     return loop.run_to_end(run, desc="mujoco", progress=progress)
 
 
+def _joint_parts(plant, law, reference, settings) -> tuple[tuple, tuple, tuple, tuple, tuple]:
+    """(plants, laws, kernels, references, settings), one entry per joint.
+
+    Raises:
+        ConfigError: a JointsPlant without a DecentralisedAFBC of as many joints, or
+            references / settings that are not one per joint, or of unequal durations.
+    """
+    if not isinstance(plant, JointsPlant):
+        if isinstance(law, DecentralisedAFBC):
+            raise ConfigError("a DecentralisedAFBC runs on a JointsPlant (one law per joint), "
+                              "not on a single-joint MujocoPlant")
+        return (plant,), (law,), (compiled_kernel(law),), (reference,), (settings,)
+    n = plant.n_joints
+    joint_laws = getattr(law, "laws", None)
+    if not isinstance(joint_laws, tuple) or len(joint_laws) != n:
+        raise ConfigError(f"a plant of {n} joints ({', '.join(plant.joints)}) needs a "
+                          f"law of {n} joints (a DecentralisedAFBC, or a Python law with "
+                          f"one JointShape per joint), got {type(law).__name__}"
+                          + (f" of {len(joint_laws)}" if isinstance(joint_laws, tuple)
+                             else ""))
+    for j, (p, lw) in enumerate(zip(plant.plants, joint_laws, strict=True)):
+        if lw.order != p.order:
+            raise ConfigError(f"joint {j + 1} ({p.joint!r}) has order {p.order} "
+                              f"({'with' if p.motor else 'without'} a motor), its law "
+                              f"{lw.order}")
+    references = ((reference,) * n if isinstance(reference, SineSum | Waypoints)
+                  else tuple(reference))
+    if len(references) != n:
+        raise ConfigError(f"{len(references)} references for {n} joints: give one per joint")
+    if isinstance(settings, MujocoSettings):
+        bound = np.asarray(settings.state_bound, dtype=float)
+        split = plant.split(bound) if bound.shape == (plant.order,) else [bound] * n
+        per_joint = tuple(dataclasses.replace(
+            settings, seed=int(settings.seed) + j,
+            state_bound=tuple(float(v) for v in np.atleast_1d(split[j])))
+            for j in range(n))
+    else:
+        per_joint = tuple(settings)
+        if len(per_joint) != n:
+            raise ConfigError(f"{len(per_joint)} settings for {n} joints: give one for all "
+                              "or one per joint")
+        durations = {s.duration for s in per_joint}
+        if len(durations) > 1:
+            raise ConfigError(f"the joints' settings have different durations {durations}: "
+                              "one run has one horizon")
+    kernels = law.kernels() if isinstance(law, DecentralisedAFBC) else (None,) * n
+    return plant.plants, joint_laws, kernels, references, per_joint
+
+
+def _check_types(joints: Joints) -> None:
+    """The compiled loop indexes each joint's kernel, plan, state and log by joint: each
+    kind needs one numba type for all joints."""
+    for what, items in (("compiled laws", joints.kernels), ("loop plans", joints.plans),
+                        ("loop states", joints.sts), ("logs", joints.logs)):
+        kinds = {numba.typeof(item) for item in items}
+        if len(kinds) > 1:
+            raise ConfigError(
+                f"the joints' {what} differ in layout ({len(kinds)} kinds for "
+                f"{', '.join(p.joint for p in joints.plants)}); give every joint the same "
+                "feedforward and the same kind of disturbance bounds")
+
+
+def _joint_bounds(plant: MujocoPlant, settings: MujocoSettings, plan: loop.LoopPlan,
+                  held: tuple[int, ...] = ()) -> dict:
+    """The verdict's bounds of one joint's run, with where its motor saturates; ``held``:
+    the joints of a multi-joint run (bounded by their ranges, no tip bound)."""
+    bounds = settings.bounds if settings.bounds is not None else _model_bounds(plant, held)
+    if plant.motor is not None:  # where the motor saturates (verdict: saturation fraction)
+        volts, t_low, t_high = (float(v) for v in plan.motor[3:6])
+        bounds = bounds | {"motor": {
+            "voltage_limit": volts if np.isfinite(volts) else None,
+            "torque_range": [v if np.isfinite(v) else None for v in (t_low, t_high)]}}
+    return bounds
+
+
+def _joints_meta(plants, laws, per_joint, plans, bounds) -> dict:
+    """meta["joints"]: each joint's names, columns (states: of x and z, adaptive) and
+    bounds, for :meth:`fuzzyctl.trajectory.Trajectory.joint`."""
+    out, x_at, a_at = [], 0, 0
+    for p, lw, s, pl, b in zip(plants, laws, per_joint, plans, bounds, strict=True):
+        size = lw.initial_adaptive_state().shape[0]
+        out.append({
+            "joint": p.joint, "actuator": p.actuator, "motor": p.motor is not None,
+            "states": [x_at, x_at + p.order], "adaptive": [a_at, a_at + size],
+            "control_period": pl.substeps * pl.h, "noise_period": pl.noise_steps * pl.h,
+            "control_limit": s.control_limit, "seed": int(s.seed), "bounds": b})
+        x_at, a_at = x_at + p.order, a_at + size
+    return {"joints": out, "joint": [p.joint for p in plants],
+            "actuator": [p.actuator for p in plants]}
+
+
+def _stacked(logs: tuple[loop.Log, ...]) -> loop.Log:
+    """The joints' logs side by side (one column per joint of y, y_m, u)."""
+    return loop.Log(
+        logs[0].t, np.hstack([lg.x for lg in logs]),
+        np.column_stack([lg.y for lg in logs]), np.column_stack([lg.y_m for lg in logs]),
+        np.column_stack([lg.u for lg in logs]), np.hstack([lg.z for lg in logs]),
+        np.hstack([lg.adaptive for lg in logs]))
+
+
 _BOUNDS: OrderedDict[tuple, tuple[mujoco.MjModel, dict]] = OrderedDict()
 _BOUNDS_KEPT = 32
 
 
-def _model_bounds(plant: MujocoPlant) -> dict:
+def _model_bounds(plant: MujocoPlant, held: tuple[int, ...] = ()) -> dict:
     """:func:`fuzzyctl.verdict.model_bounds` of the plant, once per model (a sweep reuses
     the per-process model; ~120 mj_forward calls otherwise at every run). A copy: callers
     may add to it."""
-    key = (plant.model._address, plant.joint_id, plant.actuator_id, plant.motor is not None)
+    key = (plant.model._address, plant.joint_id, plant.actuator_id, plant.motor is not None,
+           held)
     with _NATIVE_LOCK:
         hit = _BOUNDS.get(key)
         if hit is not None and hit[0] is plant.model:  # the same, still living model
             _BOUNDS.move_to_end(key)
             return copy.deepcopy(hit[1])
     bounds = model_bounds(plant.model, plant.joint_id, plant.actuator_id,
-                          motor=plant.motor is not None)
+                          motor=plant.motor is not None, held=held)
     with _NATIVE_LOCK:
         _BOUNDS[key] = (plant.model, bounds)  # the model kept alive: its address stays its
         while len(_BOUNDS) > _BOUNDS_KEPT:
