@@ -116,8 +116,10 @@ def test_reproduce_quick_makes_every_promised_artefact(tmp_path, capsys):
     for name in ("pushes.md", "pushes.csv", "pushes.json", "pushes.png",
                  "pole_afbc_largest_push.mp4"):
         assert (tmp_path / "pushes" / name).stat().st_size > 100, name
+    for name in ("baselines.md", "baselines.json", "baselines.png"):  # multi-joint study
+        assert (tmp_path / "multijoint" / name).exists()
     for experiment in ("ex1_pendulum", "ex3_arm_tracking", "dmc_cartpole", "dmc_pendulum",
-                       "geared_arm"):
+                       "geared_arm", "two_link_arm", "dmc_reacher", "jaco_arm"):
         videos = list((tmp_path / experiment).glob("*/video.mp4"))
         assert videos and all(v.stat().st_size > 10_000 for v in videos), experiment
     summary = (tmp_path / "summary.md").read_text()

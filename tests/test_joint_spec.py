@@ -155,3 +155,17 @@ def test_the_shipped_robots_stay_bounded_with_a_verdict_per_joint(spec, duration
         judged = compute_metrics(rollout(bad, backend="mujoco"), transient=0.5)
         assert not judged["joints"]["shoulder"]["success"]
         assert judged["summary"].startswith("failed: joint 'shoulder'")
+
+
+def test_a_multi_joint_run_writes_per_joint_metrics_plots_and_a_video(tmp_path):
+    from fuzzyctl.io import read_json
+    from fuzzyctl.runner import run_experiment
+
+    cfg = load_experiment("robots/two_link_arm", ("simulation.duration=0.5",))
+    record = run_experiment(cfg, backend="mujoco", out=tmp_path, video=True)
+    assert {"response.png", "video.mp4", "metrics.json"} <= set(record.files)
+    assert (record.path / "video.mp4").stat().st_size > 1000
+    metrics = read_json(record.path / "metrics.json")
+    assert set(metrics["joints"]) == {"shoulder", "elbow"} and len(metrics["iae"]) == 2
+    manifest = read_json(record.path / "manifest.json")
+    assert manifest["engine"] == "compiled" and manifest["summary"] == metrics["summary"]

@@ -246,7 +246,7 @@ def test_the_plant_refuses_what_is_not_one_chain_per_joint():
     with pytest.raises(ModelError, match="'b' is a ball joint.*hinge or slide.*\\['h'\\]"):
         JointsPlant(ball, joints=["b"], actuators=["m"])
     plant, law, x0 = _arm()
-    with pytest.raises(ConfigError, match="needs a DecentralisedAFBC of 2 joint laws"):
+    with pytest.raises(ConfigError, match="needs a law of 2 joints \\(a DecentralisedAFBC"):
         simulate_mujoco(plant, law.laws[0], _REFS, x0, MujocoSettings(duration=0.1))
     with pytest.raises(ConfigError, match="x0 must be 4 finite numbers"):
         simulate_mujoco(plant, law, _REFS, x0[:3], MujocoSettings(duration=0.1))

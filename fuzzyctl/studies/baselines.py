@@ -5,7 +5,9 @@
   less the passive forces, friction included (MuJoCo's soft constraints invert exactly),
   on the model of the run itself (a payload included): the best a model-based law can do;
 * **independent-joint PD**: u_j = K_p,j (q_d - q) + K_d,j (q_d' - q'), no model;
-* the paper's law on every joint (decentralised AFBC, :mod:`fuzzyctl.laws.decentralised`).
+* the paper's law on every joint (decentralised AFBC, :mod:`fuzzyctl.laws.decentralised`),
+  as derived (alpha_1 = -8 z_1: it lags a moving reference) and with the y_m' feedforward
+  in alpha_1 (``afbc_feedforward``, beyond the paper as in the dm_control cart-pole spec).
 
 Gains: a closed-loop bandwidth of :data:`BANDWIDTH` rad/s, critically damped: computed
 torque K_p = w^2, K_d = 2 w on every joint; PD scaled by each joint's own inertia M_jj at x0
@@ -44,7 +46,7 @@ PAYLOAD = 1.3
 """The payload variant: the last link's mass (and inertia) times this (+30 %)."""
 #: spec -> the last link that has mass (the JACO's b_6 is a 1e-9 kg ring: b_5 carries it)
 ROBOTS = {"robots/two_link_arm": "link2", "robots/jaco_arm": "b_5"}
-CONTROLLERS = ("afbc", "computed_torque", "pd")
+CONTROLLERS = ("afbc", "afbc_feedforward", "computed_torque", "pd")
 #: Horizon (s) of quick runs; the full study uses each spec's own.
 QUICK_HORIZON = 2.0
 
@@ -126,12 +128,22 @@ def with_payload(config: ExperimentConfig, body: str, scale: float = PAYLOAD
                                mujoco=dataclasses.replace(config.mujoco, overrides=overrides))
 
 
+def with_feedforward(config: ExperimentConfig) -> ExperimentConfig:
+    """``config`` with the y_m' feedforward in every joint's alpha_1."""
+    joints = tuple(dataclasses.replace(j, afbc=dataclasses.replace(j.afbc, feedforward=True))
+                   for j in config.mujoco.joints)
+    return dataclasses.replace(config, mujoco=dataclasses.replace(config.mujoco,
+                                                                  joints=joints))
+
+
 def run_controller(config: ExperimentConfig, controller: str) -> Trajectory:
     """One run of ``controller`` (:data:`CONTROLLERS`) on a multi-joint spec; a run that
     stops early is returned as it is (its verdict says so)."""
     from fuzzyctl.errors import DivergenceError
 
-    if controller == "afbc":
+    if controller in ("afbc", "afbc_feedforward"):
+        if controller == "afbc_feedforward":
+            config = with_feedforward(config)
         law = config.build_controller()
     else:
         plant = mujoco_plant(config, cached_model(config))
@@ -203,6 +215,7 @@ def write_baselines(out: Path, *, quick: bool = False) -> dict:
     write_json(out / "baselines.json", {"rows": rows, "bandwidth": BANDWIDTH,
                                         "payload": PAYLOAD, "quick": quick})
     fig = plot_joints(shown, title=f"JACO, +{PAYLOAD - 1:.0%} payload on the last link: "
-                      "decentralised AFBC, computed torque, independent PD")
+                      "decentralised AFBC (without, with y_m' feedforward), computed torque, "
+                      "independent PD")
     save_figure(fig, out / "baselines.png")
     return {"rows": rows, "table": table, "seconds": seconds}
