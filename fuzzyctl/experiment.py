@@ -370,6 +370,8 @@ class ExperimentConfig:
         of its joints."""
         name = name or self.controller
         if self.multi:
+            if not isinstance(name, str):  # a law of N joints, checked by the simulator
+                return name
             if name != "afbc":
                 raise ConfigError(f"experiment {self.name!r} is a multi-joint spec: its "
                                   f"controller is decentralised afbc, not {name!r}")
