@@ -101,6 +101,10 @@ def run_units(config: ExperimentConfig, backend: str) -> Units:
     if backend == "analytic":
         return analytic_units(config.plant)
     mj = _mujoco_table(config)
+    if mj.multi:  # a multi-joint run: the first joint's (each joint's: traj.joint)
+        first = mj.joints[0]
+        return mujoco_units(cached_model(config), first.name, first.actuator_name,
+                            motor=first.motor is not None)
     return mujoco_units(cached_model(config), mj.joint, mj.actuator, motor=mj.motor is not None)
 
 
