@@ -15,12 +15,15 @@ import pytest
 
 from fuzzyctl.core.reference import Waypoints
 from fuzzyctl.models import load_model
+from fuzzyctl.mujoco_plant import JointsPlant
 from fuzzyctl.plants.two_link import TwoLinkArm
 
 
 def test_two_link_arm_qacc_equals_the_closed_form_dynamics():
     model = load_model("two_link_arm")
     assert (model.nq, model.nv, model.nu) == (2, 2, 2)
+    plant = JointsPlant(model, joints=["shoulder", "elbow"],
+                        actuators=["shoulder_motor", "elbow_motor"])
     data = mujoco.MjData(model)
     arm = TwoLinkArm()
     rng = np.random.default_rng(0)
@@ -29,8 +32,7 @@ def test_two_link_arm_qacc_equals_the_closed_form_dynamics():
         q = rng.uniform(-2.5, 2.5, 2)
         qd = rng.uniform(-4.0, 4.0, 2)
         tau = rng.uniform([-25, -10], [25, 10])
-        mujoco.mj_resetData(model, data)
-        data.qpos[:], data.qvel[:] = q, qd  # (shoulder, elbow): qpos addresses 0, 1
+        plant.set_state(data, np.array([q[0], qd[0], q[1], qd[1]]))
         data.ctrl[:] = tau
         mujoco.mj_forward(model, data)
         assert data.nefc == 0  # inside the ranges, no contacts: pure dynamics

@@ -11,12 +11,11 @@ something the adaptation can reach: slow trajectories, light links. It fails whe
 coupling grows with the motion (fast trajectories: C(q, q') q' grows as q'^2) or with the
 load (a heavy payload: every M_jl grows), README "Multi-joint robots".
 
-The implementation is the single-joint one, N times: each joint's law is an
-:class:`AdaptiveFuzzyBackstepping` evaluated on its slice of the stacked vectors (a
-closed loop runs :func:`fuzzyctl.laws.afbc.afbc` once per joint on :meth:`kernels`, all
-packed at one jet order so that they share one numba type). This class holds the N designs
-and the layout: x = (x^1, ..., x^N), u = (u_1, ..., u_N), adaptive = (a^1, ..., a^N), z
-likewise.
+The implementation is the single-joint one, N times: the closed loop runs the single-joint
+sample step (:func:`fuzzyctl.sim.loop.control_sample`, hence :func:`fuzzyctl.laws.afbc.afbc`)
+once per joint on that joint's kernel, plan and state (:mod:`fuzzyctl.sim.mujoco`). This
+class only holds the N designs and the layout of the stacked vectors: x = (x^1, ..., x^N),
+u = (u_1, ..., u_N), adaptive = (a^1, ..., a^N), z likewise.
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ from typing import Literal, NamedTuple
 import numba
 import numpy as np
 
-from fuzzyctl.core.reference import SineSum
+from fuzzyctl.core.reference import SineSum, Waypoints
 from fuzzyctl.core.taylor import compile_twice
 from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.laws.kernel import PythonLaw, alpha_buffer, evaluate, runnable, uses_jet_arrays
@@ -276,7 +276,8 @@ class AnalyticRun:
         self.plan = loop.LoopPlan(
             h=float(h), steps=steps, substeps=substeps, noise_steps=noise_steps,
             control_bound=float(settings.control_bound), state_bound=self.bound,
-            reference=reference.kernel(), disturbances=disturbances, motor=np.zeros(0),
+            reference=reference.reference_kernel(), disturbances=disturbances,
+            motor=np.zeros(0),
             control_limit=settings.limit)
         self.st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(self.kernel))
         self.log = loop.new_log(steps, n, a0.shape[0])
@@ -338,7 +339,7 @@ class AnalyticRun:
 def simulate(
     plant: StrictFeedbackPlant,
     law: ControlLaw,
-    reference: SineSum,
+    reference: SineSum | Waypoints,
     x0: np.ndarray,
     settings: SimulationSettings,
     *,
