@@ -234,9 +234,9 @@ def analytic(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
 def analytic_one(label, name, model_name, phi, quick, repeats) -> dict:
     import control
 
-    from fuzzyctl.experiment import load_experiment
     from fuzzyctl.runner import compiled_model
     from fuzzyctl.sim.analytic import simulate
+    from fuzzyctl.spec import load_experiment
 
     cfg = load_experiment(name)
     # noise off on both sides: python-control's continuous solver cannot take a sampled
@@ -339,8 +339,8 @@ def mujoco_loop(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
 
 
 def mujoco_one(label, name, controller, quick, repeats) -> dict:
-    from fuzzyctl.experiment import load_experiment
     from fuzzyctl.runner import compiled_model, rollout_mujoco
+    from fuzzyctl.spec import load_experiment
 
     cfg = load_experiment(name)
     law = cfg.build_controller(controller)
@@ -405,8 +405,8 @@ def shipped_sweep():
 
 
 def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], None]) -> dict:
-    from fuzzyctl.experiment import load_experiment
     from fuzzyctl.runner import compiled_model
+    from fuzzyctl.spec import load_experiment
     from fuzzyctl.sweep import run_sweep
 
     sweep, note = shipped_sweep()
@@ -498,7 +498,7 @@ _COLD_CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
 import dataclasses
-from fuzzyctl.experiment import load_experiment
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.sim.analytic import simulate
 from fuzzyctl.runner import rollout_mujoco
 sys.path.insert(0, sys.argv[1])
@@ -540,7 +540,7 @@ print(json.dumps({"import_s": t1 - t0, "runs_s": time.perf_counter() - t1,
 _WARM_CHILD = r"""
 import time
 t0 = time.perf_counter()
-from fuzzyctl.experiment import load_experiment
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.runner import rollout_mujoco
 t1 = time.perf_counter()
 cfg = load_experiment("ex1_pendulum")
@@ -617,7 +617,7 @@ import numpy as np
 from fuzzyctl.render import render_video
 p = json.loads(sys.argv[1])
 try:  # a real 20 s cart-pole run (Ex. 1 on MuJoCo)
-    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.spec import load_experiment
     from fuzzyctl.mujoco_plant import configured_model
     from fuzzyctl.runner import rollout
     cfg = load_experiment("ex1_pendulum")

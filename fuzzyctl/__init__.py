@@ -32,11 +32,11 @@ __version__ = "0.1.0"
 #: the submodule would replace it. The verdict comes with :func:`compute_metrics`.
 _EXPORTS = {
     # experiments and plant specs
-    "load_experiment": "fuzzyctl.experiment",
+    "load_experiment": "fuzzyctl.spec",
     "available_experiments": "fuzzyctl.experiment",
     "experiments_dir": "fuzzyctl.experiment",
     "ExperimentConfig": "fuzzyctl.experiment",
-    "check_spec": "fuzzyctl.robot_spec",
+    "check_spec": "fuzzyctl.spec",
     "available_models": "fuzzyctl.models",
     "load_model": "fuzzyctl.models",
     # running: a config end to end, or its pieces

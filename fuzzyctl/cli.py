@@ -189,13 +189,9 @@ def _video_options(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from fuzzyctl.experiment import (
-        available_experiments,
-        experiments_dir,
-        load_experiment,
-        read_experiment_data,
-    )
+    from fuzzyctl.experiment import available_experiments, experiments_dir, read_experiment_data
     from fuzzyctl.models import available_models
+    from fuzzyctl.spec import load_experiment
 
     print("experiments:")
     for name in available_experiments():
@@ -208,7 +204,7 @@ def cmd_list(args: argparse.Namespace) -> int:
               "shows what is derived):")
         for path in specs:
             name = f"robots/{path.stem}"
-            description = read_experiment_data(path, derive=False).get("description", "")
+            description = read_experiment_data(path).get("description", "")
             print(f"  {name:22s} [mujoco] {description}")
     from fuzzyctl.config import read_toml
     from fuzzyctl.sweep_spec import sweeps_dir
@@ -226,8 +222,8 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from fuzzyctl.experiment import load_experiment
     from fuzzyctl.runner import run_experiment, with_cli_settings
+    from fuzzyctl.spec import load_experiment
 
     config = load_experiment(args.experiment, tuple(args.overrides))
     config = with_cli_settings(config, seed=args.seed, duration=args.duration, step=args.step)
@@ -268,7 +264,7 @@ def engine_text(meta: dict) -> str:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from fuzzyctl.robot_spec import check_spec
+    from fuzzyctl.spec import check_spec
 
     print(check_spec(args.experiment, tuple(args.overrides)).text())
     return 0

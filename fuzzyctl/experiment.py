@@ -1,19 +1,20 @@
 """Experiment configs (TOML) and the objects they build: plant, controllers, reference.
 
 An experiment file holds every printed value of one paper example, each with the section
-or equation it comes from (see ``experiments/*.toml``). ``load_experiment`` validates it:
-an unknown or ill-typed key is a :class:`ConfigError` naming it.
+or equation it comes from (see ``experiments/*.toml``). The types validate it: an unknown
+or ill-typed key is a :class:`ConfigError` naming it. This module reads and types; it
+compiles no model (:func:`fuzzyctl.spec.load_experiment` reads, designs and types).
 
 A *plant spec* (``experiments/robots/*.toml``) is an experiment for a MuJoCo model with no
 analytic plant: ``plant`` is left out (MuJoCo only), and a missing or partial ``[afbc]``
-table is derived from the model by :mod:`fuzzyctl.robot_spec` when the file is loaded. A
-relative ``mujoco.model`` path in a file is read relative to that file's folder.
+table is derived from the model by the explicit design step (:func:`fuzzyctl.spec.design`)
+before the typed config is built. A relative ``mujoco.model`` path in a file is read
+relative to that file's folder.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -21,7 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from fuzzyctl import controllers
-from fuzzyctl.config import apply_overrides, from_data, read_toml
+from fuzzyctl.config import from_data, read_toml
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.core.reference import SineSum, Waypoints
 from fuzzyctl.errors import ConfigError
@@ -35,7 +36,6 @@ from fuzzyctl.plants.analytic import PLANTS, StrictFeedbackPlant
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.resources import data_dir
 from fuzzyctl.sim.analytic import SimulationSettings, check_law_at, whole_steps
-from fuzzyctl.sim.disturbance import check as check_disturbances
 from fuzzyctl.variants import ModelOverrides
 
 
@@ -268,7 +268,8 @@ class ExperimentConfig:
             missing = [j.name for j in self.mujoco.joints if j.afbc is None]
             if missing:
                 raise ConfigError(f"joint {missing[0]!r} has no [afbc] design; load the file "
-                                  "with load_experiment, which derives it")
+                                  "with fuzzyctl.load_experiment, which designs it (or "
+                                  "design its data: fuzzyctl.spec.design)")
         elif self.afbc is None:
             raise ConfigError("missing required key afbc")
         if self.plant is None:
@@ -305,43 +306,6 @@ class ExperimentConfig:
             if seed < 0:
                 raise ConfigError(f"{where} must be >= 0 (numpy's random generator takes no "
                                   f"negative seed), got {seed}; give e.g. {-seed}")
-
-    def check_run(self, backend: str, controller: controllers.Controller = None) -> None:
-        """Every check of a run on ``backend`` that can be made before it starts, so that a
-        results folder is only made for a run that can run: the controller, the plant and
-        x0 (analytic: their orders; MuJoCo: :func:`fuzzyctl.robot_spec.validate_mujoco`),
-        the disturbances (bodies, states, periods), and the memory its trajectory will take.
-
-        Raises:
-            ConfigError, ModelError: the message names what to change.
-        """
-        law = self.build_controller(controller)
-        model = None
-        if backend == "mujoco":
-            from fuzzyctl.robot_spec import validate_mujoco  # (it imports this module)
-
-            mujoco_plant = validate_mujoco(self)
-            order, step = mujoco_plant.order, mujoco_plant.timestep
-            extra = mujoco_plant.model.nq + 3  # qpos, contacts, limits, actuator force
-            model = mujoco_plant.model
-        else:
-            plant = self.build_plant()
-            order, step, extra = plant.order, self.simulation.step, 0
-            if len(self.x0) != order:
-                raise ConfigError(
-                    f"x0 has {len(self.x0)} {'entry' if len(self.x0) == 1 else 'entries'} "
-                    f"{list(self.x0)}, the {self.plant} plant "
-                    f"has {order} states; give x0 = [{', '.join(plant.state_names)}]"
-                )
-        if law.order != order:
-            raise ConfigError(
-                f"the {controllers.label(controller or self.controller)} controller is "
-                f"designed for order "
-                f"{law.order}, the {backend} plant of {self.name!r} has order {order}; use "
-                "another controller or plant"
-            )
-        check_disturbances(self.simulation.disturbances, h=step, order=order, model=model)
-        _check_memory(self.simulation.duration, step, 5 + 2 * order + law.n_adapted + extra)
 
     def build_plant(self) -> StrictFeedbackPlant:
         """The analytic plant.
@@ -440,46 +404,6 @@ def _afbc_law(c: AFBCConfig) -> AdaptiveFuzzyBackstepping:
                                      feedforward=c.feedforward)
 
 
-def _check_memory(duration: float, step: float, floats_per_sample: int) -> None:
-    """Refuse a horizon whose trajectory cannot fit in the memory available now.
-
-    The estimate counts the trajectory twice (the simulator's log and the saved copy).
-    """
-    samples = int(round(duration / step)) + 1
-    need = 2 * 8 * samples * floats_per_sample
-    available = _available_memory()
-    if available is not None and need > available:
-        raise ConfigError(
-            f"simulation.duration {duration:g} s at a step of {step:g} s is {samples:.3g} "
-            f"samples, whose trajectory needs about {_bytes(need)} of memory; "
-            f"{_bytes(available)} is available: shorten the duration (--duration) or "
-            "lengthen the step (--step)"
-        )
-
-
-def _available_memory() -> int | None:
-    """Bytes of memory available to a new allocation (Linux: MemAvailable), or None."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
-def _bytes(count: float) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
-        if count < 1024 or unit == "TiB":
-            return f"{count:.3g} {unit}"
-        count /= 1024
-    raise AssertionError  # unreachable
-
-
 def experiments_dir() -> Path:
     """The folder of the shipped experiment files (wheel or checkout)."""
     found = data_dir("fuzzyctl._experiments", "experiments", "*.toml")
@@ -510,18 +434,14 @@ def experiment_path(name_or_path: str | Path) -> Path:
     )
 
 
-def read_experiment_data(name_or_path: str | Path, *, derive: bool = True) -> dict[str, Any]:
-    """An experiment file's data: parsed TOML, a relative ``mujoco.model`` path made relative
-    to the file's folder and, with ``derive``, a missing or partial ``[afbc]`` table derived
-    from the MuJoCo model as the file gives it
-    (:func:`fuzzyctl.robot_spec.complete_experiment_data`).
-
-    A sweep built on this data keeps that one controller design for all its runs.
+def read_experiment_data(name_or_path: str | Path) -> dict[str, Any]:
+    """An experiment file's data as written: parsed TOML, a relative ``mujoco.model`` path
+    (and a ``file.py:factory`` controller) made relative to the file's folder. Nothing is
+    compiled or derived: a plant spec's missing or partial ``[afbc]`` is derived by the
+    explicit design step, :func:`fuzzyctl.spec.design`.
 
     Raises:
-        ConfigError: unknown experiment, invalid TOML, or an ``[afbc]`` that cannot be
-            derived.
-        ModelError: the model to derive it from cannot be loaded or does not fit.
+        ConfigError: unknown experiment, or invalid TOML.
     """
     path = experiment_path(name_or_path)
     data = read_toml(path)
@@ -533,20 +453,4 @@ def read_experiment_data(name_or_path: str | Path, *, derive: bool = True) -> di
             mujoco_table["model"] = str((path.parent / relative).resolve())
     if isinstance(data.get("controller"), str):  # a file.py:factory next to the file
         data["controller"] = controllers.absolute(data["controller"], path.parent)
-    return _derive(data) if derive else data
-
-
-def _derive(data: dict[str, Any]) -> dict[str, Any]:
-    from fuzzyctl.robot_spec import complete_experiment_data  # (it imports this module)
-
-    return complete_experiment_data(data)
-
-
-def load_experiment(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> ExperimentConfig:
-    """Load, override (``section.key=value``) and validate an experiment.
-
-    A missing or partial ``[afbc]`` is derived after the overrides, so ``--set`` changes to
-    the model (joint, motor, actuator limits) shape the derived controller.
-    """
-    data = apply_overrides(read_experiment_data(name_or_path, derive=False), overrides)
-    return from_data(ExperimentConfig, _derive(data))
+    return data

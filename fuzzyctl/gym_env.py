@@ -127,8 +127,8 @@ class FuzzyctlEnv(gym.Env):
                  overrides: tuple[str, ...] = (), engine: str | None = None,
                  render_mode: str | None = None, width: int = 320,
                  height: int = 240) -> None:
-        from fuzzyctl.experiment import load_experiment
         from fuzzyctl.runner import check_backend
+        from fuzzyctl.spec import check_run, load_experiment
 
         self.config = config = load_experiment(experiment, tuple(overrides))
         self.backend = backend or ("mujoco" if config.mujoco is not None else "analytic")
@@ -147,7 +147,7 @@ class FuzzyctlEnv(gym.Env):
         else:
             order = config.build_plant().order
         self.law = CommandLaw(order)
-        config.check_run(self.backend, self.law)  # orders, x0, the MuJoCo side, memory
+        check_run(config, self.backend, self.law)  # orders, x0, the MuJoCo side, memory
         self._run = self._new_run(config.simulation.seed)  # the spaces come from its plan
         plan = self._run.plan
         self.period = plan.substeps * plan.h

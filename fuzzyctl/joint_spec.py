@@ -16,15 +16,15 @@ or ``joints = "actuated"`` (every hinge and slide an actuator of the model drive
 the keys every joint shares in ``[mujoco.every_joint]``. x0 holds each joint's
 (q, q'[, motor torque]) in turn.
 
-When the file is loaded (:func:`complete_joints`) each joint's missing or partial
-``[afbc]`` is derived exactly as a one-joint spec's (:mod:`fuzzyctl.robot_spec`: Ex. 1's
-gains, Ex. 3's with a motor, memberships over the joint's range, centred on its
-reference's start), on the model with the added actuators. :func:`validate_joints` makes
-the checks of a run (the joint list: a joint or actuator named twice, a ball or free joint,
-an actuator driving a joint outside the list or another listed joint, refused by
-:class:`~fuzzyctl.mujoco_plant.JointsPlant`; x0 and each joint's order; each joint's
-input gain > 0 at x0) and :func:`check_joints` reports, for ``fuzzyctl check``, each
-joint, its actuator (and whether fuzzyctl added it), its design and an estimate of the
+At the design step (:func:`complete_joints`, from :func:`fuzzyctl.spec.design`) each joint's
+missing or partial ``[afbc]`` is derived exactly as a one-joint spec's
+(:mod:`fuzzyctl.robot_spec`: Ex. 1's gains, Ex. 3's with a motor, memberships over the
+joint's range, centred on its reference's start), on the model with the added actuators.
+:func:`validate_joints` makes the checks of a run (the joint list: a joint or actuator named
+twice, a ball or free joint, an actuator driving a joint outside the list or another listed
+joint, refused by :class:`~fuzzyctl.mujoco_plant.JointsPlant`; x0 and each joint's order;
+each joint's input gain > 0 at x0) and :func:`check_joints` reports, for ``fuzzyctl check``,
+each joint, its actuator (and whether fuzzyctl added it), its design and an estimate of the
 coupling it will see at x0 (:func:`coupling_at`).
 """
 
@@ -42,8 +42,9 @@ from fuzzyctl.config import from_data
 from fuzzyctl.core.reference import SineSum
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import ACTUATED, ExperimentConfig, MujocoConfig
-from fuzzyctl.models import load_spec, model_path
-from fuzzyctl.mujoco_plant import JointsPlant, MujocoPlant
+from fuzzyctl.model_cache import model_for, plant_on
+from fuzzyctl.models import model_path
+from fuzzyctl.mujoco_plant import JointsPlant
 from fuzzyctl.robot_spec import (
     SpecReport,
     actuator_limits,
@@ -54,11 +55,10 @@ from fuzzyctl.robot_spec import (
     file_uses_degrees,
     format_values,
     range_text,
+    simulation_of,
     state_ranges,
     step_line,
 )
-from fuzzyctl.sim.callback import callbacks_suspended
-from fuzzyctl.variants import apply_overrides, compile_spec
 from fuzzyctl.verdict import model_bounds
 
 
@@ -87,10 +87,7 @@ def complete_joints(data: Mapping[str, Any]) -> dict[str, Any]:
     if joints == ACTUATED:
         probe = from_data(MujocoConfig, {k: v for k, v in table.items() if k != "joints"}
                           | {"joint": "_", "actuator": "_"}, where="mujoco")
-        with callbacks_suspended():
-            spec = apply_overrides(load_spec(probe.model), probe.overrides)
-            model = compile_spec(spec)
-        joints = actuated_joints(model)
+        joints = actuated_joints(model_for(probe, simulation_of(data)))  # the run's model
         if not joints:
             raise ModelError(f"mujoco.joints = \"actuated\": no actuator of {probe.model} "
                              "drives a hinge or slide; list the joints ([[mujoco.joints]]) "
@@ -104,7 +101,7 @@ def complete_joints(data: Mapping[str, Any]) -> dict[str, Any]:
     entries = [copy.deepcopy(dict(shared)) | dict(j) for j in joints]
     given = [e.pop("afbc", None) for e in entries]
     mj = from_data(MujocoConfig, table | {"joints": entries}, where="mujoco")
-    plant = MujocoPlant.from_config(mj)  # a JointsPlant: checks every joint and actuator
+    plant = plant_on(mj, model_for(mj, simulation_of(data)))  # checks every joint, actuator
     for e, g, p, j in zip(entries, given, plant.plants, mj.joints, strict=True):
         if g is not None and not isinstance(g, Mapping):
             raise ConfigError(f"joint {j.name!r}: afbc must be a table, got {g!r}")
@@ -116,7 +113,8 @@ def complete_joints(data: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def validate_joints(config: ExperimentConfig, plant: JointsPlant) -> JointsPlant:
-    """The multi-joint checks of a run (module docstring) on the plant the run will use.
+    """The multi-joint checks of a run (module docstring) on the plant the run will use
+    (:func:`fuzzyctl.spec.validate_mujoco` runs them).
 
     Raises:
         ConfigError: x0 or a joint's [afbc] of the wrong order.
@@ -158,13 +156,12 @@ def coupling_at(plant: JointsPlant, x0: np.ndarray) -> list[dict[str, float]]:
     return out
 
 
-def check_joints(path: Path, config: ExperimentConfig, raw: Mapping[str, Any]) -> SpecReport:
-    """``fuzzyctl check`` of a multi-joint spec: joints, actuators (given or added), each
-    joint's design and coupling at x0; warnings for an x0 or a reference past a range."""
-    from fuzzyctl.runner import mujoco_plant  # (the runner imports this module's users)
-
+def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str, Any],
+                 plant: JointsPlant) -> SpecReport:
+    """``fuzzyctl check`` of a multi-joint spec (:func:`fuzzyctl.spec.check_spec` loads and
+    validates it): joints, actuators (given or added), each joint's design and coupling at
+    x0; warnings for an x0 or a reference past a range. ``name``: as the user named it."""
     mj = config.mujoco
-    plant = validate_joints(config, mujoco_plant(config))
     model = plant.model
     degree = file_uses_degrees(mj.model)
     x0 = np.asarray(config.x0, dtype=float)
@@ -236,7 +233,6 @@ def check_joints(path: Path, config: ExperimentConfig, raw: Mapping[str, Any]) -
                  + (" none" if not others else ""))
     lines += [f"  {line}" for line, _ in others]
     warnings += [w for _, w in others if w]
-    name = f"robots/{path.stem}" if path.parent.name == "robots" else str(path)
     lines.append(f"ok: run it with `fuzzyctl run {name} --backend mujoco`")
     return SpecReport(path, config, model_path(mj.model), tuple(lines), tuple(warnings))
 

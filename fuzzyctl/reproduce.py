@@ -27,11 +27,11 @@ import sys
 import time
 from pathlib import Path
 
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.io import write_text
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.report import write_report
 from fuzzyctl.runner import run_experiment
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.warmup import warm_cache
 
 #: (experiment, controller) pairs run in MuJoCo by ``reproduce``: the paper's Examples 1

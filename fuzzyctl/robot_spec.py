@@ -3,8 +3,9 @@
 A *plant spec* is an experiment file for a MuJoCo model that has no analytic plant: name,
 x0, reference, simulation and a ``[mujoco]`` table (model, joint, actuator, optionally a
 motor, overrides). Everything the controller needs that the file leaves out is derived
-here from the compiled model, when the file is loaded (:func:`complete_experiment_data`),
-and :func:`check_spec` validates the whole spec without running it (``fuzzyctl check``).
+here from the compiled model at the design step (:func:`complete_experiment_data`, called
+by :func:`fuzzyctl.spec.design`), and :func:`check_spec` reports on the whole spec without
+running it (``fuzzyctl check``, through :func:`fuzzyctl.spec.check_spec`).
 
 What is derived (every default is a module constant below):
 
@@ -40,10 +41,10 @@ memberships gets the derived ones (its other constants are :class:`StepDesign`'s
 unless given). A table that already gives every step's ``k`` (and the fuzzy steps'
 memberships) is used as it is and nothing is derived.
 
-When: :func:`fuzzyctl.experiment.load_experiment` derives after the ``--set`` overrides (a
-changed joint, motor or actuator limit shapes the design); data read with
-:func:`fuzzyctl.experiment.read_experiment_data` (sweeps) is derived from the file as
-written, so every run of a sweep keeps that one design while its axes change the robot.
+When: :func:`fuzzyctl.spec.load_experiment` designs after the ``--set`` overrides (a
+changed joint, motor or actuator limit shapes the design); a sweep designs its base file as
+written (:func:`fuzzyctl.spec.designed_data`), so every run of it keeps that one design
+while its axes change the robot.
 
 What :func:`check_spec` refuses, each with what to change: a model file that is missing or
 does not compile (MuJoCo's message kept); a joint or actuator that does not exist (the
@@ -76,21 +77,15 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from fuzzyctl.config import apply_overrides, from_data
+from fuzzyctl.config import from_data
 from fuzzyctl.core.reference import SineSum
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.experiment import (
-    AFBCConfig,
-    ExperimentConfig,
-    MujocoConfig,
-    experiment_path,
-    load_experiment,
-    read_experiment_data,
-)
+from fuzzyctl.experiment import AFBCConfig, ExperimentConfig, MujocoConfig
 from fuzzyctl.laws.afbc import StepDesign
+from fuzzyctl.model_cache import model_for, plant_on
 from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
 from fuzzyctl.mujoco_plant import JointsPlant, MujocoPlant
-from fuzzyctl.sim.analytic import reference_order, whole_steps
+from fuzzyctl.sim.analytic import SimulationSettings, reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.verdict import actuator_ctrl_limits, model_bounds
 
@@ -319,6 +314,8 @@ def _given_steps(given: Any, n: int, mujoco_config: MujocoConfig) -> dict[int, M
 
 
 def _plant_for(data: Mapping[str, Any]) -> tuple[MujocoConfig, MujocoPlant]:
+    """The [mujoco] table of ``data`` and its plant on the model the run will use
+    (:func:`fuzzyctl.model_cache.model_for`: one compile for the design and the run)."""
     table = data.get("mujoco")
     if table is None:
         raise ConfigError(
@@ -327,25 +324,26 @@ def _plant_for(data: Mapping[str, Any]) -> tuple[MujocoConfig, MujocoPlant]:
             "a [mujoco] table (model, joint, actuator)"
         )
     mujoco_config = from_data(MujocoConfig, table, where="mujoco")
-    return mujoco_config, MujocoPlant.from_config(mujoco_config)
+    return mujoco_config, plant_on(mujoco_config, model_for(mujoco_config, simulation_of(data)))
+
+
+def simulation_of(data: Mapping[str, Any]) -> SimulationSettings:
+    """The ``[simulation]`` table of an experiment's data (what its model's userdata needs)."""
+    return from_data(SimulationSettings, data.get("simulation", {}), where="simulation")
 
 
 def complete_experiment_data(data: Mapping[str, Any]) -> dict[str, Any]:
-    """``data`` with its ``[afbc]`` table derived where it is missing or partial.
+    """A one-joint spec's ``data`` with its ``[afbc]`` table derived where it is missing or
+    partial (:func:`fuzzyctl.spec.design` calls it).
 
-    Derived values come from :func:`default_afbc` on ``data["mujoco"]`` (compiled with its
-    overrides); keys the table gives replace them (module docstring). A complete table is
-    returned untouched, without loading any model.
+    Derived values come from the compiled model (the run's, with its overrides); keys the
+    table gives replace them (module docstring). A complete table is returned untouched,
+    without loading any model.
 
     Raises:
         ConfigError: no [mujoco] table to derive from, or steps of the wrong count.
         ModelError: the model cannot be loaded, or its joint or actuator does not fit.
     """
-    table = data.get("mujoco")
-    if isinstance(table, Mapping) and "joints" in table:
-        from fuzzyctl.joint_spec import complete_joints  # (it imports this module)
-
-        return complete_joints(data)
     given = data.get("afbc")
     if afbc_is_complete(given):
         return dict(data)
@@ -419,23 +417,14 @@ def input_gain(plant: MujocoPlant, x0: np.ndarray) -> float:
     return (qacc[1] - qacc[0]) / step
 
 
-def validate_mujoco(config: ExperimentConfig) -> MujocoPlant | JointsPlant:
-    """Every check of the module docstring on ``config``'s MuJoCo side; the plant if it passes
-    (a multi-joint spec's: :func:`fuzzyctl.joint_spec.validate_joints`).
+def check_timing(config: ExperimentConfig, plant: MujocoPlant | JointsPlant) -> None:
+    """The physics step against the control and noise periods and the horizon.
 
     Raises:
-        ConfigError: no [mujoco] table, inconsistent steps, x0 or [afbc] of the wrong order.
-        ModelError: model, joint or actuator problems, or an input gain d q''/d u <= 0.
+        ConfigError: a period that is not a whole number of physics steps, a horizon
+            shorter than one step.
     """
-    mj = config.mujoco
-    if mj is None:
-        raise ConfigError(f"experiment {config.name!r} has no [mujoco] table (model, joint, "
-                          "actuator); add one to run it on MuJoCo")
-    from fuzzyctl.runner import mujoco_plant  # (the runner imports this module's users)
-
-    plant = mujoco_plant(config)  # the per-process model the run will use: no recompile
-    h = plant.timestep
-    sim = config.simulation
+    mj, sim, h = config.mujoco, config.simulation, plant.timestep
     if mj.control_period is not None:
         whole_steps(mj.control_period, h, "mujoco.control_period")
     if sim.noise_period is not None:
@@ -443,10 +432,17 @@ def validate_mujoco(config: ExperimentConfig) -> MujocoPlant | JointsPlant:
     if sim.duration < h:
         raise ConfigError(f"simulation.duration {sim.duration} s is shorter than one physics "
                           f"step ({h} s); lengthen it or shorten mujoco.timestep")
-    if mj.multi:
-        from fuzzyctl.joint_spec import validate_joints  # (it imports this module)
 
-        return validate_joints(config, plant)
+
+def validate_joint(config: ExperimentConfig, plant: MujocoPlant) -> MujocoPlant:
+    """The one-joint checks of the module docstring on the plant the run will use
+    (:func:`fuzzyctl.spec.validate_mujoco` runs them).
+
+    Raises:
+        ConfigError: x0 or [afbc] of the wrong order.
+        ModelError: an input gain d q''/d u <= 0 at x0.
+    """
+    mj = config.mujoco
     names = "(q, q')" if plant.motor is None else "(q, q', motor torque)"
     if len(config.x0) != plant.order:
         raise ConfigError(
@@ -506,20 +502,11 @@ def step_line(i: int, step: StepDesign, feedforward: bool) -> str:
             f"{step.theta_nominal:g}, bound = {step.bound.constant:g} + {step.bound.gain:g}|x|")
 
 
-def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> SpecReport:
-    """Load and validate a spec for MuJoCo without running it; report what was derived.
-
-    Raises:
-        ConfigError, ModelError: the first problem found, saying what to change.
-    """
-    path = experiment_path(name_or_path)
-    raw = apply_overrides(read_experiment_data(path, derive=False), overrides)
-    config = load_experiment(path, overrides)
-    if config.multi:
-        from fuzzyctl.joint_spec import check_joints  # (it imports this module)
-
-        return check_joints(path, config, raw)
-    plant = validate_mujoco(config)
+def check_spec(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str, Any],
+               plant: MujocoPlant) -> SpecReport:
+    """``fuzzyctl check`` of a one-joint spec (:func:`fuzzyctl.spec.check_spec` loads and
+    validates it): the plant, what was derived and what to watch. ``raw``: the file's data
+    as written (what it gives of [afbc]); ``name``: as the user named the spec."""
     mj = config.mujoco
     model = plant.model
     kind = _joint_kind(model, plant.joint)
@@ -594,7 +581,7 @@ def check_spec(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> Spe
         slope = abs(law_slope(config, 0))
         lines.append(f"measurement noise: each noise sample moves u by about |du/dx_1| sigma = "
                      f"{slope:.4g} x {sigma:.4g} = {slope * sigma:.3g} at x0")
-    lines.append(f"ok: run it with `fuzzyctl run {name_or_path} --backend mujoco`")
+    lines.append(f"ok: run it with `fuzzyctl run {name} --backend mujoco`")
     warnings = _warnings(config, plant, limits, file_step)
     warnings += _range_warnings(config, plant, bounds, degree)
     warnings += [warning for _, warning in others if warning]

@@ -5,9 +5,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
-import threading
 import time
-from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -19,28 +17,25 @@ from fuzzyctl import controllers
 from fuzzyctl.config import to_data
 from fuzzyctl.controllers import Controller
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.experiment import ExperimentConfig, MujocoConfig
+from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.export import write_trajectory
 from fuzzyctl.io import write_json
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.models import load_spec, model_path
-from fuzzyctl.mujoco_plant import (
-    INTEGRATORS,
-    JointsPlant,
-    MujocoPlant,
-    add_joint_actuators,
-    configured_model,
+from fuzzyctl.model_cache import (  # noqa: F401 (compiled_model, clear_model_cache: API)
+    cached_model,
+    clear_model_cache,
+    compiled_model,
+    mujoco_plant,
+    mujoco_table,
 )
 from fuzzyctl.provenance import run_metadata
 from fuzzyctl.results import run_folder
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.sim.callback import callbacks_suspended
-from fuzzyctl.sim.disturbance import count_input_terms
-from fuzzyctl.sim.mujoco import MujocoSettings, StepObserver, simulate_mujoco, userdata_needed
+from fuzzyctl.sim.mujoco import MujocoSettings, StepObserver, simulate_mujoco
+from fuzzyctl.spec import check_run
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.units import Units, analytic_units, mujoco_units
-from fuzzyctl.variants import apply_overrides, compile_spec
 
 Backend = Literal["analytic", "mujoco"]
 BACKENDS = ("analytic", "mujoco")
@@ -100,7 +95,7 @@ def run_units(config: ExperimentConfig, backend: str) -> Units:
     """The units of the run's output, control and other joints (:mod:`fuzzyctl.units`)."""
     if backend == "analytic":
         return analytic_units(config.plant)
-    mj = _mujoco_table(config)
+    mj = mujoco_table(config)
     if mj.multi:  # a multi-joint run: the first joint's (each joint's: traj.joint)
         first = mj.joints[0]
         return mujoco_units(cached_model(config), first.name, first.actuator_name,
@@ -126,7 +121,7 @@ def run_experiment(
     """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run.
 
     Everything that can be checked before the run is checked before its folder exists
-    (:meth:`ExperimentConfig.check_run`, the video's ``fps``, ``width`` and ``height``,
+    (:func:`fuzzyctl.spec.check_run`, the video's ``fps``, ``width`` and ``height``,
     then the output folder); the folder is marked incomplete until its manifest is written
     (:func:`fuzzyctl.results.run_folder`). Besides the trajectory (``trajectory.npz``) the
     folder holds it as ``trajectory.csv`` (and ``.parquet`` when pyarrow is installed).
@@ -136,7 +131,7 @@ def run_experiment(
     name = controller_name(config, controller)
     check_backend(config, backend)
     law = config.build_controller(controller)  # once: a factory of your own may design
-    config.check_run(backend, law)
+    check_run(config, backend, law)
     video = video and backend == "mujoco"
     if video:
         from fuzzyctl.render import check_video_options
@@ -231,90 +226,13 @@ def with_cli_settings(
 # ------------------------------------------------------ MuJoCo: a config unpacked once
 
 
-def compiled_model(config: ExperimentConfig) -> mujoco.MjModel:
-    """The experiment's MjModel with the config's step and integrator and the userdata the
-    compiled engine needs: compile it once, pass it as ``model=`` to many rollouts.
-
-    A rollout without ``model=`` takes it from a per-process cache (:func:`cached_model`),
-    so sweeps and studies compile each model variant once per worker."""
-    mj = _mujoco_table(config)
-    with callbacks_suspended():
-        spec = add_joint_actuators(apply_overrides(load_spec(mj.model), mj.overrides), mj)
-        spec.nuserdata = spec.nuserdata + _userdata(config)
-        return configured_model(mj, compile_spec(spec))
-
-
-_MODELS: OrderedDict[tuple, mujoco.MjModel] = OrderedDict()
-_MODELS_KEPT = 32
-_MODELS_LOCK = threading.Lock()
-
-
-def clear_model_cache() -> None:
-    """Forget the models :func:`cached_model` compiled."""
-    with _MODELS_LOCK:
-        _MODELS.clear()
-
-
-def cached_model(config: ExperimentConfig) -> mujoco.MjModel:
-    """:func:`compiled_model`, compiled once per process for each (model file and its
-    modification time, overrides, step, integrator, userdata); rollouts only read it."""
-    mj = _mujoco_table(config)
-    path = model_path(mj.model)
-    stamp = os.stat(path).st_mtime_ns if os.path.exists(path) else None
-    key = (str(path), stamp, repr(mj.overrides), mj.physics_step, mj.integrator,
-           _userdata(config))
-    with _MODELS_LOCK:
-        model = _MODELS.get(key)
-        if model is not None:
-            _MODELS.move_to_end(key)
-            return model
-    model = compiled_model(config)
-    with _MODELS_LOCK:
-        _MODELS[key] = model
-        while len(_MODELS) > _MODELS_KEPT:
-            _MODELS.popitem(last=False)
-    return model
-
-
-def _userdata(config: ExperimentConfig) -> int:
-    mj = _mujoco_table(config)
-    terms = count_input_terms(config.simulation.disturbances, len(mj.input_disturbance.amplitudes))
-    return userdata_needed(mj.motor, terms, mj.integrator, config.simulation.law_at)
-
-
-def _mujoco_table(config: ExperimentConfig) -> MujocoConfig:
-    if config.mujoco is None:
-        raise ConfigError(
-            f"experiment {config.name!r} has no [mujoco] table (model, joint, actuator); add "
-            "one to run it on MuJoCo")
-    return config.mujoco
-
-
-def mujoco_plant(config: ExperimentConfig, model: mujoco.MjModel | None = None
-                 ) -> MujocoPlant | JointsPlant:
-    """The experiment's MuJoCo plant on ``model`` (default: :func:`cached_model`), used as
-    it is when it has the config's step and integrator, else on a configured copy; a
-    :class:`JointsPlant` for a multi-joint spec."""
-    mj = _mujoco_table(config)
-    if model is None:
-        model = cached_model(config)
-    if (mj.integrator in INTEGRATORS and model.opt.timestep == mj.physics_step
-            and model.opt.integrator == INTEGRATORS[mj.integrator]):
-        if mj.multi:
-            return JointsPlant(model, joints=[j.name for j in mj.joints],
-                               actuators=[j.actuator_name for j in mj.joints],
-                               motors=[j.motor for j in mj.joints])
-        return MujocoPlant(model, joint=mj.joint, actuator=mj.actuator, motor=mj.motor)
-    return MujocoPlant.from_config(mj, model)  # compiles here, before any callback of ours
-
-
 def mujoco_settings(config: ExperimentConfig, *, duration: float | None = None,
                     seed: int | None = None) -> MujocoSettings | tuple[MujocoSettings, ...]:
     """The experiment's [simulation] and [mujoco] tables as the MuJoCo loop's settings; for
     a multi-joint spec one per joint (joint j's noise from seed + j, its own state bound
     and control limit, else the simulation's; every joint gets the input and output
     disturbances, joint 1's settings alone the dynamics pushes, applied once)."""
-    mj, sim = _mujoco_table(config), config.simulation
+    mj, sim = mujoco_table(config), config.simulation
     base = MujocoSettings(
         duration=sim.duration if duration is None else float(duration),
         control_period=mj.control_period, noise_variance=sim.noise_variance,
@@ -358,7 +276,7 @@ def rollout_mujoco(
             :func:`compiled_model`, or a variant); never changed.
         progress, on_step, engine: as :func:`~fuzzyctl.sim.mujoco.simulate_mujoco`.
     """
-    mj = _mujoco_table(config)
+    mj = mujoco_table(config)
     plant = mujoco_plant(config, model)
     settings = mujoco_settings(config, duration=duration, seed=seed)
     meta = {"experiment": config.name, "model": mj.model, "integrator": mj.integrator}

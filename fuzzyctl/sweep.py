@@ -246,6 +246,7 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
     from fuzzyctl.experiment import ExperimentConfig
     from fuzzyctl.metrics import compute_metrics
     from fuzzyctl.runner import rollout
+    from fuzzyctl.spec import check_run
 
     record = {k: payload[k] for k in ("id", "controller", "backend")}
     record["overrides"] = list(payload["overrides"])
@@ -258,7 +259,7 @@ def execute_run(payload: Mapping[str, Any], measure: Measure | None = None) -> d
             with _guard(config, payload["backend"], payload.get("engine"),
                         payload["controller"]) as waited:
                 # memory, orders; it may compile a model, so inside the guard too
-                config.check_run(payload["backend"], payload["controller"])
+                check_run(config, payload["backend"], payload["controller"])
                 traj = rollout(config, backend=payload["backend"],
                                controller=payload["controller"],
                                engine=payload.get("engine"))

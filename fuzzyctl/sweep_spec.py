@@ -487,7 +487,8 @@ def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any]) -> Sweep:
     of every axis, the base experiment with the base overrides, the controllers. A bad
     axis *value* (k = -1) is not an error here: that run is recorded as failed.
     """
-    from fuzzyctl.experiment import ExperimentConfig, experiment_path, read_experiment_data
+    from fuzzyctl.experiment import ExperimentConfig, experiment_path
+    from fuzzyctl.spec import designed_data
 
     if isinstance(name_or_path, Mapping):
         path, raw = None, dict(name_or_path)
@@ -505,7 +506,7 @@ def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any]) -> Sweep:
         if not exp.is_file():
             raise ConfigError(f"{where}: experiment file {exp} does not exist")
     exp = experiment_path(exp if exp.suffix == ".toml" else spec.experiment)
-    data = read_experiment_data(exp)
+    data = designed_data(exp)
     try:
         config = from_data(ExperimentConfig, apply_overrides(data, spec.overrides))
     except ConfigError as exc:

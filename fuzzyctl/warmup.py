@@ -46,7 +46,7 @@ class Unit:
 def units(experiments: Iterable[str] = EXPERIMENTS,
           engines: Sequence[str] = ENGINES) -> list[Unit]:
     """Every (experiment, available controller, engine) that the experiment can run."""
-    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.spec import load_experiment
 
     out = []
     for name in experiments:
@@ -74,8 +74,8 @@ def groups(todo: Sequence[Unit]) -> list[list[Unit]]:
 
 def run_unit(unit: Unit) -> float:
     """Run one unit; its wall time (s)."""
-    from fuzzyctl.experiment import load_experiment
     from fuzzyctl.runner import rollout
+    from fuzzyctl.spec import load_experiment
 
     started = time.perf_counter()
     config = load_experiment(unit.experiment, (f"simulation.duration={WARM_DURATION}",))

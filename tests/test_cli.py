@@ -189,8 +189,8 @@ def test_a_completed_run_that_did_not_track_is_no_success(tmp_path, capsys, monk
 
 
 def test_seed_sets_the_noise_and_the_iafc_initial_parameters():
-    from fuzzyctl.experiment import load_experiment
     from fuzzyctl.runner import with_cli_settings
+    from fuzzyctl.spec import load_experiment
 
     cfg = with_cli_settings(load_experiment("ex1_pendulum"), seed=3)
     assert cfg.simulation.seed == 3 and cfg.iafc.seed == 3

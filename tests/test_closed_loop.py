@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.sim.analytic import SimulationSettings, simulate
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.trajectory import Trajectory
 
 # The largest steps at which the paper's gains stay bounded with the output noise (the

@@ -4,12 +4,8 @@ import pytest
 
 from fuzzyctl.config import apply_overrides, from_data, parse_override, to_data
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import (
-    ExperimentConfig,
-    available_experiments,
-    load_experiment,
-    read_experiment_data,
-)
+from fuzzyctl.experiment import ExperimentConfig, available_experiments, read_experiment_data
+from fuzzyctl.spec import load_experiment
 
 
 @pytest.mark.parametrize("name", available_experiments())

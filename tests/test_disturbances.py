@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.models import model_path
 from fuzzyctl.plants.analytic import CartPole
 from fuzzyctl.runner import rollout, rollout_mujoco
@@ -28,6 +27,7 @@ from fuzzyctl.sim.disturbance import (
     pack,
     total,
 )
+from fuzzyctl.spec import check_run, load_experiment
 from fuzzyctl.sweep_spec import load_sweep
 
 H = 0.01
@@ -256,9 +256,9 @@ def test_a_torque_push_spins_a_free_body_by_impulse_over_inertia():
 def test_unknown_body_names_are_refused_listing_the_bodies():
     cfg = ex1(_disturbances('{kind="impulse", entry="dynamics", impulse=1.0, body="mast"}'))
     with pytest.raises(ConfigError, match="body 'mast': no such body; bodies: 'cart', 'pole'"):
-        cfg.check_run("mujoco")
+        check_run(cfg, "mujoco")
     with pytest.raises(ConfigError, match="needs body = one of 'cart', 'pole'"):
-        ex1(_disturbances('{kind="step", entry="dynamics", value=1.0}')).check_run("mujoco")
+        check_run(ex1(_disturbances('{kind="step", entry="dynamics", value=1.0}')), "mujoco")
 
 
 def test_a_torque_on_the_pole_is_the_analytic_cartpoles_generalised_force():

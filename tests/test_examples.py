@@ -65,11 +65,11 @@ def test_every_export_is_the_object_of_its_module():
         p.name for p in (ROOT / "fuzzyctl").iterdir() if p.is_dir()}
     assert sorted(set(fuzzyctl.__all__) & submodules) == []
     # what the CLI runs (fuzzyctl/cli.py's cmd_run, cmd_list, cmd_check)
-    from fuzzyctl import experiment, robot_spec, runner
+    from fuzzyctl import runner, spec
 
     assert fuzzyctl.run_experiment is runner.run_experiment
-    assert fuzzyctl.load_experiment is experiment.load_experiment
-    assert fuzzyctl.check_spec is robot_spec.check_spec
+    assert fuzzyctl.load_experiment is spec.load_experiment
+    assert fuzzyctl.check_spec is spec.check_spec
     assert "ex1_pendulum" in fuzzyctl.available_experiments()
     with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
         _ = fuzzyctl.no_such_name

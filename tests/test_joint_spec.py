@@ -11,11 +11,10 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.laws.decentralised import DecentralisedAFBC
 from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.robot_spec import check_spec
 from fuzzyctl.runner import compiled_model, rollout
+from fuzzyctl.spec import check_run, check_spec, load_experiment
 
 ARM = textwrap.dedent("""\
     <mujoco><compiler angle="radian"/><option timestep="0.002"/>
@@ -117,7 +116,7 @@ def test_bad_joint_lists_are_refused_with_what_to_change(tmp_path):
                                                     'actuator = "m1"\ngear = 3.0')))
     cfg = load_experiment(_spec(tmp_path, TWO, x0="[0.1, 0.0]"))
     with pytest.raises(ConfigError, match="x0 must have 4 entries, each joint's in turn"):
-        cfg.check_run("mujoco")  # as `fuzzyctl run` does before it makes a results folder
+        check_run(cfg, "mujoco")  # as `fuzzyctl run` does before it makes a results folder
     with pytest.raises(ConfigError, match="x0 must be 4 finite numbers, each joint's"):
         rollout(cfg, backend="mujoco")
     with pytest.raises(ConfigError, match="mujoco.joint is a one-joint key"):

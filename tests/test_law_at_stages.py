@@ -23,11 +23,12 @@ import pytest
 
 from fuzzyctl.config import from_data, to_data
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.protocol import LawWrapper
 from fuzzyctl.runner import mujoco_plant, mujoco_settings, rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
 from fuzzyctl.sim.mujoco import simulate_mujoco
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.sweep_spec import load_sweep
 
 DURATION = 2.0

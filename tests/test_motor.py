@@ -248,7 +248,7 @@ def test_a_drive_delivers_at_most_its_voltage_and_torque_by_hand():
 def _limited_arm(integrator: str):
     import dataclasses
 
-    from fuzzyctl.experiment import load_experiment
+    from fuzzyctl.spec import load_experiment
 
     cfg = load_experiment("ex3_arm_tracking", ("simulation.noise_variance=0.0",))
     motor = dataclasses.replace(cfg.mujoco.motor, voltage_limit=40.0, torque_limit=6.0)
@@ -304,8 +304,8 @@ def test_the_arm_with_a_limited_drive_saturates_in_the_motor_state(integrator):
 def test_the_motor_state_stays_inside_the_actuators_force_range():
     """The geared arm's motor (forcerange +-2 N m at the motor shaft): x_3, the torque the
     law measures, never exceeds what MuJoCo applies."""
-    from fuzzyctl.experiment import load_experiment
     from fuzzyctl.runner import rollout_mujoco
+    from fuzzyctl.spec import load_experiment
 
     cfg = load_experiment("robots/geared_arm", ("simulation.duration=3.0",))
     traj = rollout_mujoco(cfg, cfg.build_controller())

@@ -19,13 +19,14 @@ import pytest
 
 import fuzzyctl.runner
 from fuzzyctl.errors import DivergenceError, ModelError
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.protocol import LawOutput, LawWrapper
 from fuzzyctl.models import load_model
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.runner import rollout_mujoco as _rollout_mujoco
 from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.sim.mujoco import CallbackNotCalledError
+from fuzzyctl.spec import load_experiment
 
 # These tests protect the controller inside mjcb_control: the callback engine.
 rollout_mujoco = functools.partial(_rollout_mujoco, engine="callback")

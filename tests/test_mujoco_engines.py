@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.afbc import DisturbanceBound
 from fuzzyctl.laws.protocol import LawOutput
 from fuzzyctl.models import load_model
 from fuzzyctl.runner import compiled_model, rollout_mujoco
 from fuzzyctl.sim import mujoco as engines
 from fuzzyctl.sim.callback import control_callback
+from fuzzyctl.spec import load_experiment
 
 DURATION = 2.0
 ARRAYS = ("t", "x", "y", "y_m", "u", "z", "adaptive", "qpos", "contacts", "limits",
@@ -278,7 +279,7 @@ def test_the_same_source_runs_as_plain_python_for_debugging():
 
     script = (
         "import json, numpy as np\n"
-        "from fuzzyctl.experiment import load_experiment\n"
+        "from fuzzyctl.spec import load_experiment\n"
         "from fuzzyctl.sim.analytic import simulate\n"
         "from fuzzyctl.runner import rollout_mujoco\n"
         "c = load_experiment('ex1_pendulum', ('simulation.duration=0.2',))\n"

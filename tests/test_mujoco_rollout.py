@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ConfigError, DivergenceError, ModelError
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.protocol import LawOutput
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.models import load_model, load_spec
@@ -38,6 +38,7 @@ from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.plants.motor import DCMotor, add_dcmotor
 from fuzzyctl.runner import rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.trajectory import Trajectory
 
 DURATION = 3.0

@@ -21,7 +21,6 @@ import pytest
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.core.reference import SineSum
 from fuzzyctl.errors import ConfigError, DivergenceError, ModelError
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
 from fuzzyctl.laws.decentralised import DecentralisedAFBC
 from fuzzyctl.metrics import compute_metrics
@@ -30,6 +29,7 @@ from fuzzyctl.mujoco_plant import JointsPlant
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.runner import mujoco_plant, mujoco_settings, rollout_mujoco
 from fuzzyctl.sim.mujoco import MujocoSettings, simulate_mujoco
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.trajectory import Trajectory
 
 ARRAYS = ("t", "x", "y", "y_m", "u", "z", "adaptive", "qpos", "contacts", "limits",

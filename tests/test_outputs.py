@@ -26,10 +26,10 @@ import numpy as np
 import pytest
 
 from fuzzyctl.config import to_data
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.io import write_json
 from fuzzyctl.models import load_model
 from fuzzyctl.plots import plot_comparison, plot_paper_figure, save_figure
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.units import Units, analytic_units, label, mujoco_units, readable_key
 

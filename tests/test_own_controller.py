@@ -16,11 +16,11 @@ import pytest
 
 from fuzzyctl import controllers
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.laws.kernel import CompiledLaw
 from fuzzyctl.laws.protocol import LawOutput
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.runner import rollout, run_experiment
+from fuzzyctl.spec import load_experiment
 from tests.reference.plants import reference_plant
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from matplotlib._pylab_helpers import Gcf
 
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.plots import plot_paper_figure
 from fuzzyctl.provenance import run_metadata
 from fuzzyctl.sim.analytic import simulate
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.studies.figures import EXPERIMENTS
 from fuzzyctl.studies.paper import (
     QUICK_HORIZON,

@@ -23,11 +23,12 @@ import pytest
 from fuzzyctl import io as fio
 from fuzzyctl import results
 from fuzzyctl.core.reference import SineSum
-from fuzzyctl.experiment import ExperimentConfig, experiments_dir, load_experiment
+from fuzzyctl.experiment import ExperimentConfig, experiments_dir
 from fuzzyctl.laws.afbc import DisturbanceBound
 from fuzzyctl.laws.protocol import LawOutput
 from fuzzyctl.runner import rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.trajectory import Trajectory
 
 PI = math.pi

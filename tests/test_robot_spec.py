@@ -18,7 +18,6 @@ from fuzzyctl.experiment import (
     ExperimentConfig,
     MujocoConfig,
     experiment_path,
-    load_experiment,
     read_experiment_data,
 )
 from fuzzyctl.models import load_model, model_path
@@ -27,14 +26,13 @@ from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.robot_spec import (
     EX1_STEPS,
     HINGE_RANGE,
-    check_spec,
     complete_experiment_data,
     default_afbc,
     law_slope,
     loop_gain,
-    validate_mujoco,
 )
 from fuzzyctl.runner import rollout_mujoco
+from fuzzyctl.spec import check_spec, designed_data, load_experiment, validate_mujoco
 from fuzzyctl.trajectory import Trajectory
 
 ROBOT_XML = """
@@ -148,7 +146,7 @@ def test_a_partial_afbc_table_replaces_only_the_keys_it_gives(spec):
 
 
 def test_a_complete_afbc_table_is_used_as_it_is_without_loading_a_model():
-    data = read_experiment_data("ex1_pendulum", derive=False)
+    data = read_experiment_data("ex1_pendulum")
     data["mujoco"]["model"] = "no_such_model"  # would fail if anything were derived
     assert complete_experiment_data(data) == data
 
@@ -409,7 +407,7 @@ def test_a_mujoco_only_spec_refuses_the_analytic_backend_and_the_ideal_controlle
                                           r"the exact analytic model"):
         cfg.build_controller("ideal")
     assert cfg.available_controllers() == ["afbc"]
-    data = read_experiment_data(spec)
+    data = designed_data(spec)
     del data["mujoco"]
     with pytest.raises(ConfigError, match=r"no plant and no \[mujoco\] table: nothing to run"):
         load_experiment_from(data)

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.models import load_spec
 from fuzzyctl.mujoco_plant import build_variant_model, configured_model, variant_config
 from fuzzyctl.runner import rollout_mujoco
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.studies.physics_variants import QUICK_HORIZON, VARIANTS, Variant
 from fuzzyctl.variants import ModelOverrides, apply_overrides, parse_overrides
 

@@ -12,10 +12,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.mujoco_plant import configured_model
 from fuzzyctl.runner import rollout
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.verdict import (
     LIMIT_TOLERANCE,

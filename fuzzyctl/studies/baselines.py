@@ -30,13 +30,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.laws.protocol import JointShape, LawOutput
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.mujoco_plant import JointsPlant
 from fuzzyctl.runner import cached_model, mujoco_plant, rollout_mujoco
 from fuzzyctl.sim.callback import callbacks_suspended
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.variants import parse_overrides
 

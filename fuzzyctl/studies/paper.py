@@ -28,11 +28,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from fuzzyctl.config import to_data
-from fuzzyctl.experiment import read_experiment_data
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.metrics import TRANSIENT, compute_metrics
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
+from fuzzyctl.spec import designed_data
 from fuzzyctl.studies.figures import EXPERIMENTS, PAPER_FIGURES, write_figures
 from fuzzyctl.studies.steps import (
     ADAPTIVE_TOLERANCE,
@@ -188,7 +188,7 @@ def reproduce_paper(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     overrides = (f"simulation.duration={QUICK_HORIZON}",) if quick else ()
-    files_data = {name: read_experiment_data(name) for name in EXPERIMENTS}  # one snapshot
+    files_data = {name: designed_data(name) for name in EXPERIMENTS}  # one snapshot
     configs = {name: build_config(files_data[name], overrides) for name in EXPERIMENTS}
     horizon = min(cfg.simulation.duration for cfg in configs.values())
     transient = TRANSIENT if horizon > TRANSIENT else horizon / 2

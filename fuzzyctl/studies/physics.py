@@ -37,7 +37,7 @@ import numpy as np
 
 from fuzzyctl.config import to_data
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import ExperimentConfig, read_experiment_data
+from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.export import write_csv
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.laws import CONTROLLERS
@@ -46,6 +46,7 @@ from fuzzyctl.models import actuator_id
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
 from fuzzyctl.runner import cached_model
+from fuzzyctl.spec import designed_data
 from fuzzyctl.studies.physics_variants import (
     QUICK_HORIZON,
     ROBOTS,
@@ -122,7 +123,7 @@ def physics_payload(variant: Variant, controller: str, *, horizon: float | None 
     engine; the sum of |e_k| on the printed step's grid. ``data``: the experiment file's
     content (read when None). A variant whose config does not build still gets its run:
     it fails there, building the same config, and is recorded."""
-    data = read_experiment_data(variant.experiment) if data is None else data
+    data = designed_data(variant.experiment) if data is None else data
     overrides = variant.config_overrides(horizon=horizon)
     try:
         config = build_config(data, overrides)
@@ -389,7 +390,7 @@ def write_physics_table(
     if variants is None:
         variants = quick_variants() if quick else VARIANTS
     horizon = QUICK_HORIZON if quick else None
-    files_data = {name: read_experiment_data(name) for name in {v.experiment for v in variants}}
+    files_data = {name: designed_data(name) for name in {v.experiment for v in variants}}
     available = {name: build_config(data).available_controllers()
                  for name, data in files_data.items()}
     jobs = [(v, c) for v in variants for c in controllers if c in available[v.experiment]]

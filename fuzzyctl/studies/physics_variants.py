@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import ExperimentConfig, read_experiment_data
+from fuzzyctl.experiment import ExperimentConfig
+from fuzzyctl.spec import designed_data
 from fuzzyctl.studies.steps import build_config
 from fuzzyctl.sweep_spec import toml_value
 from fuzzyctl.variants import ModelOverrides, parse_overrides
@@ -77,7 +78,7 @@ class Variant:
     def config(self, *, horizon: float | None = None) -> ExperimentConfig:
         """The experiment with :meth:`config_overrides` applied: the config the variant's
         runs use."""
-        return build_config(read_experiment_data(self.experiment),
+        return build_config(designed_data(self.experiment),
                             self.config_overrides(horizon=horizon))
 
 

@@ -33,11 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fuzzyctl.experiment import ExperimentConfig, load_experiment
+from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.progress import progress_bar
 from fuzzyctl.provenance import run_metadata
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.studies.tables import csv_text, finite, fmt, md_head, md_row
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.verdict import TRACKING_WINDOW

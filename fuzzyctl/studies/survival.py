@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fuzzyctl.experiment import read_experiment_data
 from fuzzyctl.io import write_json, write_text
 from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.metrics import TRANSIENT, compute_metrics
 from fuzzyctl.plots import plot_survival, save_figure
 from fuzzyctl.progress import progress_bar
+from fuzzyctl.spec import designed_data
 from fuzzyctl.studies.steps import build_config, run_once
 from fuzzyctl.studies.tables import finite, fmt, md_cell
 from fuzzyctl.trajectory import Trajectory
@@ -94,7 +94,7 @@ def iafc_survival(
     from a step artefact. Writes ``iafc_survival.md``, ``.json`` and ``.png``. ``data`` is
     the experiment file's content (read from disk when None).
     """
-    data = read_experiment_data(SURVIVAL_EXPERIMENT) if data is None else data
+    data = designed_data(SURVIVAL_EXPERIMENT) if data is None else data
     base = build_config(data, overrides)
     counts = {"afbc": base.build_controller("afbc").n_adapted,
               "iafc": base.build_controller("iafc").n_adapted}
