@@ -18,19 +18,16 @@ import mujoco
 
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.experiment import ExperimentConfig, MujocoConfig
-from fuzzyctl.models import load_spec, model_path
+from fuzzyctl.models import model_path
 from fuzzyctl.mujoco_plant import (
     INTEGRATORS,
     JointsPlant,
     MujocoPlant,
-    add_joint_actuators,
     configured_model,
 )
 from fuzzyctl.sim.analytic import SimulationSettings
-from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.sim.disturbance import count_input_terms
 from fuzzyctl.sim.mujoco import userdata_needed
-from fuzzyctl.variants import apply_overrides, compile_spec
 
 _MODELS: OrderedDict[tuple, mujoco.MjModel] = OrderedDict()
 _MODELS_KEPT = 32
@@ -58,10 +55,7 @@ def userdata(mj: MujocoConfig, simulation: SimulationSettings) -> int:
 def compile_model(mj: MujocoConfig, simulation: SimulationSettings) -> mujoco.MjModel:
     """``mj``'s MjModel (its overrides, the actuators fuzzyctl adds, step and integrator)
     with the userdata a run of ``simulation`` needs, compiled now."""
-    with callbacks_suspended():
-        spec = add_joint_actuators(apply_overrides(load_spec(mj.model), mj.overrides), mj)
-        spec.nuserdata = spec.nuserdata + userdata(mj, simulation)
-        return configured_model(mj, compile_spec(spec))
+    return configured_model(mj, userdata=userdata(mj, simulation))
 
 
 def model_for(mj: MujocoConfig, simulation: SimulationSettings) -> mujoco.MjModel:

@@ -73,9 +73,11 @@ _OTHER_TRANSMISSIONS = {
 }
 
 
-def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) -> mujoco.MjModel:
-    """``config.model`` with ``config.overrides`` applied and compiled (or a copy of
-    ``model``), with the config's physics step and integrator.
+def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None, *,
+                     userdata: int = 0) -> mujoco.MjModel:
+    """``config.model`` with ``config.overrides`` applied, the actuators a multi-joint spec
+    adds and ``userdata`` more userdata slots, compiled (or a copy of ``model``), with the
+    config's physics step and integrator.
 
     A given ``model`` is copied, not changed, and gets no overrides (it is taken as built).
     Compilation runs with the control callback suspended, so this works even inside another
@@ -94,6 +96,7 @@ def configured_model(config: MujocoConfig, model: mujoco.MjModel | None = None) 
         with callbacks_suspended():
             spec = add_joint_actuators(apply_overrides(load_spec(config.model),
                                                        config.overrides), config)
+            spec.nuserdata = spec.nuserdata + int(userdata)
             try:
                 model = compile_spec(spec)
             except ModelError as error:  # name the file (and the overrides) it came from
