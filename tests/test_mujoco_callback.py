@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 import pytest
 
+import fuzzyctl.mujoco_plant
 import fuzzyctl.runner
 from fuzzyctl.errors import DivergenceError, ModelError
 from fuzzyctl.experiment import ExperimentConfig
@@ -247,13 +248,13 @@ def test_law_runs_once_per_control_period_with_rk4_stages():
 
 def test_our_code_compiles_only_with_no_callback_installed(monkeypatch):
     seen = []
-    real = fuzzyctl.runner.compile_spec
+    real = fuzzyctl.mujoco_plant.compile_spec  # every compile of a run's model (model_cache)
 
     def spy(spec):
         seen.append(mujoco.get_mjcb_control())
         return real(spec)
 
-    monkeypatch.setattr(fuzzyctl.runner, "compile_spec", spy)
+    monkeypatch.setattr(fuzzyctl.mujoco_plant, "compile_spec", spy)
     fuzzyctl.runner.clear_model_cache()  # a rollout compiles its model once per process
     with control_callback(Sentinel()):  # even inside somebody else's callback context
         rollout_mujoco(_cartpole(), _cartpole().build_controller(), duration=0.1)

@@ -264,6 +264,14 @@ DERIVED_EX3 = {"afbc.steps": 3, "afbc.gamma_power": 1, "afbc.feedforward": False
                **{f"afbc.steps.1.{k}": v for k, v in EX3_STEP2.items()},
                **{f"afbc.steps.2.{k}": v for k, v in {**EX3_STEP3, "coupling": 1.0}.items()}}
 
+
+
+def derived_per_joint(joints: int) -> dict:
+    """A multi-joint spec's designs: every joint gets Ex. 1's printed law (n = 2, no motor)."""
+    return {f"mujoco.joints.{j}.afbc.{key[len('afbc.'):]}": value for j in range(joints)
+            for key, value in DERIVED_EX1.items() if key != "afbc.steps"}
+
+
 PRINTED: dict[str, dict] = {
     "ex1_pendulum": EX1,
     "ex2_tracking": {**EX2, "x0": (0.2, 0.0), "paper.iae": 91.15,
@@ -283,6 +291,9 @@ PRINTED: dict[str, dict] = {
     "robots/geared_arm": {**DERIVED_EX3, "mujoco.motor.inductance": 2.5e-3 / 0.1,
                           "mujoco.motor.resistance": 0.8 / 0.1,
                           "mujoco.motor.back_emf": 20 * 0.1},
+    "robots/two_link_arm": derived_per_joint(2),
+    "robots/dmc_reacher": derived_per_joint(2),
+    "robots/jaco_arm": derived_per_joint(6),
 }
 
 
