@@ -292,6 +292,11 @@ class ExperimentConfig:
             self.build_plant()  # validates plant_params
         if self.mujoco is not None:
             check_law_at(self.simulation.law_at, self.mujoco.integrator)
+            if self.simulation.law_at == "stages" and len(self.mujoco.joints) > 1:
+                raise ConfigError(
+                    f"simulation.law_at = 'stages' runs one joint's law at RK4's stages; "
+                    f"{self.name!r} has {len(self.mujoco.joints)} joints: use law_at = "
+                    "'steps' (the sampled-data controller) with several joints")
             if self.simulation.law_at == "stages" and self.mujoco.control_period is not None \
                     and whole_steps(self.mujoco.control_period, self.mujoco.physics_step,
                                     "mujoco.control_period") != 1:

@@ -190,3 +190,15 @@ def test_law_at_is_a_sweep_axis():
                         "grid": {"simulation.law_at": ["steps", "stages"]}})
     assert [load_experiment("ex1_pendulum", run.overrides).simulation.law_at
             for run in sweep.runs] == ["steps", "stages"]
+
+
+def test_stages_are_refused_for_several_joints_before_a_run():
+    with pytest.raises(ConfigError, match="runs one joint's law at RK4's stages; "
+                                          "'two_link_arm' has 2 joints"):
+        load_experiment("robots/two_link_arm", ("simulation.law_at=stages",
+                                                "mujoco.integrator=RK4"))
+    cfg = load_experiment("robots/two_link_arm", ("simulation.duration=0.1",))
+    settings = tuple(dataclasses.replace(s, law_at="stages") for s in mujoco_settings(cfg))
+    with pytest.raises(ConfigError, match="with several joints"):  # the simulator's own check
+        simulate_mujoco(mujoco_plant(cfg), cfg.build_controller(), cfg.references,
+                        np.array(cfg.x0), settings)
