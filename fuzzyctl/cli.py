@@ -222,6 +222,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from fuzzyctl.metrics import numbers_text
     from fuzzyctl.runner import run_experiment, with_cli_settings
     from fuzzyctl.spec import load_experiment
 
@@ -239,8 +240,7 @@ config, backend=backend, controller=args.controller,
         return 0 if m["success"] else 1
     for warning in m.get("warnings") or ():
         print(f"  warning: {warning}")
-    print(f"  IAE = {m['iae']:.4g}, sum|e_k| = {m['iae_sum']:.4g}, max|u| = "
-          f"{m['max_control']:.4g}")
+    print("  " + numbers_text(m))
     print(f"  engine: {engine_text(meta)}")
     if args.verbose:
         step = meta.get("timestep", config.simulation.step)

@@ -6,7 +6,9 @@ folder ``OUT/compare/<UTC time>-<n>-runs/``, one figure overlaying them
 and the other joints such as the cart) as ``compare.png`` and ``.svg``, and one metric
 table (``compare.md``, ``compare.csv``, and ``compare.parquet`` with pyarrow) with each
 run's verdict, IAE, sum of |e_k|, rms error, max |e| after the transient, max |u| and the
-time it reached.
+time it reached. Multi-joint runs (on the same joints) are drawn one row per joint
+(:func:`fuzzyctl.plots.plot_joints`), their measures over all joints
+(:func:`fuzzyctl.metrics.totals`: the IAE summed).
 """
 
 from __future__ import annotations
@@ -62,32 +64,36 @@ def compare_runs(run_dirs: Sequence[str | os.PathLike], *, out: str | os.PathLik
     """
     from fuzzyctl.export import write_csv
     from fuzzyctl.io import write_text
-    from fuzzyctl.plots import figure_files, plot_comparison, save_figure
+    from fuzzyctl.plots import figure_files, plot_comparison, plot_joints, save_figure
     from fuzzyctl.results import new_run_dir
     from fuzzyctl.studies.tables import csv_text, fmt, md_head, md_row
 
     if len(run_dirs) < 2:
         raise ConfigError(f"compare needs at least two run folders, got {len(run_dirs)}")
+    from fuzzyctl.metrics import totals
+
     runs = [load_run(d) for d in run_dirs]  # every folder checked before anything is written
+    joints = {tuple(j["joint"] for j in r.trajectory.joints or ()) for r in runs}
+    if len(joints) > 1:
+        raise ConfigError("compare overlays runs on the same joints; these runs have "
+                          + " and ".join(f"[{', '.join(j)}]" if j else "one joint"
+                                         for j in sorted(joints)))
     labels = run_labels(runs)
     rows = []
     for label, run in zip(labels, runs, strict=True):
         m = run.metrics
-        rows.append({
+        rows.append({  # a multi-joint run's measures over its joints (summed IAE)
             "label": label, "experiment": run.manifest.get("experiment", run.config.name),
             "controller": run.manifest.get("controller"), "backend": run.manifest.get("backend"),
             "seed": run.manifest.get("seed"), "summary": m.get("summary"),
-            "iae": m.get("iae"), "iae_sum": m.get("iae_sum"),
-            "rms_error": m.get("rms_error"),
-            "max_error_after_transient": m.get("max_error_after_transient"),
-            "max_control": m.get("max_control"), "t_end": float(run.trajectory.t[-1]),
-            "path": str(run.path),
+            **totals(m), "t_end": float(run.trajectory.t[-1]), "path": str(run.path),
         })
     folder = new_run_dir(out, "compare", f"{len(runs)}-runs")
     experiments = list(dict.fromkeys(r["experiment"] for r in rows))
     title = title or f"{', '.join(experiments)}: {len(runs)} runs compared"
-    figure = plot_comparison({label: run.trajectory for label, run in zip(
-        labels, runs, strict=True)}, title=title)
+    by_label = {label: run.trajectory for label, run in zip(labels, runs, strict=True)}
+    figure = (plot_joints(by_label, title=title) if runs[0].trajectory.joints is not None
+              else plot_comparison(by_label, title=title))
     save_figure(figure, folder / "compare.png")
     keys = [k for k, _ in COLUMNS]
     lines = md_head([h for _, h in COLUMNS])

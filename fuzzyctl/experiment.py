@@ -179,6 +179,9 @@ class MujocoConfig:
             damping, gear, actuator limits, contacts, step): :mod:`fuzzyctl.variants`.
         state_bound: |x_i| above this stops the run as diverged (one number, or one per
             state).
+        reference_speed: a multi-joint spec's every joint reference run this many times
+            as fast (2: twice as fast; :meth:`fuzzyctl.core.reference.Waypoints.faster`),
+            on top of each trajectory's own ``speed``: one sweep axis for the whole arm.
     """
 
     model: str
@@ -192,10 +195,18 @@ class MujocoConfig:
     input_disturbance: SineSum = field(default_factory=SineSum)
     state_bound: float | tuple[float, ...] = 1e3
     overrides: ModelOverrides = field(default_factory=ModelOverrides)
+    reference_speed: float = 1.0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.timestep) or self.timestep <= 0:
             raise ConfigError(f"mujoco.timestep must be finite and > 0, got {self.timestep}")
+        if not (np.isfinite(self.reference_speed) and self.reference_speed > 0):
+            raise ConfigError(f"mujoco.reference_speed must be finite and > 0 (2 = twice as "
+                              f"fast), got {self.reference_speed}")
+        if self.reference_speed != 1.0 and not self.joints:
+            raise ConfigError("mujoco.reference_speed scales the joint references of a "
+                              "multi-joint spec (mujoco.joints); a one-joint experiment's "
+                              "reference is [reference]: change its frequencies")
         if self.joints:
             single = [key for key, unset in (
                 ("joint", not self.joint), ("actuator", not self.actuator),
@@ -335,9 +346,11 @@ class ExperimentConfig:
 
     @property
     def references(self) -> tuple[SineSum | Waypoints, ...]:
-        """y_m of each joint of a multi-joint spec; (reference,) for one joint."""
+        """y_m of each joint of a multi-joint spec (at ``mujoco.reference_speed``);
+        (reference,) for one joint."""
         if self.multi:
-            return tuple(j.path for j in self.mujoco.joints)
+            return tuple(j.path.faster(self.mujoco.reference_speed)
+                         for j in self.mujoco.joints)
         return (self.reference,)
 
     def build_controller(self, name: controllers.Controller = None
@@ -350,9 +363,13 @@ class ExperimentConfig:
         if self.multi:
             if not isinstance(name, str):  # a law of N joints, checked by the simulator
                 return name
+            if controllers.is_spec(name):  # e.g. fuzzyctl.studies.baselines:computed_torque
+                return controllers.build(name, self)
             if name != "afbc":
                 raise ConfigError(f"experiment {self.name!r} is a multi-joint spec: its "
-                                  f"controller is decentralised afbc, not {name!r}")
+                                  f"controller is decentralised afbc or a law of your own "
+                                  f"('module:factory', e.g. fuzzyctl.studies.baselines:pd), "
+                                  f"not {name!r}")
             return DecentralisedAFBC([_afbc_law(j.afbc) for j in self.mujoco.joints],
                                      names=[j.name for j in self.mujoco.joints])
         if not isinstance(name, str):

@@ -4,7 +4,10 @@ A trajectory's columns (one row per sample k): ``t``, ``x1 .. xn`` (the plant st
 ``y`` (measured output), ``y_m``, ``u``, ``z1 .. zn``, ``adaptive1 .. adaptivep``, and
 for MuJoCo runs ``qpos0 ..`` (the full generalised position), ``contacts``, ``limits``,
 ``actuator_force``. Units are those of the run (``traj.meta["units"]``, see
-:mod:`fuzzyctl.units`; written into the Parquet file's metadata too).
+:mod:`fuzzyctl.units`; written into the Parquet file's metadata too). A multi-joint run
+(``traj.joints``) has one column per joint of each of y, y_m, u and actuator_force, named
+``y.<joint>``, ``y_m.<joint>``, ...; its x, z and adaptive columns are the joints' side by
+side (``x1, x2`` the first joint's q, q', and so on: the metadata's ``joints`` says where).
 
 CSV is written with Python's shortest round-trip float text (``repr``), so reading it
 back gives the same numbers bit for bit. Parquet mirrors a CSV file: pyarrow reads the
@@ -46,15 +49,29 @@ def trajectory_columns(traj: Trajectory) -> dict[str, np.ndarray]:
         for i in range(values.shape[1]):
             columns[f"{prefix}{i + start}"] = values[:, i]
 
+    names = [j["joint"] for j in traj.joints] if traj.joints is not None else None
+
+    def per_joint(name: str, values: np.ndarray) -> None:
+        values = np.asarray(values)
+        if names is None:
+            columns[name] = values
+            return
+        values = values.reshape(len(traj.t), len(names))
+        for i, joint in enumerate(names):
+            columns[f"{name}.{joint}"] = values[:, i]
+
     matrix("x", traj.x)
-    columns |= {"y": np.asarray(traj.y), "y_m": np.asarray(traj.y_m), "u": np.asarray(traj.u)}
+    for name in ("y", "y_m", "u"):
+        per_joint(name, getattr(traj, name))
     matrix("z", traj.z)
     matrix("adaptive", traj.adaptive)
     matrix("qpos", traj.qpos, start=0)
-    for name in ("contacts", "limits", "actuator_force"):
+    for name in ("contacts", "limits"):
         value = getattr(traj, name)
         if value is not None:
             columns[name] = np.asarray(value)
+    if traj.actuator_force is not None:
+        per_joint("actuator_force", traj.actuator_force)
     return columns
 
 
@@ -78,6 +95,8 @@ def write_trajectory(traj: Trajectory, path: str | os.PathLike) -> list[Path]:
         writer.writerow([_text(v) for v in row])
     path = write_text(Path(path), buffer.getvalue())
     meta = {"units": traj.meta.get("units"), "success": traj.success, "message": traj.message}
+    if traj.joints is not None:
+        meta["joints"] = traj.joints
     parquet = csv_to_parquet(path, metadata={"fuzzyctl": json.dumps(meta, default=str)})
     return [path] + ([parquet] if parquet is not None else [])
 

@@ -85,7 +85,8 @@ def complete_joints(data: Mapping[str, Any]) -> dict[str, Any]:
     if not isinstance(shared, Mapping):
         raise ConfigError(f"mujoco.every_joint must be a table, got {shared!r}")
     if joints == ACTUATED:
-        probe = from_data(MujocoConfig, {k: v for k, v in table.items() if k != "joints"}
+        probe = from_data(MujocoConfig, {k: v for k, v in table.items()
+                                         if k not in ("joints", "reference_speed")}
                           | {"joint": "_", "actuator": "_"}, where="mujoco")
         joints = actuated_joints(model_for(probe, simulation_of(data)))  # the run's model
         if not joints:
@@ -182,8 +183,8 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
                      + ", ".join(plant.joints))
     warnings: list[str] = []
     listed = set(plant.joints)
-    for i, (p, j, xj, c) in enumerate(zip(plant.plants, mj.joints, plant.split(x0),
-                                         couplings, strict=True)):
+    for i, (p, j, ref, xj, c) in enumerate(zip(plant.plants, mj.joints, config.references,
+                                              plant.split(x0), couplings, strict=True)):
         jid = p.joint_id
         kind = "hinge" if int(model.jnt_type[jid]) == int(mujoco.mjtJoint.mjJNT_HINGE) else (
             "slide")
@@ -201,7 +202,7 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
             + ("" if p.motor is None else
                f"; Python motor M = {p.motor.inductance:g}, H = {p.motor.resistance:g}, "
                f"K_m = {p.motor.back_emf:g} (u = voltage)"))
-        lines.append(f"  reference: {_describe(j.path)}")
+        lines.append(f"  reference: {_describe(ref)}")
         lines.append(f"  coupling at x0 (the robust term bounds it): bias torque "
                      f"{c['bias']:.4g} (ctrl units), inertia leak sum |M_jl|/M_jj = "
                      f"{c['inertia']:.3g}")
@@ -218,7 +219,7 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
             if not lo <= xj[0] <= hi:
                 warnings.append(f"joint {j.name!r}: x0 = {xj[0]:g} {unit} is outside its "
                                 f"range {span}")
-            y = j.path(np.linspace(0.0, config.simulation.duration, 2001))
+            y = ref(np.linspace(0.0, config.simulation.duration, 2001))
             if y.min() < lo or y.max() > hi:
                 warnings.append(f"joint {j.name!r}: its reference spans [{y.min():.3g}, "
                                 f"{y.max():.3g}], beyond its range {span}")
@@ -243,5 +244,7 @@ def _describe(path: Any) -> str:
             path.amplitudes, path.frequencies, path.phases or (0.0,) * len(path.amplitudes),
             strict=True))
         return f"sine sum y_m = {path.offset:g}" + (f" + {terms}" if terms else "")
+    pace = "" if path.speed == 1.0 else (
+        f" at speed {path.speed:g}: reached at t = {format_values(path.scaled_times)} s")
     return (f"{path.kind} trajectory through {len(path.times)} waypoints: t = "
-            f"{format_values(path.times)} s, q = {format_values(path.positions)}")
+            f"{format_values(path.times)} s, q = {format_values(path.positions)}{pace}")

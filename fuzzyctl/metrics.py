@@ -76,3 +76,48 @@ def _joint_metrics(traj: Trajectory, *, transient: float, sample_period: float
         "transient": float(transient), "sample_period": float(sample_period),
         "joints": per_joint,
     } | {key: combined[key] for key in VERDICT_FIELDS}
+
+
+#: The one-number measures of a run that tables and sweeps show (:func:`totals`).
+TOTALS = ("iae", "iae_sum", "rms_error", "max_error_after_transient", "max_control")
+
+
+def totals(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The :data:`TOTALS` of any run's metrics as single numbers (None where missing).
+
+    A one-joint run's are its own. A multi-joint run's (``metrics["joints"]``) are over
+    its joints: ``iae`` and ``iae_sum`` the sums of the joints' (in their units times s:
+    rad s for hinges), ``rms_error`` the rms of all the joints' errors together
+    (sqrt of the mean of their squares: every joint has the same samples), and
+    ``max_error_after_transient``, ``max_control`` the largest joint's. A joint without
+    a value (a run stopped before the transient) makes its total None.
+    """
+    joints = metrics.get("joints")
+    if not isinstance(joints, dict):
+        return {key: metrics.get(key) for key in TOTALS}
+    out: dict[str, Any] = dict.fromkeys(TOTALS)
+    for key in TOTALS:
+        column = [m.get(key) for m in joints.values()]
+        if not column or any(v is None for v in column):
+            continue
+        if key in ("iae", "iae_sum"):
+            out[key] = float(sum(column))
+        elif key == "rms_error":
+            out[key] = float(np.sqrt(np.mean(np.square(column))))
+        else:
+            out[key] = float(max(column))
+    return out
+
+
+def numbers_text(metrics: dict[str, Any]) -> str:
+    """IAE, sum of |e_k| and max |u| of a run in one line (what ``fuzzyctl run`` prints);
+    a multi-joint run's :func:`totals` over its joints, then each joint's IAE."""
+    t = totals(metrics)
+    text = ", ".join(f"{name} = {t[key]:.4g}" for key, name in (
+        ("iae", "IAE"), ("iae_sum", "sum|e_k|"), ("max_control", "max|u|"))
+        if t[key] is not None)
+    joints = metrics.get("joints")
+    if isinstance(joints, dict):
+        text = (f"over {len(joints)} joints: {text}; IAE per joint: " + ", ".join(
+            f"{name} {m['iae']:.4g}" for name, m in joints.items()))
+    return text

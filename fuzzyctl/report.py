@@ -136,9 +136,9 @@ def _run_section(folder: Path, root: Path) -> list[str]:
     if metrics:
         good = bool(metrics.get("success"))
         verdict = html.escape(str(metrics.get("summary", "")))
-        numbers = ", ".join(f"{name} = {metrics[key]:.4g}" for key, name in (
-            ("iae", "IAE"), ("iae_sum", "sum |e_k|"), ("max_control", "max |u|"))
-            if isinstance(metrics.get(key), int | float))
+        from fuzzyctl.metrics import numbers_text  # (numpy: imported where used)
+
+        numbers = numbers_text(metrics)
         parts.append(f'<p>verdict: <span class="{"good" if good else "bad"}">{verdict}</span>'
                      f"; {html.escape(numbers)}</p>")
         for warning in metrics.get("warnings") or ():

@@ -58,6 +58,7 @@ from fuzzyctl.results import marked_incomplete
 from fuzzyctl.sweep_plots import plot_heatmap, plot_iae_boxplot, write_plots
 from fuzzyctl.sweep_spec import (
     FIXED_COLUMNS,
+    JOINT_METRICS,
     METRICS,
     POOLS,
     RESULT_COLUMNS,
@@ -658,11 +659,18 @@ def _write_manifest(sweep: Sweep, out: Path, counts: dict, executor: dict, elaps
 
 
 def table_columns(sweep: Sweep) -> list[str]:
-    return [*FIXED_COLUMNS, *(a.name for a in sweep.spec.axes), *RESULT_COLUMNS]
+    """The table's columns: run, id, controller, the axes, status, error, the metrics and
+    wall time, then for a multi-joint experiment :data:`JOINT_METRICS` per joint."""
+    per_joint = [f"{m}.{j}" for j in sweep.joints for m in JOINT_METRICS]
+    return [*FIXED_COLUMNS, *(a.name for a in sweep.spec.axes), *RESULT_COLUMNS, *per_joint]
 
 
 def table_rows(sweep: Sweep, records: Mapping[str, dict]) -> list[dict]:
-    """One row per run, in run order; runs without a record are ``pending``."""
+    """One row per run, in run order; runs without a record are ``pending``. The metrics
+    are single numbers (:func:`fuzzyctl.metrics.totals`: a multi-joint run's IAE summed
+    over its joints, its status the verdict over all joints), plus each joint's."""
+    from fuzzyctl.metrics import totals
+
     rows = []
     for run in sweep.runs:
         record = records.get(run.id)
@@ -674,7 +682,12 @@ def table_rows(sweep: Sweep, records: Mapping[str, dict]) -> list[dict]:
             metrics = record.get("metrics") or {}
             row |= {"status": record["status"], "error": record.get("error", ""),
                     "wall_time_s": record.get("wall_time_s")}
-            row |= {m: metrics.get(m) for m in METRICS}
+            row |= {m: metrics.get(m) for m in METRICS} | {
+                m: v for m, v in totals(metrics).items() if m in METRICS}
+            joints = metrics.get("joints") or {}
+            row |= {f"{m}.{j}": (joints[j].get("success") if m == "tracked" else
+                                 joints[j].get(m)) if j in joints else None
+                    for j in sweep.joints for m in JOINT_METRICS}
         rows.append(row)
     return rows
 

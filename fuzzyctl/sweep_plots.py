@@ -52,6 +52,9 @@ def iae_label(sweep: Sweep) -> str:
                          sweep.spec.backend).output
     except Exception:  # noqa: BLE001  (a label only; a broken base is the runs' error)
         unit = ""
+    if sweep.joints:  # the table's iae: the joints' summed (fuzzyctl.metrics.totals)
+        return (rf"IAE $\sum_j \int |q_j - y_m^j|\,dt$ over {len(sweep.joints)} joints "
+                f"({unit} s)").replace("( s)", "(s)")
     return rf"IAE $\int |x_1 - y_m|\,dt$ ({unit} s)".replace("( s)", "(s)")
 
 

@@ -58,6 +58,9 @@ if TYPE_CHECKING:
 
 #: Metric columns of the sweep table, in order (from :func:`fuzzyctl.metrics.compute_metrics`).
 METRICS = ("iae", "iae_sum", "max_error_after_transient", "max_control", "t_end")
+#: A multi-joint sweep's columns per joint, after the others: ``<metric>.<joint>``
+#: (``tracked.<joint>``: that joint's verdict).
+JOINT_METRICS = ("iae", "max_control", "tracked")
 #: The table's columns before the axis columns, and after them.
 FIXED_COLUMNS = ("run", "id", "controller")
 RESULT_COLUMNS = ("status", "error", *METRICS, "wall_time_s")
@@ -394,6 +397,15 @@ class Sweep:
     @property
     def name(self) -> str:
         return self.spec.name or (self.path.stem if self.path else "sweep")
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """The joints of a multi-joint base experiment (``mujoco.joints``), else ()."""
+        table = self.experiment_data.get("mujoco")
+        listed = table.get("joints") if isinstance(table, Mapping) else None
+        if not isinstance(listed, list):
+            return ()
+        return tuple(str(j.get("name", "")) for j in listed if isinstance(j, Mapping))
 
 
 def controller_path(controller: str, sweep_file: Path | None) -> str:

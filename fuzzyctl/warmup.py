@@ -24,9 +24,21 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
-#: The experiments whose kernels differ in type (the others share these specialisations).
+#: The experiments whose kernels differ in type (the others share these specialisations):
+#: the one-joint examples and specs, and the multi-joint specs, whose closed loop is
+#: compiled for their number of joints (decentralised AFBC: two joints, six).
 EXPERIMENTS = ("ex1_pendulum", "ex2_tracking", "ex3_arm_tracking", "robots/dmc_cartpole",
-               "robots/geared_arm")
+               "robots/geared_arm", "robots/two_link_arm", "robots/dmc_reacher",
+               "robots/jaco_arm")
+#: A Python law on a multi-joint spec (the baselines of :mod:`fuzzyctl.studies.baselines`,
+#: which ``reproduce`` runs too): the callback engine's per-step kernels for several joints.
+BASELINE = "fuzzyctl.studies.baselines:pd"
+#: Settings compiled apart from the default (``make test`` warms them, ``reproduce`` runs
+#: none): ``simulation.law_at = "stages"`` (the law at
+#: RK4's stages, one joint, through an entry compiled into the loop), on the cart-pole and
+#: on Ex. 3's arm with its motor; AFBC on MuJoCo's engines only.
+VARIANTS = (("ex1_pendulum", ("simulation.law_at=stages",)),
+            ("ex3_arm_tracking", ("simulation.law_at=stages",)))
 #: Backends and engines warmed by default: what ``reproduce`` runs.
 ENGINES = ("analytic", "compiled")
 #: Simulated seconds of a warm-up rollout: a few steps compile the whole loop.
@@ -36,16 +48,27 @@ WARM_DURATION = 0.02
 @dataclass(frozen=True, order=True)
 class Unit:
     """One tiny rollout: ``controller`` on ``experiment`` with ``engine`` ("analytic", or
-    the MuJoCo engine "compiled" / "callback")."""
+    the MuJoCo engine "compiled" / "callback"), with ``overrides`` (``--set`` syntax)."""
 
     experiment: str
     controller: str
     engine: str
+    overrides: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        """The unit in words (its marker's name too)."""
+        extra = "".join(f"-{o.replace('=', '_')}" for o in self.overrides)
+        return (f"{self.experiment.replace('/', '_')}-{self.controller}-{self.engine}"
+                f"{extra}")
 
 
 def units(experiments: Iterable[str] = EXPERIMENTS,
-          engines: Sequence[str] = ENGINES) -> list[Unit]:
-    """Every (experiment, available controller, engine) that the experiment can run."""
+          engines: Sequence[str] = ENGINES,
+          variants: Iterable[tuple[str, tuple[str, ...]]] = ()) -> list[Unit]:
+    """Every (experiment, available controller, engine) that the experiment can run; for
+    a multi-joint spec also :data:`BASELINE` on the callback engine; then AFBC on each
+    MuJoCo engine in ``engines`` for each of ``variants`` (e.g. :data:`VARIANTS`)."""
     from fuzzyctl.spec import load_experiment
 
     out = []
@@ -58,16 +81,35 @@ def units(experiments: Iterable[str] = EXPERIMENTS,
                 if engine != "analytic" and config.mujoco is None:
                     continue
                 out.append(Unit(name, controller, engine))
+        if config.multi and engines != ("analytic",):
+            out.append(Unit(name, BASELINE, "callback"))
+    out += [Unit(name, "afbc", engine, tuple(overrides)) for name, overrides in variants
+            for engine in engines if engine != "analytic"]
     return out
 
 
+def _kind(unit: Unit) -> tuple[str, bool, str]:
+    """What a unit's compiled code shares: its law, on one side (analytic or MuJoCo), and
+    the loop: "joints" (a multi-joint spec's), "settings" (a one-joint loop compiled apart,
+    law_at = "stages") or "" (the default one-joint loop)."""
+    from fuzzyctl.errors import FuzzyctlError
+    from fuzzyctl.experiment import read_experiment_data
+
+    try:
+        table = read_experiment_data(unit.experiment).get("mujoco") or {}
+    except FuzzyctlError:  # no such experiment: its unit reports that when it runs
+        table = {}
+    loop = "joints" if "joints" in table else ("settings" if unit.overrides else "")
+    return unit.controller, unit.engine == "analytic", loop
+
+
 def groups(todo: Sequence[Unit]) -> list[list[Unit]]:
-    """Units that share compiled code (a controller's law on one side: analytic or MuJoCo)
-    in one group; the costliest first, as they are handed out in order (ideal
-    backstepping's loops on jets take the longest to compile, then the most units)."""
-    found: dict[tuple[str, bool], list[Unit]] = {}
+    """Units that share compiled code (:func:`_kind`) in one group; the costliest first,
+    as they are handed out in order (ideal backstepping's loops on jets take the longest
+    to compile, then the most units)."""
+    found: dict[tuple[str, bool, str], list[Unit]] = {}
     for unit in todo:
-        found.setdefault((unit.controller, unit.engine == "analytic"), []).append(unit)
+        found.setdefault(_kind(unit), []).append(unit)
     return sorted(found.values(), key=lambda g: (g[0].controller == "ideal", len(g)),
                   reverse=True)
 
@@ -78,7 +120,8 @@ def run_unit(unit: Unit) -> float:
     from fuzzyctl.spec import load_experiment
 
     started = time.perf_counter()
-    config = load_experiment(unit.experiment, (f"simulation.duration={WARM_DURATION}",))
+    config = load_experiment(unit.experiment, (f"simulation.duration={WARM_DURATION}",
+                                               *unit.overrides))
     if unit.engine == "analytic":
         rollout(config, backend="analytic", controller=unit.controller)
     else:
@@ -107,8 +150,7 @@ def marker_path(unit: Unit) -> Path:
 
     folder = os.environ.get("NUMBA_CACHE_DIR")
     base = Path(folder) if folder else PACKAGE / "core" / "__pycache__"
-    name = f"{unit.experiment.replace('/', '_')}-{unit.controller}-{unit.engine}"
-    return base / f"fuzzyctl-warm-{sources_stamp()[:16]}" / name
+    return base / f"fuzzyctl-warm-{sources_stamp()[:16]}" / unit.name
 
 
 def warm_cache(todo: Sequence[Unit] | None = None, *, workers: int | None = None,
@@ -137,8 +179,10 @@ def warm_cache(todo: Sequence[Unit] | None = None, *, workers: int | None = None
     if log:
         log(f"kernels compiled in {time.perf_counter() - started:.0f} s"
             + (f"; {len(failed)} unit(s) failed: " + "; ".join(
-                f"{u.experiment} {u.controller} {u.engine}: {r}" for u, r in failed)
-               if failed else ""))
+                f"{u.name}: {r}" for u, r in failed) if failed else ""))
+        log("  seconds per unit: " + ", ".join(
+            f"{u.name} {r:.0f}" for u, r in sorted(
+                (d for d in done if not isinstance(d[1], str)), key=lambda d: -d[1])))
     for unit, result in done:
         if not isinstance(result, str):
             try:
@@ -151,7 +195,7 @@ def warm_cache(todo: Sequence[Unit] | None = None, *, workers: int | None = None
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m fuzzyctl.warmup [--engines analytic,compiled,callback] [--workers N]
-    [--force]``: what ``make test`` runs before the tests."""
+    [--force]``: what ``make test`` runs before the tests (:data:`VARIANTS` included)."""
     import argparse
     import sys
 
@@ -162,7 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--force", action="store_true", help="warm even if marked warm")
     args = parser.parse_args(argv)
     engines = tuple(e for e in args.engines.split(",") if e)
-    warm_cache(units(engines=engines), workers=args.workers, force=args.force,
+    warm_cache(units(engines=engines, variants=VARIANTS), workers=args.workers,
+               force=args.force,
                log=lambda line: print(line, file=sys.stderr, flush=True))
     return 0
 

@@ -27,6 +27,25 @@ def test_groups_keep_a_law_on_one_side_together_costliest_first():
         assert len({(u.controller, u.engine == "analytic") for u in g}) == 1
     assert [(g[0].controller, len(g)) for g in got] == [
         ("ideal", 2), ("ideal", 1), ("afbc", 2), ("afbc", 1), ("iafc", 1)]
+    # a multi-joint loop and law_at = "stages" are compiled apart: a group each
+    special = [Unit("robots/jaco_arm", "afbc", "compiled"),
+               Unit("ex1_pendulum", "afbc", "compiled", ("simulation.law_at=stages",))]
+    got = warmup.groups([Unit("ex1_pendulum", "afbc", "compiled"), *special])
+    assert sorted(got) == sorted([[Unit("ex1_pendulum", "afbc", "compiled")], [special[0]],
+                                  [special[1]]])
+
+
+def test_units_cover_the_multi_joint_specs_and_the_stage_law():
+    found = warmup.units(("robots/jaco_arm",), ("analytic", "compiled"),
+                         (("ex1_pendulum", ("simulation.law_at=stages",)),))
+    assert found == [Unit("robots/jaco_arm", "afbc", "compiled"),
+                     Unit("robots/jaco_arm", warmup.BASELINE, "callback"),
+                     Unit("ex1_pendulum", "afbc", "compiled", ("simulation.law_at=stages",))]
+    assert warmup.marker_path(found[2]).name == (
+        "ex1_pendulum-afbc-compiled-simulation.law_at_stages")
+    shipped = {u.experiment for u in warmup.units()}
+    assert {"robots/two_link_arm", "robots/dmc_reacher", "robots/jaco_arm"} <= shipped
+    assert not any(u.overrides for u in warmup.units())  # reproduce runs no law_at = stages
 
 
 def test_a_finished_warm_up_is_remembered_and_a_failed_one_is_not(tmp_path, monkeypatch):

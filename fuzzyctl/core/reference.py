@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -77,6 +77,12 @@ class SineSum:
     def reference_kernel(self) -> Reference:
         """The sum as a closed loop's reference (:class:`Reference`, no path)."""
         return sine_reference(self)
+
+    def faster(self, factor: float) -> SineSum:
+        """The same sum run ``factor`` times as fast, y_m(factor t): each frequency times
+        ``factor`` (the amplitudes, phases and offset unchanged)."""
+        return replace(self, frequencies=tuple(w * _speed(factor, "the speed factor")
+                                               for w in self.frequencies))
 
     def kernel(self) -> Signal:
         a = np.asarray(self.amplitudes, dtype=float)
@@ -174,11 +180,19 @@ class Waypoints:
 
     Before ``times[0]`` the reference holds ``positions[0]``, after ``times[-1]`` the last
     position. Units are the joint's (rad or m).
+
+    ``speed`` (> 0, default 1) runs the whole trajectory that many times as fast,
+    y_m(speed t): waypoint k is reached at ``times[k] / speed``
+    (:attr:`scaled_times`), so y_m^(j) is ``speed**j`` times the unscaled one at
+    speed t, the positions unchanged. It is what a sweep's reference-speed axis sets
+    (``mujoco.joints.N.trajectory.speed``, or ``mujoco.reference_speed`` for every joint
+    of a spec at once: :meth:`faster`).
     """
 
     times: tuple[float, ...]
     positions: tuple[float, ...]
     kind: str = "minimum_jerk"
+    speed: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in TRAJECTORY_KINDS:
@@ -195,6 +209,16 @@ class Waypoints:
         if not np.all(np.isfinite(np.asarray(self.positions, dtype=float))):
             raise ConfigError(f"trajectory positions must be finite, got "
                               f"{list(self.positions)}")
+        _speed(self.speed, "trajectory speed")
+
+    @property
+    def scaled_times(self) -> np.ndarray:
+        """When each waypoint is reached (s): ``times / speed``."""
+        return np.asarray(self.times, dtype=float) / float(self.speed)
+
+    def faster(self, factor: float) -> Waypoints:
+        """The same trajectory run ``factor`` times as fast (its speed times ``factor``)."""
+        return replace(self, speed=self.speed * _speed(factor, "the speed factor"))
 
     @property
     def offset(self) -> float:
@@ -203,8 +227,9 @@ class Waypoints:
         return float(self.positions[0])
 
     def coefficients(self) -> np.ndarray:
-        """(segments, 6) polynomial coefficients in t - t_a, lowest power first."""
-        t = np.asarray(self.times, dtype=float)
+        """(segments, 6) polynomial coefficients in t - t_a, lowest power first (t_a of
+        :attr:`scaled_times`)."""
+        t = self.scaled_times
         y = np.asarray(self.positions, dtype=float)
         out = np.zeros((len(t) - 1, 6))
         if self.kind == "minimum_jerk":
@@ -221,7 +246,7 @@ class Waypoints:
         return out
 
     def reference_kernel(self) -> Reference:
-        return Reference(SineSum().kernel(), np.asarray(self.times, dtype=float),
+        return Reference(SineSum().kernel(), self.scaled_times,
                          np.ascontiguousarray(self.coefficients()), float(self.positions[-1]))
 
     def derivatives(self, t: float, order: int = 2) -> np.ndarray:
@@ -235,6 +260,19 @@ class Waypoints:
         kernel = self.reference_kernel()
         flat = np.array([_value(kernel, float(v)) for v in t.ravel()])
         return flat.reshape(t.shape)
+
+
+def _speed(value: float, what: str) -> float:
+    """A time-scale factor: finite and > 0.
+
+    Raises:
+        ConfigError: naming ``what`` and the value.
+    """
+    if isinstance(value, bool) or not (isinstance(value, int | float) and math.isfinite(value)
+                                        and value > 0):
+        raise ConfigError(f"{what} must be a finite number > 0 (2 = twice as fast), got "
+                          f"{value!r}")
+    return float(value)
 
 
 def _value(kernel: Reference, t: float) -> float:

@@ -137,19 +137,37 @@ def with_feedforward(config: ExperimentConfig) -> ExperimentConfig:
                                                                   joints=joints))
 
 
+# The baselines as controller factories (fuzzyctl.controllers): a sweep or ``fuzzyctl run
+# --controller`` names them "fuzzyctl.studies.baselines:computed_torque" and so on.
+
+
+def computed_torque(config: ExperimentConfig, bandwidth: float = BANDWIDTH) -> ComputedTorque:
+    """:class:`ComputedTorque` on the run's own model (its variant's payload included)."""
+    return ComputedTorque(mujoco_plant(config, cached_model(config)), bandwidth)
+
+
+def pd(config: ExperimentConfig, bandwidth: float = BANDWIDTH) -> IndependentPD:
+    """:class:`IndependentPD`, its gains from the run's own model at ``x0``."""
+    return IndependentPD(mujoco_plant(config, cached_model(config)),
+                         np.asarray(config.x0, dtype=float), bandwidth)
+
+
+def afbc_feedforward(config: ExperimentConfig):
+    """Decentralised AFBC with the y_m' feedforward on every joint (:func:`with_feedforward`)."""
+    return with_feedforward(config).build_controller()
+
+
+_FACTORIES = {"afbc_feedforward": afbc_feedforward, "computed_torque": computed_torque,
+              "pd": pd}
+
+
 def run_controller(config: ExperimentConfig, controller: str) -> Trajectory:
     """One run of ``controller`` (:data:`CONTROLLERS`) on a multi-joint spec; a run that
     stops early is returned as it is (its verdict says so)."""
     from fuzzyctl.errors import DivergenceError
 
-    if controller in ("afbc", "afbc_feedforward"):
-        if controller == "afbc_feedforward":
-            config = with_feedforward(config)
-        law = config.build_controller()
-    else:
-        plant = mujoco_plant(config, cached_model(config))
-        law = (ComputedTorque(plant) if controller == "computed_torque" else
-               IndependentPD(plant, np.asarray(config.x0, dtype=float)))
+    law = (config.build_controller() if controller == "afbc" else
+           _FACTORIES[controller](config))
     try:
         return rollout_mujoco(config, law)
     except DivergenceError as error:
