@@ -74,6 +74,7 @@ def plot_iae_boxplot(sweep: Sweep, rows: Sequence[Mapping[str, Any]]):
     counted under each box, never drawn in it."""
     import numpy as np
 
+    from fuzzyctl.controllers import label as controller_label
     from fuzzyctl.plots import new_figure
 
     fig, axes = new_figure(1, 1, width=max(4.0, 1.6 * len(sweep.controllers) + 2),
@@ -86,7 +87,7 @@ def plot_iae_boxplot(sweep: Sweep, rows: Sequence[Mapping[str, Any]]):
         bad = {s: sum(r["status"] == s for r in mine) for s in _NOT_OK}
         data.append(iae)
         note = ", ".join(f"{n} {s}" for s, n in bad.items() if n)
-        labels.append(f"{c}\n{len(iae)} tracked" + (f"\n{note}" if note else ""))
+        labels.append(f"{controller_label(c)}\n{len(iae)} tracked" + (f"\n{note}" if note else ""))
     ax.boxplot(data, tick_labels=labels, showfliers=False)
     rng = np.random.default_rng(0)
     for i, values in enumerate(data, start=1):
@@ -117,6 +118,7 @@ def plot_heatmap(sweep: Sweep, rows: Sequence[Mapping[str, Any]], pair: tuple[st
     from matplotlib.colors import LogNorm, Normalize
     from matplotlib.patches import Rectangle
 
+    from fuzzyctl.controllers import label as controller_label
     from fuzzyctl.plots import new_figure, wrap_title
 
     a_name, b_name = pair
@@ -188,7 +190,7 @@ def plot_heatmap(sweep: Sweep, rows: Sequence[Mapping[str, Any]], pair: tuple[st
         ax.set_yticks(range(len(b_vals)), [_label(v) for v in b_vals], fontsize=8)
         ax.set_xlabel(axis_label(sweep, a_name))
         ax.set_ylabel(axis_label(sweep, b_name))
-        ax.set_title(panel if panel != "all" else "all controllers", fontsize=10)
+        ax.set_title(controller_label(panel) if panel != "all" else "all controllers", fontsize=10)
     fig.colorbar(image, ax=list(axes[0]), shrink=0.85,
                  label="mean " + iae_label(sweep) + ", tracked runs")
     width = 12 * int(fig.get_figwidth())  # characters a 9-pt line holds
