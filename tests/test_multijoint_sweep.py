@@ -99,6 +99,12 @@ def test_totals_sum_the_iae_and_take_the_worst_joint():
     assert totals({"joints": joints})["max_error_after_transient"] is None
     one = _metrics(0.5, 50.0, 0.3, 0.1, 4.0)
     assert totals(one) == one  # one joint: its own
+    # what `fuzzyctl run` prints and the report shows
+    from fuzzyctl.metrics import numbers_text
+
+    assert numbers_text({"joints": joints}) == (
+        "over 2 joints: IAE = 0.75, sum|e_k| = 75, max|u| = 9; IAE per joint: a 0.5, b 0.25")
+    assert numbers_text(one) == "IAE = 0.5, sum|e_k| = 50, max|u| = 4"
 
 
 def _two_joint_trajectory() -> Trajectory:
