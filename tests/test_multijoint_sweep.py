@@ -12,8 +12,8 @@ import pytest
 
 from fuzzyctl.core.reference import SineSum, Waypoints
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import load_experiment
 from fuzzyctl.metrics import totals
+from fuzzyctl.spec import load_experiment
 from fuzzyctl.trajectory import Trajectory
 
 
