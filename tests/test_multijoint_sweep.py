@@ -77,7 +77,7 @@ def test_reference_speed_scales_every_joint_of_a_spec_and_bad_speeds_are_refused
     with pytest.raises(ConfigError, match="reference_speed scales the joint references of a "
                                           "multi-joint spec"):
         load_experiment("robots/dmc_cartpole", ("mujoco.reference_speed=2.0",))
-    from fuzzyctl.robot_spec import check_spec
+    from fuzzyctl.spec import check_spec
 
     text = check_spec("robots/two_link_arm", ("mujoco.reference_speed=2.0",
                                               "mujoco.joints.1.trajectory.speed=1.5")).text()
