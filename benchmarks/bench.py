@@ -61,20 +61,22 @@ SWEEP_FILE = ROOT / "experiments" / "sweeps" / "ex1_pole_mujoco.toml"
 # ------------------------------------------------------------------ helpers
 
 
-def timed(fn: Callable[[], object]) -> float:
-    start = time.perf_counter()
+def timed(fn: Callable[[], object], clock: Callable[[], float] = time.perf_counter) -> float:
+    start = clock()
     fn()
-    return time.perf_counter() - start
+    return clock() - start
 
 
-def interleaved(sides: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
-    """Best wall time of each side over ``repeats`` rounds; the order of the sides
-    alternates from round to round."""
+def interleaved(sides: dict[str, Callable[[], object]], repeats: int,
+                clock: Callable[[], float] = time.perf_counter) -> dict[str, float]:
+    """Best time of each side over ``repeats`` rounds (wall time, or ``clock``: CPU time
+    with ``time.process_time`` for single-threaded sides on a shared machine); the order
+    of the sides alternates from round to round."""
     best = {k: math.inf for k in sides}
     names = list(sides)
     for r in range(repeats):
         for k in (names if r % 2 == 0 else names[::-1]):
-            best[k] = min(best[k], timed(sides[k]))
+            best[k] = min(best[k], timed(sides[k], clock))
     return best
 
 
@@ -153,9 +155,12 @@ def finite(obj):
     return obj
 
 
-def bare_rollout(model: mujoco.MjModel, cfg, steps: int) -> Callable[[], object]:
+def bare_rollout(model: mujoco.MjModel, cfg, steps: int,
+                 control: np.ndarray | None = None) -> Callable[[], object]:
     """Open-loop ``mujoco.rollout.rollout`` (MuJoCo's C loop, no Python per step, no
-    callback, zero control) of ``steps`` steps from the experiment's initial state."""
+    callback) of ``steps`` steps from the experiment's initial state: with ``control``
+    (steps x nu) the closed loop's own commands replayed, so MuJoCo steps through the same
+    states and contacts as the closed loop; else zero control."""
     from fuzzyctl.runner import mujoco_plant
 
     plant = mujoco_plant(cfg, model)  # one joint, or a multi-joint spec's JointsPlant
@@ -164,7 +169,28 @@ def bare_rollout(model: mujoco.MjModel, cfg, steps: int) -> Callable[[], object]
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state = np.empty(mujoco.mj_stateSize(model, spec))
     mujoco.mj_getState(model, data, state, spec)
+    if control is not None:
+        return lambda: mujoco.rollout.rollout(model, data, state, control=control)
     return lambda: mujoco.rollout.rollout(model, data, state, nstep=steps)
+
+
+def closed_loop_controls(cfg, law, model: mujoco.MjModel, steps: int) -> np.ndarray | None:
+    """The actuator commands of the closed loop's first ``steps`` steps (data.ctrl after
+    each step, read by an ``on_step`` observer on the callback engine, whose trajectory
+    is the compiled engine's bit for bit), or None when the command changes inside a step
+    (an input disturbance or a motor under RK4: one command per step cannot replay it)."""
+    from fuzzyctl.runner import rollout_mujoco
+
+    h = cfg.mujoco.physics_step
+    controls = np.zeros((steps, model.nu))
+
+    def record(m, d, k):
+        controls[k] = d.ctrl
+
+    traj = rollout_mujoco(cfg, law, duration=steps * h, model=model, on_step=record)
+    if traj.meta["stages"] != "none" or not traj.success:
+        return None
+    return controls
 
 
 def phi_law(cfg):
@@ -363,8 +389,10 @@ def mujoco_one(label, name, controller, quick, repeats) -> dict:
 
     compiled(1)()  # compile (or load from the cache)
     callback()
-    best = interleaved({"bare": bare_rollout(model, cfg, steps), "compiled": compiled(steps),
-                        "compiled_1_step": compiled(1), "callback": callback}, repeats)
+    control = closed_loop_controls(cfg, law, model, steps)
+    best = interleaved({"bare": bare_rollout(model, cfg, steps, control),
+                        "compiled": compiled(steps), "compiled_1_step": compiled(1),
+                        "callback": callback}, repeats, clock=time.process_time)
     bare = best["bare"] / steps
     per_step = {"bare_mj_step": bare, "compiled": best["compiled"] / steps,
                 "compiled_marginal": (best["compiled"] - best["compiled_1_step"]) / (steps - 1),
@@ -375,6 +403,7 @@ def mujoco_one(label, name, controller, quick, repeats) -> dict:
         "input_disturbance": bool(cfg.mujoco.input_disturbance.amplitudes),
         "noise_variance": cfg.simulation.noise_variance,
         "steps": steps, "callback_steps": cb_steps, "repeats": repeats,
+        "bare_control": "zero" if control is None else "replayed", "clock": "process_time",
         "seconds_per_step": per_step, "compiled_call_setup_s": best["compiled_1_step"],
         "ratios": {"compiled": per_step["compiled"] / bare,
                    "compiled_marginal": per_step["compiled_marginal"] / bare,
@@ -725,12 +754,14 @@ def report(results: dict) -> None:
                  us(r["seconds_per_step"]["bare_mj_step"]),
                  us(r["seconds_per_step"]["compiled"]), f"{r['ratios']['compiled']:.2f}x",
                  f"{r['ratios']['compiled_marginal']:.2f}x",
-                 us(r["seconds_per_step"]["callback"]), f"{r['ratios']['callback']:.1f}x"]
+                 us(r["seconds_per_step"]["callback"]), f"{r['ratios']['callback']:.1f}x",
+                 r.get("bare_control", "zero")]
                 for r in results["mujoco"]["cases"] if "error" not in r]
-        table("MuJoCo closed loop per physics step vs bare mj_step (mujoco.rollout, C): best "
-              "of interleaved repeats",
+        table("MuJoCo closed loop per physics step vs bare mj_step (mujoco.rollout, C; its "
+              "control: the closed loop's replayed, or zero): best CPU time of interleaved "
+              "repeats",
               ["case", "h, integrator", "bare", "compiled", "ratio", "(marginal)", "callback",
-               "ratio"], rows)
+               "ratio", "bare control"], rows)
     s = results.get("sweep")
     if s and "best_s" in s:
         w = str(s["workers"])

@@ -275,10 +275,11 @@ def trajectory(log: Log, count: int, *, success: bool, message: str, meta: dict,
 
 def run_to_end(run, *, desc: str, progress: bool) -> Trajectory:
     """Advance a simulator's run (:class:`fuzzyctl.sim.analytic.AnalyticRun`,
-    :class:`fuzzyctl.sim.mujoco.MujocoRun`) to its end about a simulated second at a time,
-    with a progress bar; its :meth:`result`."""
+    :class:`fuzzyctl.sim.mujoco.MujocoRun`) to its end about a simulated second at a time
+    with a progress bar, else ten at a time (each call of a compiled loop costs ~0.2 ms
+    of argument passing with six joints); its :meth:`result`."""
     steps = run.plan.steps
-    chunk = max(1, int(round(1.0 / run.plan.h)))
+    chunk = max(1, int(round((1.0 if progress else 10.0) / run.plan.h)))
     bar = progress_bar(total=steps, desc=desc, enabled=progress)
     try:
         while True:

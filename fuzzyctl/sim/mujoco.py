@@ -82,6 +82,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
+from functools import cache
 from typing import NamedTuple
 
 import llvmlite.binding as llvm
@@ -89,6 +90,8 @@ import mujoco
 import numba
 import numpy as np
 from numba import cfunc, njit, types
+from numba._dispatcher import compute_fingerprint
+from numba.extending import overload
 
 from fuzzyctl.core.reference import Signal, SineSum, Waypoints, signal_value
 from fuzzyctl.core.taylor import INLINE, JIT, compile_twice
@@ -308,7 +311,6 @@ def _sample(k, qpos, qvel, jq, jv, law, plan, st, log):
 
 
 _SAMPLE = compile_twice(_sample)  # (laws on floats, laws on jets): both engines call it
-_sample_compiled = _SAMPLE[0]  # in _compiled's general copy: _SAMPLE[1]
 
 
 @njit(**JIT)
@@ -875,6 +877,100 @@ def _staged_callback(m, d):
     _mj_set_state(m, d, buf[1 + nv:].ctypes.data, _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
 
 
+# ------------------------------------------------- the joints' phases of a physics step
+#
+# The compiled loop runs each phase of a step once per joint, on that joint's kernel,
+# plan, state and log, which it gets as tuples (one entry per joint). Indexing a tuple
+# with a joint number known only at run time makes numba copy the whole entry (a kernel:
+# ~2 KB) through a switch at every use, which cost more than the six laws on the JACO;
+# so each phase is written out once per joint with the joint as a constant (the tuples'
+# length is part of their numba type): ``laws[2]`` is then a plain field access. The
+# text of a phase is its one implementation; the generated function runs as Python too.
+
+
+#: a phase is compiled on its own and inlined by LLVM, not by numba's own inliner
+#: (``inline="always"``), which here silently dropped the caller's actuator-force loop
+#: (dead-code elimination, as in numba issue 9778); without reference counting, like
+#: the loop on floats it serves (it allocates nothing; the loop on jets lends it its
+#: arrays), except the sample phase of laws on jets, which allocate
+_PHASE_OPTIONS = {"nogil": True, "forceinline": True, "_nrt": False}
+
+
+def _joint_phase(name: str, args: str, head: str, body: str, tail: str,
+                 scope: dict, options: dict = _PHASE_OPTIONS) -> Callable:
+    """A function ``name(args)`` that runs ``body`` for every joint (``{j}`` the joint,
+    a constant), between ``head`` and ``tail``; in compiled code an overload (the text
+    generated for the number of entries of ``plans``) that LLVM inlines into its caller."""
+    def source(n: int) -> str:
+        lines = [f"def phase({args}):", *head.splitlines()]
+        for j in range(n):
+            lines += [line.replace("{j}", str(j)) for line in body.splitlines()]
+        return "\n".join([*lines, *tail.splitlines()]) + "\n"
+
+    @cache
+    def implementation(n: int) -> Callable:
+        local = dict(scope)
+        exec(source(n), local)  # noqa: S102  (our own text: one phase, n joints)
+        return local["phase"]
+
+    names = [a.strip() for a in args.split(",")]
+    index = names.index("plans")
+    exec(f"def {name}({args}):\n"  # noqa: S102  (the Python entry: n from the call)
+         f"    return implementation(len(plans))({args})\n", local := {
+             "implementation": implementation})
+    python = local[name]
+    python.__module__ = __name__
+
+    def typer(*types_):
+        return implementation(len(types_[index]))
+
+    local["typer"] = typer
+    exec(f"def typer_({args}):\n    return typer({args})\n", local)  # noqa: S102
+    overload(python, jit_options=options)(local["typer_"])
+    return python
+
+
+_SAMPLE_BODY = """\
+    status = sample(k, qpos, qvel, jq[{j}], jv[{j}], laws[{j}], plans[{j}], sts[{j}], logs[{j}])
+    if status != OK and bad == OK:
+        bad, culprit = status, {j}"""
+
+
+def _sampler(sample, options: dict) -> Callable:
+    """Every joint's sample step at physics step k (all sample and log before a failure
+    stops the run): (OK, 0), or the first failing joint's (status, joint)."""
+    return _joint_phase(
+        "sample_joints", "k, qpos, qvel, jq, jv, laws, plans, sts, logs",
+        "    bad, culprit = OK, 0", _SAMPLE_BODY, "    return bad, culprit",
+        {"sample": sample, "OK": loop.OK}, options)
+
+
+_sample_joints = _sampler(_SAMPLE[0], _PHASE_OPTIONS)
+_sample_joints_jets = _sampler(_SAMPLE[1], _PHASE_OPTIONS | {"_nrt": True})
+# every joint's actuator command for the step from sample k
+_actuate_joints = _joint_phase(
+    "actuate_joints", "k, qvel, ctrl, jv, ic, plans, sts", "",
+    "    ctrl[ic[{j}]] = actuation(k, qvel[jv[{j}]], plans[{j}], sts[{j}])", "    return",
+    {"actuation": loop.actuation})
+# every joint's dynamics pushes (xfrc_applied) for the step from sample k
+_push_joints = _joint_phase(
+    "push_joints", "k, xfrc, plans", "",
+    "    apply_wrenches(plans[{j}].disturbances, k, k * plans[{j}].h, xfrc)", "    return",
+    {"apply_wrenches": apply_wrenches})
+# after the step: every joint's state in its bounds and adaptive state finite, else the
+# first failing (status, joint)
+_check_joints = _joint_phase(
+    "check_joints", "qpos, qvel, jq, jv, plans, sts", "",
+    "    st = sts[{j}]\n"
+    "    status = after_step(state(qpos, qvel, jq[{j}], jv[{j}], st, st.held[TORQUE_NEXT]),"
+    " plans[{j}], st)\n"
+    "    if status != OK:\n"
+    "        return status, {j}",
+    "    return OK, 0",
+    {"after_step": loop.after_step, "state": _state, "OK": loop.OK,
+     "TORQUE_NEXT": loop.TORQUE_NEXT})
+
+
 def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, force, jq, jv,
               ic, actuators, mode, laws, plans, sts, logs, phys, low, high, k0, k1, work):
     """Physics steps k0..k1 - 1 of the compiled engine, every joint j's sample step on
@@ -885,7 +981,6 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, fo
     warned = sts[0].warned
     loop.copy_into(warned, warnings)
     end = userdata.shape[0]
-    n = jq.shape[0]
     last = plans[0].steps
     if work is not None:
         entry, value = _law_stage_entry(StageCall(
@@ -894,12 +989,7 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, fo
         slots[end - _UD_ENTRY], slots[end - _UD_ENTRY_VALUE] = entry, value
     for k in range(k0, min(k1, last + 1)):
         loop.copy_into(phys.qpos[k], qpos)
-        bad, culprit = loop.OK, 0
-        for j in range(n):  # every joint samples (and logs) before a failure stops the run
-            status = _sample_compiled(k, qpos, qvel, jq[j], jv[j], laws[j], plans[j], sts[j],
-                                      logs[j])
-            if status != loop.OK and bad == loop.OK:
-                bad, culprit = status, j
+        bad, culprit = _sample_joints(k, qpos, qvel, jq, jv, laws, plans, sts, logs)
         if bad != loop.OK:
             return bad, k, culprit
         if work is not None:  # stage 0's adaptive rates
@@ -908,12 +998,10 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, fo
             _mj_forward(mptr, dptr)  # the contacts at t_K, as the callback engine's
             _record_kernel(k, counts, force, actuators, phys)
             return loop.OK, k, 0
-        for j in range(n):
-            ctrl[ic[j]] = _actuation(k, qvel[jv[j]], plans[j], sts[j])
+        _actuate_joints(k, qvel, ctrl, jv, ic, plans, sts)
         if mode != NO_STAGES:  # the compiled mjcb_control sets each stage's command
             arm_kernel(userdata, k, plans[0], sts[0])
-        for j in range(n):  # the dynamics pushes of the step (held over it)
-            apply_wrenches(plans[j].disturbances, k, k * plans[j].h, xfrc)
+        _push_joints(k, xfrc, plans)  # the dynamics pushes of the step (held over it)
         _mj_step(mptr, dptr)
         _record_kernel(k, counts, force, actuators, phys)
         if mode != NO_STAGES and userdata[end - _UD_ARMED] != 0.0:
@@ -927,18 +1015,15 @@ def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, fo
         for w in range(warnings.shape[0]):
             if warnings[w] > warned[w]:
                 return loop.WARNED, k, 0
-        for j in range(n):
-            st = sts[j]
-            status = loop.after_step(
-                _state(qpos, qvel, jq[j], jv[j], st, st.held[loop.TORQUE_NEXT]), plans[j], st)
-            if status != loop.OK:
-                return status, k, j
+        status, culprit = _check_joints(qpos, qvel, jq, jv, plans, sts)
+        if status != loop.OK:
+            return status, k, culprit
         if _outside_kernel(qpos, low, high) >= 0:
             return loop.OUTSIDE_MODEL, k, 0
     return loop.RUNNING, min(k1, last + 1) - 1, 0
 
 
-_COMPILED = compile_twice(_compiled, _sample_compiled=_SAMPLE[1])
+_COMPILED = compile_twice(_compiled, _sample_joints=_sample_joints_jets)
 ENGINES = ("compiled", "callback")
 _CONFIG_INTEGRATOR = {"EULER": "Euler", "IMPLICIT": "implicit", "IMPLICITFAST": "implicitfast"}
 
@@ -1340,7 +1425,9 @@ def _check_types(joints: Joints) -> None:
     kind needs one numba type for all joints."""
     for what, items in (("compiled laws", joints.kernels), ("loop plans", joints.plans),
                         ("loop states", joints.sts), ("logs", joints.logs)):
-        kinds = {numba.typeof(item) for item in items}
+        if len({compute_fingerprint(item) for item in items}) == 1:
+            continue  # one fingerprint, one type (how numba's dispatcher knows a type)
+        kinds = {numba.typeof(item) for item in items}  # slower (ms); exact
         if len(kinds) > 1:
             raise ConfigError(
                 f"the joints' {what} differ in layout ({len(kinds)} kinds for "
