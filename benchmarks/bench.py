@@ -626,11 +626,12 @@ def video_section(full: bool, workers: int, log: Callable[[str], None]) -> dict:
     """bench_video at its quick size (320 x 240, one repeat) unless --video-full (640 x
     480, two repeats: about 15 minutes on this 2-core machine, over the run's budget)."""
     v = bench_video(not full, workers)
-    met = v["speedup"] >= v.get("goal_speedup_2_cores", 1.8)
-    log(f"  video: {v['speedup']:.2f}x on {workers} processes")
-    v["summary"] = [goal(f"video {v['video_seconds']:.0f} s: {workers} processes vs 1",
-                         v["speedup"], f"{v['speedup']:.2f}x",
-                         f">= {v.get('goal_speedup_2_cores', 1.8)}x", met)]
+    target = v.get("goal_speedup_2_cores", 1.8)
+    cores = v["speedup_over_one_thread"]  # the goal: on all cores vs on one core
+    log(f"  video: {cores:.2f}x on {workers} processes over the renderer on one core, "
+        f"{v['speedup']:.2f}x over one process (whose llvmpipe threads use every core)")
+    v["summary"] = [goal(f"video {v['video_seconds']:.0f} s: {workers} processes vs one core",
+                         cores, f"{cores:.2f}x", f">= {target}x", cores >= target)]
     return v
 
 
