@@ -30,7 +30,7 @@ from fuzzyctl.config import apply_overrides, from_data
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.experiment import ExperimentConfig, experiment_path, read_experiment_data
 from fuzzyctl.joint_spec import check_joints, complete_joints, validate_joints
-from fuzzyctl.model_cache import mujoco_plant, mujoco_table
+from fuzzyctl.model_cache import mujoco_plant
 from fuzzyctl.mujoco_plant import JointsPlant, MujocoPlant
 from fuzzyctl.robot_spec import (
     SpecReport,
@@ -99,7 +99,6 @@ def check_run(config: ExperimentConfig, backend: str,
     law = config.build_controller(controller)
     model = None
     if backend == "mujoco":
-        mujoco_table(config)
         plant = validate_mujoco(config)
         order, step = plant.order, plant.timestep
         extra = plant.model.nq + 3  # qpos, contacts, limits, actuator force
