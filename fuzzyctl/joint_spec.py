@@ -51,6 +51,8 @@ from fuzzyctl.robot_spec import (
     afbc_is_complete,
     check_input_gain,
     completed_afbc,
+    control_period,
+    design_demand,
     dof_lines,
     file_uses_degrees,
     format_values,
@@ -103,11 +105,16 @@ def complete_joints(data: Mapping[str, Any]) -> dict[str, Any]:
     given = [e.pop("afbc", None) for e in entries]
     mj = from_data(MujocoConfig, table | {"joints": entries}, where="mujoco")
     plant = plant_on(mj, model_for(mj, simulation_of(data)))  # checks every joint, actuator
-    for e, g, p, j in zip(entries, given, plant.plants, mj.joints, strict=True):
+    references = [j.path.faster(mj.reference_speed) for j in mj.joints]
+    duration = simulation_of(data).duration
+    demands = design_demand(plant, references, duration)
+    period = control_period(mj, plant.model)
+    for e, g, p, j, ref, demand in zip(entries, given, plant.plants, mj.joints, references,
+                                       demands, strict=True):
         if g is not None and not isinstance(g, Mapping):
             raise ConfigError(f"joint {j.name!r}: afbc must be a table, got {g!r}")
         e["afbc"] = copy.deepcopy(dict(g)) if afbc_is_complete(g) else completed_afbc(
-            p, j.path.offset, g, j)
+            p, g, j, reference=ref, duration=duration, demand=demand, period=period)
     out = dict(data)
     out["mujoco"] = table | {"joints": entries}
     return out
@@ -211,7 +218,7 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
                      f"{str(afbc.feedforward).lower()}")
         for s, step in enumerate(afbc.steps):
             lines.append("  " + step_line(s, step, afbc.feedforward))
-        ranges = state_ranges(p, centre=j.path.offset)
+        ranges = state_ranges(p, ref, config.simulation.duration)
         lines.append("    derived ranges: " + "; ".join(
             f"x_{r + 1} {span.describe()}" for r, span in enumerate(ranges)))
         if model.jnt_limited[jid]:

@@ -79,6 +79,7 @@ import numpy as np
 
 from fuzzyctl.config import from_data
 from fuzzyctl.core.reference import SineSum
+from fuzzyctl.demand import JointDemand, reference_demand
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import AFBCConfig, ExperimentConfig, MujocoConfig
 from fuzzyctl.laws.afbc import StepDesign
@@ -103,6 +104,24 @@ MEMBERSHIP_COUNT = 5
 """Gaussians per fuzzy input (the paper presets' reading of Fig. 2)."""
 HOLD_SAMPLES = 21
 """Joint positions over the x_1 range at which the holding torque is evaluated."""
+REFERENCE_SAMPLES = 401
+"""Samples of the reference (over the horizon) for the region its memberships cover."""
+REGION_MARGIN = 0.25
+"""The memberships of x_1 cover the reference's span widened by this share of it on each
+side (at least :data:`MIN_POSITION_MARGIN`), those of x_2 its largest speed times 1 + this."""
+MIN_POSITION_MARGIN = {"hinge": 0.1, "slide": 0.05}
+"""The least margin (rad, m) around the reference's span: a reference at rest still gets
+memberships around it."""
+MIN_SPEED_FRACTION = 0.25
+"""The memberships of x_2 reach at least this share of :data:`HINGE_SPEED` /
+:data:`SLIDE_SPEED`."""
+DESIGN_LOOP_GAIN = 0.25
+"""The loop gain of one control period the derived lambda aims at when the robust term
+gives the command the reference needs (:func:`scaled_step`): a quarter, so thetahat phi can
+grow to twice that before a period overshoots (:data:`CHATTER_LOOP_GAIN`)."""
+ACTUATING_STEP = 1
+"""The step whose output drives the joint's acceleration (u without a motor, the torque
+alpha_2 with one): the one carried over to the joint's input gain."""
 
 CHATTER_LOOP_GAIN = 1.0
 """``fuzzyctl check`` warns when the loop gain of one control period (:func:`loop_gain`)
@@ -187,27 +206,52 @@ def _holding_torque(plant: MujocoPlant, low: float, high: float) -> float:
     return worst / abs(_gear(model, aid))
 
 
-def state_ranges(plant: MujocoPlant, *, centre: float = 0.0) -> tuple[StateRange, ...]:
+def state_ranges(plant: MujocoPlant, reference: Any | None = None, duration: float = 0.0, *,
+                 centre: float = 0.0) -> tuple[StateRange, ...]:
     """The ranges the memberships of x_1..x_n spread over (module docstring's table).
 
     Args:
         plant: the validated MuJoCo plant (its model as configured).
-        centre: where an unlimited joint's default range is centred (the reference offset).
+        reference: the joint's y_m (``derivatives(t, 2)``), sampled over ``duration``: x_1
+            and x_2 cover what it visits and a margin; None: the joint's range (or the
+            default half-range around ``centre``) and the default speed.
+        centre: where an unlimited joint's default range is centred (no reference).
     """
     model = plant.model
     jid = joint_id(model, plant.joint)
     kind = _joint_kind(model, plant.joint)
     pos_unit, vel_unit = _units(kind)
-    if model.jnt_limited[jid]:
+    speed = HINGE_SPEED if kind == "hinge" else SLIDE_SPEED
+    if reference is not None:
+        t = np.linspace(0.0, max(float(duration), 0.0), REFERENCE_SAMPLES)
+        ys = np.array([reference.derivatives(float(v), 1) for v in t], dtype=float)
+        lo, hi = float(ys[:, 0].min()), float(ys[:, 0].max())
+        floor = MIN_POSITION_MARGIN[kind]
+        margin = max(REGION_MARGIN * (hi - lo), floor)
+        lo, hi = lo - margin, hi + margin
+        source = (f"the reference's [{lo + margin:.4g}, {hi - margin:.4g}] +- {margin:.3g}")
+        if model.jnt_limited[jid]:
+            r_lo, r_hi = (float(v) for v in model.jnt_range[jid])
+            if r_lo < r_hi and max(lo, r_lo) < min(hi, r_hi):
+                lo, hi = max(lo, r_lo), min(hi, r_hi)
+                source += f", inside the {kind}'s range"
+        position = StateRange(lo, hi, pos_unit, source)
+        fastest = float(np.max(np.abs(ys[:, 1])))
+        half = max((1 + REGION_MARGIN) * fastest, MIN_SPEED_FRACTION * speed)
+        velocity = StateRange(-half, half, vel_unit,
+                              f"the reference's speed up to {fastest:.3g}, + {REGION_MARGIN:g} "
+                              f"of it, at least {MIN_SPEED_FRACTION * speed:g}")
+    elif model.jnt_limited[jid]:
         lo, hi = (float(v) for v in model.jnt_range[jid])
         position = StateRange(lo, hi, pos_unit, f"the {kind}'s range")
+        velocity = StateRange(-speed, speed, vel_unit, f"default +-{speed:g}")
     else:
         half = HINGE_RANGE if kind == "hinge" else SLIDE_RANGE
         around = f" around the reference offset {centre:g}" if centre else ""
         position = StateRange(centre - half, centre + half, pos_unit,
                               f"unlimited {kind}: default +-{half:.4g}{around}")
-    speed = HINGE_SPEED if kind == "hinge" else SLIDE_SPEED
-    ranges = [position, StateRange(-speed, speed, vel_unit, f"default +-{speed:g}")]
+        velocity = StateRange(-speed, speed, vel_unit, f"default +-{speed:g}")
+    ranges = [position, velocity]
     if plant.motor is not None:
         aid = plant.actuator_id
         unit = _actuator_units(model, aid)
@@ -236,30 +280,105 @@ def memberships_data(span: StateRange) -> dict[str, list[float]]:
     return {"centres": [float(c) for c in centres], "widths": [width] * MEMBERSHIP_COUNT}
 
 
-def _derived(plant: MujocoPlant, centre: float) -> tuple[dict[str, Any], list[dict]]:
+@dataclass(frozen=True)
+class Scaling:
+    """How the paper's gains are carried over to one joint (:func:`scaled_step`).
+
+    ``gain``: G, the largest input gain d q''/d u along the reference; ``needed``: U, the
+    largest command the reference needs (ctrl units); ``period``: T, the control period.
+    """
+
+    gain: float
+    needed: float
+    period: float
+
+    @classmethod
+    def of(cls, demand: JointDemand | None, period: float) -> Scaling:
+        if demand is None:
+            return cls(1.0, 0.0, period)
+        gain = max(abs(demand.gain_low), abs(demand.gain_high))
+        return cls(gain if gain > 0 else 1.0, demand.needed or 0.0, period)
+
+
+def scaled_step(step: Mapping[str, Any], scaling: Scaling) -> dict[str, Any]:
+    """The paper's step written for unit input gain, carried over to input gain G: every
+    term of alpha_i divided by G exactly (k, the coupling, psi and thetahat with their
+    nominal values and lambda by G; Gamma by G and delta times G, so the adaptive states'
+    time constants stay the paper's), then from the robot
+
+    * thetahat^0 (and its start) = U / 2: with phi_i <= 2 the robust term starts able to
+      give the U the reference needs, the rest adapted;
+    * lambda so that, when the robust term gives U, one control period's loop gain
+      T G |du/dx_n| is :data:`DESIGN_LOOP_GAIN` (at least the paper's lambda / G): the
+      tanh's slope (thetahat phi)^2 / lambda is what makes a sampled loop switch.
+    """
+    g, out = scaling.gain, copy.deepcopy(dict(step))
+    if not out.get("fuzzy", True):
+        return out
+    k, psi0 = float(out["k"]), float(out["psi_nominal"])
+    linear = scaling.period * (k + psi0 / (4 * float(out["gamma"]) ** GAMMA_POWER))
+    lam = float(out["lam"]) / g
+    if scaling.needed > 0 and DESIGN_LOOP_GAIN > linear:
+        lam = max(lam, scaling.period * g * scaling.needed ** 2 / (DESIGN_LOOP_GAIN - linear))
+    out |= {"k": k / g, "coupling": float(out["coupling"]) / g, "lam": lam,
+            "rate_psi": float(out["rate_psi"]) / g, "rate_theta": float(out["rate_theta"]) / g,
+            "sigma_psi": float(out["sigma_psi"]) * g,
+            "sigma_theta": float(out["sigma_theta"]) * g, "psi_nominal": psi0 / g,
+            "theta_nominal": max(float(out["theta_nominal"]) / g, scaling.needed / 2)}
+    return {key: _round(v) if isinstance(v, float) else v for key, v in out.items()}
+
+
+def _round(value: float) -> float:
+    return float(f"{value:.6g}")
+
+
+def _derived(plant: MujocoPlant, reference: Any | None, duration: float, *,
+             demand: JointDemand | None, period: float, centre: float = 0.0
+             ) -> tuple[dict[str, Any], list[dict]]:
     """The derived [afbc] table (plain data) and the memberships of each state."""
-    inputs = [memberships_data(r) for r in state_ranges(plant, centre=centre)]
+    inputs = [memberships_data(r) for r in state_ranges(plant, reference, duration,
+                                                        centre=centre)]
     table = EX1_STEPS if plant.motor is None else EX3_STEPS
+    scaling = Scaling.of(demand, period)
     steps = []
     for i, entry in enumerate(table):
-        step = copy.deepcopy(dict(entry))
+        step = scaled_step(entry, scaling) if i == ACTUATING_STEP else copy.deepcopy(dict(entry))
         if step.get("fuzzy", True):
             step["memberships"] = copy.deepcopy(inputs[: i + 1])
         steps.append(step)
     return {"gamma_power": GAMMA_POWER, "feedforward": False, "steps": steps}, inputs
 
 
+def design_demand(plant: MujocoPlant | JointsPlant, references: Any, duration: float
+                  ) -> list[JointDemand]:
+    """:func:`fuzzyctl.demand.reference_demand` of a one- or multi-joint plant."""
+    plants = plant.plants if isinstance(plant, JointsPlant) else (plant,)
+    return reference_demand(plant.model, plants, references, duration)
+
+
+def control_period(mujoco_config: MujocoConfig, model: mujoco.MjModel) -> float:
+    """T: the period at which the law's command changes (the control period, else the
+    physics step)."""
+    period = getattr(mujoco_config, "control_period", None)
+    return float(period) if period is not None else float(model.opt.timestep)
+
+
 def default_afbc(model: mujoco.MjModel, mujoco_config: MujocoConfig, *,
-                 centre: float = 0.0) -> AFBCConfig:
+                 centre: float = 0.0, reference: Any | None = None,
+                 duration: float = 0.0) -> AFBCConfig:
     """The paper's controller designed for ``model`` (compiled, with the config's overrides)
-    as ``mujoco_config`` uses it: order, gains and memberships as the module docstring says.
+    as ``mujoco_config`` uses it: order, gains and memberships as the module docstring says,
+    for ``reference`` over ``duration`` (default: holding still at ``centre``).
 
     Raises:
         ModelError: the joint or actuator does not exist or does not fit (see
             :class:`~fuzzyctl.mujoco_plant.MujocoPlant`).
     """
     plant = MujocoPlant.from_config(mujoco_config, model)
-    table, _ = _derived(plant, centre)
+    path = reference if reference is not None else SineSum(offset=centre)
+    demand = design_demand(plant, (path,), duration)[0]
+    table, _ = _derived(plant, reference, duration, demand=demand,
+                        period=control_period(mujoco_config, model), centre=centre)
     return from_data(AFBCConfig, table, where="afbc")
 
 
@@ -351,16 +470,22 @@ def complete_experiment_data(data: Mapping[str, Any]) -> dict[str, Any]:
         raise ConfigError(f"afbc must be a table, got {given!r}")
     mujoco_config, plant = _plant_for(data)
     reference = from_data(SineSum, data.get("reference", {}), where="reference")
+    duration = simulation_of(data).duration
+    demand = design_demand(plant, (reference,), duration)[0]
     out = dict(data)
-    out["afbc"] = completed_afbc(plant, reference.offset, given, mujoco_config)
+    out["afbc"] = completed_afbc(plant, given, mujoco_config, reference=reference,
+                                 duration=duration, demand=demand,
+                                 period=control_period(mujoco_config, plant.model))
     return out
 
 
-def completed_afbc(plant: MujocoPlant, centre: float, given: Mapping | None, owner: Any
-               ) -> dict[str, Any]:
-    """The derived [afbc] table of one joint's plant with the given keys replacing the
+def completed_afbc(plant: MujocoPlant, given: Mapping | None, owner: Any, *, reference: Any,
+                   duration: float, demand: JointDemand | None, period: float
+                   ) -> dict[str, Any]:
+    """The derived [afbc] table of one joint's plant (for ``reference`` over ``duration``,
+    scaled by its ``demand`` at the control ``period``) with the given keys replacing the
     derived ones; ``owner``: its config (a MujocoConfig or JointConfig), for messages."""
-    table, inputs = _derived(plant, centre)
+    table, inputs = _derived(plant, reference, duration, demand=demand, period=period)
     given = dict(given or {})
     steps = table.pop("steps")
     for i, entry in _given_steps(given.pop("steps", None), plant.order, owner).items():
@@ -554,7 +679,7 @@ def check_spec(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str
         f"afbc: gamma_power = {config.afbc.gamma_power}, feedforward = "
         f"{str(config.afbc.feedforward).lower()}; given in the spec: {given}",
     ]
-    ranges = state_ranges(plant, centre=config.reference.offset)
+    ranges = state_ranges(plant, config.reference, config.simulation.duration)
     for i, step in enumerate(config.afbc.steps):
         lines.append(step_line(i, step, config.afbc.feedforward))
         if step.fuzzy:
