@@ -37,6 +37,7 @@ from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.resources import data_dir
 from fuzzyctl.sim.analytic import SimulationSettings, check_law_at, whole_steps
 from fuzzyctl.variants import ModelOverrides
+from fuzzyctl.verdict import VerdictConfig
 
 
 @dataclass(frozen=True)
@@ -268,6 +269,7 @@ class ExperimentConfig:
     ideal: IdealConfig | None = None
     paper: PaperResult = field(default_factory=PaperResult)
     mujoco: MujocoConfig | None = None
+    verdict: VerdictConfig = field(default_factory=VerdictConfig)
 
     def __post_init__(self) -> None:
         if self.multi:

@@ -7,18 +7,27 @@ from typing import Any
 import numpy as np
 
 from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.verdict import combined_verdict, joint_view, trapezoid, verdict
+from fuzzyctl.verdict import (
+    DEFAULT_TRANSIENT,
+    combined_verdict,
+    joint_view,
+    trapezoid,
+    verdict,
+)
 
-#: max |e| is taken after this time (s): the transient excluded (every study uses it).
+#: The paper tables' transient (s): their max |e| column is taken after it.
 TRANSIENT = 5.0
 
 #: The verdict's fields every metrics dict carries (:func:`fuzzyctl.verdict.verdict`).
 VERDICT_FIELDS = ("success", "status", "summary", "failed", "saturation_fraction",
                   "chattering_hz", "warnings")
+#: The one-joint verdict's figures of the judged window, kept beside those fields.
+JUDGED_FIELDS = ("judged_from", "judged_saturation", "judged_chattering_hz",
+                 "switching_amplitude")
 
 
 def compute_metrics(
-    traj: Trajectory, *, transient: float = TRANSIENT, sample_period: float = 0.01
+    traj: Trajectory, *, transient: float | None = None, sample_period: float = 0.01
 ) -> dict[str, Any]:
     """IAE two ways, bounds of error and control, and the run's verdict.
 
@@ -26,7 +35,9 @@ def compute_metrics(
     * ``iae_sum``: sum of |e_k| over samples every ``sample_period`` s (the paper's 0.01 s
       step) with no dt: what the paper's printed values look like (EQUATIONS.md, open
       point 6). Taken on that fixed grid so it does not change with the integration step.
-    * ``max_error_after_transient``: max |e| for t >= ``transient`` s (None if none).
+    * ``max_error_after_transient``: max |e| for t >= ``transient`` s (None if none);
+      default the run's derived transient (``meta["judging"]``: :mod:`fuzzyctl.judging`),
+      from which the verdict judges tracking and actuation too.
     * ``max_control``: max |u|; ``control_energy``: integral of u^2 dt.
     * the verdict (:func:`fuzzyctl.verdict.verdict`, with ``traj.meta["bounds"]`` when
       present): ``success`` (True only if the run tracked: "completed" is not enough),
@@ -48,6 +59,7 @@ def compute_metrics(
     grid = np.arange(0.0, float(traj.t[-1]) + 1e-9, sample_period) if len(traj.t) else []
     on_grid = np.clip(np.searchsorted(traj.t, np.asarray(grid) - 1e-9), 0,
                       max(len(traj.t) - 1, 0))
+    transient = judged_transient(traj, transient)
     late = traj.t >= transient
     judged = verdict(traj, transient=transient)
     return {
@@ -60,10 +72,20 @@ def compute_metrics(
         "duration": float(traj.t[-1]) if len(traj.t) else 0.0,
         "transient": float(transient),
         "sample_period": float(sample_period),
-    } | {key: judged[key] for key in VERDICT_FIELDS}
+    } | {key: judged[key] for key in VERDICT_FIELDS + JUDGED_FIELDS}
 
 
-def _joint_metrics(traj: Trajectory, *, transient: float, sample_period: float
+def judged_transient(traj: Trajectory, transient: float | None) -> float:
+    """``transient``, else the run's derived one, else the verdict's default."""
+    if transient is not None:
+        return float(transient)
+    judging = traj.meta.get("judging")
+    if isinstance(judging, dict) and "transient" in judging:
+        return float(judging["transient"])
+    return DEFAULT_TRANSIENT
+
+
+def _joint_metrics(traj: Trajectory, *, transient: float | None, sample_period: float
                    ) -> dict[str, Any]:
     per_joint = {j["joint"]: compute_metrics(joint_view(traj, i), transient=transient,
                                              sample_period=sample_period)
@@ -73,7 +95,7 @@ def _joint_metrics(traj: Trajectory, *, transient: float, sample_period: float
         "iae": [m["iae"] for m in per_joint.values()],
         "max_control": [m["max_control"] for m in per_joint.values()],
         "duration": float(traj.t[-1]) if len(traj.t) else 0.0,
-        "transient": float(transient), "sample_period": float(sample_period),
+        "transient": judged_transient(traj, transient), "sample_period": float(sample_period),
         "joints": per_joint,
     } | {key: combined[key] for key in VERDICT_FIELDS}
 

@@ -115,11 +115,18 @@ memberships around it."""
 MIN_SPEED_FRACTION = 0.25
 """The memberships of x_2 reach at least this share of :data:`HINGE_SPEED` /
 :data:`SLIDE_SPEED`."""
-DESIGN_LOOP_GAIN = 0.25
-"""The loop gain of one control period the derived lambda aims at when the robust term
-gives the command the reference needs (:func:`scaled_step`): a quarter, so thetahat phi can
-grow to twice that before a period overshoots (:data:`CHATTER_LOOP_GAIN`)."""
+DESIGN_LOOP_GAIN = 0.5
+"""The loop gain of one control period the derived lambda allows with thetahat at its start
+and phi at its largest, 2 (:func:`scaled_step`): at a typical phi of 1.5 about 0.3, and
+thetahat can grow by sqrt(2) before a period overshoots (:data:`CHATTER_LOOP_GAIN`)."""
 ACTUATING_STEP = 1
+ROBUST_MARGIN = 1.5
+"""thetahat^0 makes the robust term's bound this many times the command the reference
+needs (:func:`scaled_step`)."""
+FEEDFORWARD = True
+"""Derived designs add y_m' to alpha_1 = -k_1 z_1 (x_2 = q' is exact kinematics, so the
+reference's speed is known; the paper drops it, open point 8): without it a joint lags a
+moving reference by about y_m' / k_1, a quarter of a minimum-jerk move's swing."""
 """The step whose output drives the joint's acceleration (u without a motor, the torque
 alpha_2 with one): the one carried over to the joint's input gain."""
 
@@ -306,25 +313,30 @@ def scaled_step(step: Mapping[str, Any], scaling: Scaling) -> dict[str, Any]:
     nominal values and lambda by G; Gamma by G and delta times G, so the adaptive states'
     time constants stay the paper's), then from the robot
 
-    * thetahat^0 (and its start) = U / 2: with phi_i <= 2 the robust term starts able to
-      give the U the reference needs, the rest adapted;
-    * lambda so that, when the robust term gives U, one control period's loop gain
-      T G |du/dx_n| is :data:`DESIGN_LOOP_GAIN` (at least the paper's lambda / G): the
-      tanh's slope (thetahat phi)^2 / lambda is what makes a sampled loop switch.
+    * thetahat^0 (and its start) = :data:`ROBUST_MARGIN` U / phi_min: the robust term
+      thetahat phi tanh(.) is bounded by thetahat phi, and phi_i = 1 + ||xi_i|| >= 1 +
+      1/sqrt(rules), so from t = 0 it can give the U the reference needs, with a margin;
+    * lambda so that one control period's loop gain T G |du/dx_n| stays at most
+      :data:`DESIGN_LOOP_GAIN` with thetahat at that start and phi at its largest, 2 (at
+      least the paper's lambda / G): the tanh's slope (thetahat phi)^2 / lambda is what
+      makes a sampled loop switch.
     """
     g, out = scaling.gain, copy.deepcopy(dict(step))
     if not out.get("fuzzy", True):
         return out
     k, psi0 = float(out["k"]), float(out["psi_nominal"])
+    rules = MEMBERSHIP_COUNT ** (ACTUATING_STEP + 1)
+    theta0 = max(float(out["theta_nominal"]) / g,
+                 ROBUST_MARGIN * scaling.needed / (1 + 1 / math.sqrt(rules)))
     linear = scaling.period * (k + psi0 / (4 * float(out["gamma"]) ** GAMMA_POWER))
     lam = float(out["lam"]) / g
-    if scaling.needed > 0 and DESIGN_LOOP_GAIN > linear:
-        lam = max(lam, scaling.period * g * scaling.needed ** 2 / (DESIGN_LOOP_GAIN - linear))
+    if scaling.needed > 0 and linear < DESIGN_LOOP_GAIN:
+        lam = max(lam, scaling.period * g * (2 * theta0) ** 2 / (DESIGN_LOOP_GAIN - linear))
     out |= {"k": k / g, "coupling": float(out["coupling"]) / g, "lam": lam,
             "rate_psi": float(out["rate_psi"]) / g, "rate_theta": float(out["rate_theta"]) / g,
             "sigma_psi": float(out["sigma_psi"]) * g,
             "sigma_theta": float(out["sigma_theta"]) * g, "psi_nominal": psi0 / g,
-            "theta_nominal": max(float(out["theta_nominal"]) / g, scaling.needed / 2)}
+            "theta_nominal": theta0}
     return {key: _round(v) if isinstance(v, float) else v for key, v in out.items()}
 
 
@@ -346,7 +358,7 @@ def _derived(plant: MujocoPlant, reference: Any | None, duration: float, *,
         if step.get("fuzzy", True):
             step["memberships"] = copy.deepcopy(inputs[: i + 1])
         steps.append(step)
-    return {"gamma_power": GAMMA_POWER, "feedforward": False, "steps": steps}, inputs
+    return {"gamma_power": GAMMA_POWER, "feedforward": FEEDFORWARD, "steps": steps}, inputs
 
 
 def design_demand(plant: MujocoPlant | JointsPlant, references: Any, duration: float
@@ -359,7 +371,7 @@ def design_demand(plant: MujocoPlant | JointsPlant, references: Any, duration: f
 def control_period(mujoco_config: MujocoConfig, model: mujoco.MjModel) -> float:
     """T: the period at which the law's command changes (the control period, else the
     physics step)."""
-    period = getattr(mujoco_config, "control_period", None)
+    period = mujoco_config.control_period
     return float(period) if period is not None else float(model.opt.timestep)
 
 

@@ -20,6 +20,7 @@ from fuzzyctl.errors import ConfigError, DivergenceError
 from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.export import write_trajectory
 from fuzzyctl.io import write_json
+from fuzzyctl.judging import judging
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.model_cache import (  # noqa: F401 (compiled_model, clear_model_cache: API)
@@ -72,7 +73,9 @@ def rollout(
     check_backend(config, backend)
     meta = {"experiment": config.name, "controller": controller_name(config, controller),
             "backend": backend, "law": type(law).__name__,
-            "units": run_units(config, backend).to_data()}
+            "units": run_units(config, backend).to_data(),
+            "judging": judging(config, controller, control_period=control_period(config,
+                                                                                backend))}
     try:
         if backend == "analytic":
             return simulate(config.build_plant(), law, config.reference, np.array(config.x0),
@@ -83,6 +86,16 @@ def rollout(
     except DivergenceError as exc:
         exc.trajectory.meta = {**exc.trajectory.meta, **meta}
         return exc.trajectory
+
+
+def control_period(config: ExperimentConfig, backend: str) -> float:
+    """The period (s) at which the law's command changes on ``backend``."""
+    if backend == "mujoco":
+        mj = mujoco_table(config)
+        return float(mj.control_period if mj.control_period is not None
+                     else mj.physics_step)
+    sim = config.simulation
+    return float(sim.step * sim.substeps)
 
 
 def controller_name(config: ExperimentConfig, controller: Controller = None) -> str:

@@ -50,13 +50,16 @@ control energy (integral of u^2 dt), with warnings above :data:`SATURATION_WARNI
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from fuzzyctl.errors import ConfigError
 from fuzzyctl.models import actuator_id, joint_id
 from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.trajectory import Trajectory
@@ -412,12 +415,14 @@ def _command_limits(bounds: Mapping[str, Any] | None, control_limit: float | Non
 
 
 def saturation_fraction(traj: Trajectory, bounds: Mapping[str, Any] | None = None,
-                        control_limit: float | None = None) -> float | None:
+                        control_limit: float | None = None, *,
+                        limits: list[tuple[str, float, float]] | None = None) -> float | None:
     """Share of samples whose applied command (u, or the motor torque x_3 when the
     actuator's ctrl is x_3) is at a limit: the actuator's ctrlrange, its forcerange / gain,
     ``control_limit`` on u, a motor's voltage limit (u) or torque range (x_3). None when
-    the run has no such limit."""
-    limits = _command_limits(bounds, control_limit)
+    the run has no such limit. ``limits``: (signal, low, high) in place of the bounds'."""
+    if limits is None:
+        limits = _command_limits(bounds, control_limit)
     if not limits or not len(traj.t):
         return None
     at = np.zeros(len(traj.t), dtype=bool)
@@ -450,32 +455,183 @@ TRACKING_FRACTION = 0.25
 """``lost_tracking`` fails when, after the transient, the rms tracking error exceeds this
 share of the reference's own rms variation: a quarter of the signal missed is not tracking
 (the paper's runs stay under 15 %). Only for a reference that moves."""
+DEFAULT_TRANSIENT = 1.0
+"""The transient (s) of a run whose trajectory carries no derived one (``meta["judging"]``:
+:func:`fuzzyctl.judging.judging`), e.g. an episode recorded outside the runner."""
+MIN_WINDOW = 1.0
+"""The shortest judged window (s) after the transient, whatever the reference."""
+SATURATION_FRACTION = 0.1
+"""``saturated`` fails when the command is at a limit more than this share of the judged
+window: a design that needs its actuator's end stops a tenth of the time has no authority
+left to correct an error."""
+CHATTER_RATE_FRACTION = 0.1
+"""``chattering`` needs u to change sign more than this share of the control rate (100 per
+second at a 1 kHz control rate; a sinusoidal reference of a few rad/s gives about one) ..."""
+CHATTER_AMPLITUDE = 0.05
+"""... with the part of u faster than :data:`CHATTER_SMOOTHING` (rms of u less its moving
+average) above this share of the actuator's authority (the half-width of its tightest
+command limit; without one, max |u| over the window): switching, not a small dither."""
+CHATTER_SMOOTHING = 0.02
+"""The moving average (s) whose residual is the switching part of u (at least 3 samples)."""
+COMMAND_GROWTH = 3.0
+"""``growing_command`` fails when max |u| over the last third of the judged window exceeds
+this many times max |u| over its first two thirds (and is not negligible): an envelope that
+grows is a loop winding up, not tracking."""
+ADAPTATION_GROWTH = 2.0
+"""``adaptation_growing`` fails when an adapted parameter ends the run at more than this
+many times its magnitude at the start of the judged window's last third, still at its
+largest: sigma-modification should have bounded it (Theorem 5.1)."""
+ADAPTATION_FLOOR = 0.05
+"""... and it grew by more than this share of the largest adapted magnitude in the window
+(a parameter near zero doubling is not growth)."""
 
 
-TRACKING_WINDOW = 5.0
-"""``lost_tracking`` judges only a window after the transient of at least this many seconds:
-a shorter one cannot tell the reference's swing from a piece of a slow sine."""
+@dataclass(frozen=True)
+class VerdictConfig:
+    """The verdict's thresholds: an experiment's ``[verdict]`` table (defaults: the module
+    constants). ``transient`` and ``window`` (s) replace the derived ones
+    (:func:`fuzzyctl.judging.judging`): tracking and actuation are judged from the
+    transient on, and only when at least the window is left."""
+
+    transient: float | None = None
+    window: float | None = None
+    tracking: float = TRACKING_FRACTION
+    saturation: float = SATURATION_FRACTION
+    chatter_rate: float = CHATTER_RATE_FRACTION
+    chatter_amplitude: float = CHATTER_AMPLITUDE
+    command_growth: float = COMMAND_GROWTH
+    adaptation_growth: float = ADAPTATION_GROWTH
+
+    def __post_init__(self) -> None:
+        for name in ("transient", "window"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"verdict.{name} must be finite and >= 0 (s), got {value}")
+        for name in ("tracking", "saturation", "chatter_rate", "chatter_amplitude"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"verdict.{name} must be finite and > 0, got {value}")
+        for name in ("command_growth", "adaptation_growth"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 1):
+                raise ConfigError(f"verdict.{name} must be finite and > 1, got {value}")
+
+    def thresholds(self) -> dict[str, float]:
+        """The thresholds as JSON data (``meta["judging"]["thresholds"]``)."""
+        return {k: v for k, v in dataclasses.asdict(self).items()
+                if k not in ("transient", "window")}
 
 
-def _tracking_criterion(traj: Trajectory, transient: float | None) -> dict[str, Any] | None:
-    """rms(e) over t >= transient against TRACKING_FRACTION of rms(y_m - mean y_m)."""
-    if transient is None or not traj.success or not len(traj.t):
-        return None
-    late = traj.t >= transient
-    if late.sum() < 2 or traj.t[-1] - traj.t[late][0] < TRACKING_WINDOW - 1e-9:
-        return None
+def _judging(traj: Trajectory, transient: float | None) -> tuple[float, float, dict, float]:
+    """(transient, window, thresholds, control period) of ``traj``: its
+    ``meta["judging"]`` where given, else the defaults."""
+    judging = traj.meta.get("judging")
+    judging = judging if isinstance(judging, Mapping) else {}
+    if transient is None:
+        transient = float(judging.get("transient", DEFAULT_TRANSIENT))
+    window = float(judging.get("window", MIN_WINDOW))
+    thresholds = VerdictConfig().thresholds() | dict(judging.get("thresholds") or {})
+    period = judging.get("control_period")
+    period = float(period) if isinstance(period, (int, float)) and period > 0 else _step(traj.t)
+    return float(transient), window, thresholds, period
+
+
+def _tracking_criterion(traj: Trajectory, late: np.ndarray, transient: float,
+                        fraction: float) -> dict[str, Any] | None:
+    """rms(e) over t >= transient against ``fraction`` of rms(y_m - mean y_m)."""
     y_m = np.asarray(traj.y_m, dtype=float)[late]
     swing = float(np.sqrt(np.mean((y_m - y_m.mean()) ** 2)))
     if not swing > 1e-9:
         return None  # regulation: the bounds judge it
     e = np.asarray(traj.error, dtype=float)[late]
     rms = float(np.sqrt(np.mean(e * e)))
-    if not rms > TRACKING_FRACTION * swing:
+    if not rms > fraction * swing:
         return None
     return _failure("lost_tracking", float(traj.t[late][0]),
                     f"rms error after t = {transient:g} s is {rms:.3g}, "
                     f"{100 * rms / swing:.0f} % of the reference's rms swing {swing:.3g} "
-                    f"(more than {100 * TRACKING_FRACTION:.0f} %)")
+                    f"(more than {100 * fraction:.0f} %)")
+
+
+def _authority(limits: list[tuple[str, float, float]], u: np.ndarray) -> float:
+    """Half-width of the tightest command limit on u, else max |u|."""
+    widths = [(hi - lo) / 2 for signal, lo, hi in limits if signal == "u" and hi > lo]
+    if widths:
+        return min(widths)
+    finite = u[np.isfinite(u)]
+    return float(np.max(np.abs(finite))) if finite.size else 0.0
+
+
+def switching_amplitude(u: np.ndarray, dt: float) -> float:
+    """rms of u less its moving average over :data:`CHATTER_SMOOTHING` (>= 3 samples)."""
+    u = np.nan_to_num(np.asarray(u, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    m = max(3, int(round(CHATTER_SMOOTHING / dt)) if dt > 0 else 3) | 1
+    if u.size < m:
+        return 0.0
+    smooth = np.convolve(u, np.ones(m) / m, mode="valid")
+    rest = u[m // 2: m // 2 + smooth.size] - smooth
+    return float(np.sqrt(np.mean(rest * rest)))
+
+
+def _actuation_criteria(traj: Trajectory, late: np.ndarray, limits: list, th: Mapping,
+                        period: float) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The command and the adaptation over the judged window (module docstring)."""
+    t = traj.t[late]
+    u = np.asarray(traj.u, dtype=float)[late]
+    failed, figures = [], {}
+    start = float(t[0])
+    sat = saturation_fraction(_window(traj, late), None, None, limits=limits)
+    figures["judged_saturation"] = sat
+    if sat is not None and sat > th["saturation"]:
+        failed.append(_failure("saturated", start, f"the command is at its limit "
+                               f"{100 * sat:.1f} % of the judged time from t = {start:g} s "
+                               f"(more than {100 * th['saturation']:.0f} %)"))
+    rate = chattering_hz(_window(traj, late))
+    authority = _authority(limits, u)
+    amplitude = switching_amplitude(u, _step(t)) / authority if authority > 0 else 0.0
+    figures |= {"judged_chattering_hz": rate, "switching_amplitude": amplitude}
+    if rate > th["chatter_rate"] / period and amplitude > th["chatter_amplitude"]:
+        of = ("the actuator's authority" if any(s == "u" for s, *_ in limits)
+              else "max |u|")
+        failed.append(_failure(
+            "chattering", start, f"u changes sign {rate:.3g} times per second (the control "
+            f"rate is {1 / period:.4g}/s) and its part faster than {CHATTER_SMOOTHING:g} s "
+            f"is {100 * amplitude:.0f} % of {of} ({authority:.3g}): a switching command "
+            "(a gain too high for the sampling, or measurement noise through the law's "
+            "gain), not a smooth one"))
+    thirds = t >= start + 2 * (float(t[-1]) - start) / 3
+    mag = np.abs(np.nan_to_num(u, nan=0.0))
+    early, last = (float(np.max(mag[~thirds])) if np.any(~thirds) else 0.0,
+                   float(np.max(mag[thirds])) if np.any(thirds) else 0.0)
+    if early > 0 and last > th["command_growth"] * early and (
+            last > th["chatter_amplitude"] * authority):
+        k = int(np.flatnonzero(thirds)[0])
+        failed.append(_failure(
+            "growing_command", float(t[k]), f"max |u| grows from {early:.3g} (t < "
+            f"{t[k]:.3g} s) to {last:.3g} over the last third of the run (more than "
+            f"{th['command_growth']:g} x): the loop winds up"))
+    adaptive = np.abs(np.asarray(traj.adaptive, dtype=float)[late])
+    if adaptive.ndim == 2 and adaptive.shape[1] and np.any(thirds):
+        k = int(np.flatnonzero(thirds)[0])
+        floor = ADAPTATION_FLOOR * float(np.nanmax(adaptive)) if np.all(
+            np.isfinite(adaptive)) else 0.0
+        for c in range(adaptive.shape[1]):
+            mid, end, top = adaptive[k, c], adaptive[-1, c], np.max(adaptive[k:, c])
+            if end > th["adaptation_growth"] * mid and end >= top and end - mid > floor:
+                failed.append(_failure(
+                    "adaptation_growing", float(t[k]),
+                    f"adapted parameter {c} grows from {mid:.3g} at t = {t[k]:.3g} s to "
+                    f"{end:.3g} at the end (more than {th['adaptation_growth']:g} x) and is "
+                    "still at its largest: the adaptation is not bounded"))
+                break
+    return failed, figures
+
+
+def _window(traj: Trajectory, late: np.ndarray) -> Trajectory:
+    """The samples of ``late`` as a trajectory (for the per-sample figures)."""
+    return Trajectory(t=traj.t[late], x=traj.x[late], y=traj.y[late], y_m=traj.y_m[late],
+                      u=np.asarray(traj.u)[late], z=traj.z[late],
+                      adaptive=traj.adaptive[late], meta=traj.meta)
 
 
 def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
@@ -485,23 +641,30 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
     """Whether ``traj`` tracked: the module docstring's criteria, each failure with its time.
 
     Args:
-        traj: the run (``traj.qpos``, ``traj.limits``, ``traj.contacts`` used when present).
+        traj: the run (``traj.qpos``, ``traj.limits``, ``traj.contacts`` used when present;
+            ``meta["judging"]``: the derived transient, window and thresholds).
         bounds: :func:`model_bounds` data; default ``traj.meta["bounds"]`` (None for an
             analytic run: only ``non_finite`` and ``stopped_early`` apply).
         control_limit: the loop's clip of u; default ``traj.meta["control_limit"]``.
+        transient: judge tracking and actuation from this time (s) on; default the
+            trajectory's derived one (:data:`DEFAULT_TRANSIENT` without one).
 
     Returns:
-        JSON-ready: ``success`` (True only if no criterion failed), ``status`` ("tracked" or
-        "failed"), ``summary`` ("tracked" or "failed: <criterion> at t = ... s"), ``failed``
+        JSON-ready: ``success`` (True only if the run was judged and no criterion failed),
+        ``status`` ("tracked", "failed" or "not judged": too short to judge), ``summary``
+        ("tracked", "failed: <criterion> at t = ... s", "not judged: <why>"), ``failed``
         (list of {criterion, t, detail}, earliest first), ``criteria`` (those checked),
-        ``saturation_fraction``, ``chattering_hz``, ``max_control``, ``control_energy``,
-        ``passive_ranges`` ({joint: [min, max]} of every joint but the controlled one) and
-        ``warnings``.
+        ``judged_from`` (s, None when not judged), ``saturation_fraction``,
+        ``chattering_hz``, ``max_control``, ``control_energy``, the judged window's
+        ``judged_saturation``, ``judged_chattering_hz`` and ``switching_amplitude``,
+        ``passive_ranges`` ({joint: [min, max]} of every joint but the controlled one)
+        and ``warnings``.
     """
     if bounds is None:
         bounds = traj.meta.get("bounds")
     if control_limit is None:
         control_limit = traj.meta.get("control_limit")
+    transient, window, th, period = _judging(traj, transient)
     qpos = _qpos(traj)
     failed: list[dict[str, Any]] = []
     checked = ["non_finite", "stopped_early"]
@@ -560,13 +723,22 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
         contact = _contact_criterion(traj, contact_fraction)
         if contact is not None:
             failed.append(contact)
-    if transient is not None:
-        checked.append("lost_tracking")
-        lost = _tracking_criterion(traj, transient)
+    limits = _command_limits(bounds, control_limit)
+    late = t >= transient - 1e-9 if len(t) else np.zeros(0, dtype=bool)
+    end = float(t[-1]) if len(t) else 0.0
+    judged = bool(traj.success and late.sum() >= 2 and end - transient >= window - 1e-9)
+    figures: dict[str, Any] = {"judged_saturation": None, "judged_chattering_hz": None,
+                               "switching_amplitude": None}
+    if judged:
+        checked += ["lost_tracking", "saturated", "chattering", "growing_command",
+                    "adaptation_growing"]
+        lost = _tracking_criterion(traj, late, transient, th["tracking"])
         if lost is not None:
             failed.append(lost)
+        more, figures = _actuation_criteria(traj, late, limits, th, period)
+        failed += more
     failed.sort(key=lambda f: f["t"])
-    sat = saturation_fraction(traj, bounds, control_limit)
+    sat = saturation_fraction(traj, limits=limits)
     chatter = chattering_hz(traj)
     max_u, energy = control_effort(traj)
     warnings = []
@@ -582,19 +754,26 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
             warnings.append(f"{j['role']} joint {j['name']!r} moved over [{span[0]:.4g}, "
                             f"{span[1]:.4g}] {unit}: nothing in the model bounds it and the "
                             "controller does not see it, so no criterion judges it")
-    success = not failed
-    if success:
-        summary = "tracked"
-    else:
+    if failed:
+        status = "failed"
         f = failed[0]
         more = f" (+{len(failed) - 1} more)" if len(failed) > 1 else ""
         summary = f"failed: {f['criterion']} at t = {f['t']:.3f} s{more}"
+    elif not judged:
+        status = "not judged"
+        summary = (f"not judged: the run ends at t = {end:.4g} s; judging tracking and "
+                   f"actuation needs the transient {transient:.4g} s and then {window:.4g} s "
+                   f"(until t = {transient + window:.4g} s): lengthen simulation.duration, "
+                   "or set --transient / verdict.transient and verdict.window")
+    else:
+        status, summary = "tracked", "tracked"
     return {
-        "success": success, "status": "tracked" if success else "failed",
+        "success": status == "tracked", "status": status,
         "summary": summary, "failed": failed, "criteria": checked,
+        "judged_from": transient if judged else None,
         "saturation_fraction": sat, "chattering_hz": chatter, "max_control": max_u,
         "control_energy": energy, "passive_ranges": passive_ranges, "warnings": warnings,
-    }
+    } | figures
 
 
 def joint_view(traj: Trajectory, which: int | str) -> Trajectory:
@@ -629,23 +808,29 @@ def joint_verdicts(traj: Trajectory, *, transient: float | None = None
 
 def combined_verdict(per_joint: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """The run's verdict from its joints' (:func:`joint_verdicts`, or metrics carrying the
-    verdict's fields): tracked only if every joint tracked; ``failed`` lists each joint's
-    failures (criterion, t, detail, joint), earliest first; the summary names the joint
-    that failed first."""
+    verdict's fields): tracked only if every joint tracked, failed if any failed, else not
+    judged; ``failed`` lists each joint's failures (criterion, t, detail, joint), earliest
+    first; the summary names the joint that failed first."""
     failed = sorted(({**f, "joint": name} for name, v in per_joint.items()
                      for f in v["failed"]), key=lambda f: f["t"])
-    success = all(v["success"] for v in per_joint.values())
-    if success:
-        summary = "tracked"
-    else:
+    statuses = [v.get("status", "tracked" if v["success"] else "failed")
+                for v in per_joint.values()]
+    if all(s == "tracked" for s in statuses):
+        status, summary = "tracked", "tracked"
+    elif failed or "failed" in statuses:
+        status = "failed"
         f = failed[0] if failed else {"criterion": "failed", "t": 0.0, "joint": "?"}
         others = sorted({g["joint"] for g in failed} - {f["joint"]})
         more = f" (also: {', '.join(others)})" if others else ""
         summary = f"failed: joint {f['joint']!r}: {f['criterion']} at t = {f['t']:.3f} s{more}"
+    else:
+        status = "not judged"
+        summary = next(v["summary"] for v in per_joint.values()
+                       if v.get("status") == "not judged")
     saturation = [v["saturation_fraction"] for v in per_joint.values()
                   if v.get("saturation_fraction") is not None]
     return {
-        "success": success, "status": "tracked" if success else "failed",
+        "success": status == "tracked", "status": status,
         "summary": summary, "failed": failed,
         "saturation_fraction": max(saturation) if saturation else None,
         "chattering_hz": max((v["chattering_hz"] for v in per_joint.values()), default=0.0),

@@ -41,11 +41,12 @@ from fuzzyctl.provenance import run_metadata
 from fuzzyctl.spec import load_experiment
 from fuzzyctl.studies.tables import csv_text, finite, fmt, md_head, md_row
 from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.verdict import TRACKING_WINDOW
 
 PUSH_TIME = 2.0  # s: after the start's transient
 SETTLE = 2.0  # s after the push before tracking is judged again
-HORIZON = PUSH_TIME + SETTLE + TRACKING_WINDOW  # the shortest the verdict judges tracking
+TRACKING_WINDOW = 5.0
+"""The window (s) after the settle over which a pushed run's tracking is judged."""
+HORIZON = PUSH_TIME + SETTLE + TRACKING_WINDOW
 MAX_DOUBLINGS = 8
 BISECTION_STEPS = 6
 QUICK_BISECTION_STEPS = 3
