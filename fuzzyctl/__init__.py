@@ -51,6 +51,8 @@ _EXPORTS = {
     "simulate_mujoco": "fuzzyctl.sim.mujoco",
     "MujocoSettings": "fuzzyctl.sim.mujoco",
     "run_sweep": "fuzzyctl.sweep",
+    "tune": "fuzzyctl.tuning",
+    "RobustnessSet": "fuzzyctl.tuning",
     # control laws
     "CONTROLLERS": "fuzzyctl.laws",
     "ControlLaw": "fuzzyctl.laws.protocol",

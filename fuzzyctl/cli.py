@@ -1,4 +1,5 @@
-"""The ``fuzzyctl`` command line: list, check, run, reproduce, render, compare, view, sweep.
+"""The ``fuzzyctl`` command line: list, check, run, reproduce, render, compare, view, sweep,
+tune.
 
 Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (see
 :mod:`fuzzyctl.results`); ``reproduce`` is what the README's main command runs.
@@ -44,6 +45,7 @@ EPILOG = """examples:
   fuzzyctl compare results/ex1_pendulum/<run-a> results/ex1_pendulum/<run-b>
   fuzzyctl view results/ex1_pendulum/<run-id>
   fuzzyctl sweep ex1_gains --out results/sweeps/ex1_gains
+  fuzzyctl tune robots/two_link_arm --out results/tune/two_link_arm
   fuzzyctl reproduce --out results
 """
 
@@ -121,6 +123,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="noise (and IAFC init) seed")
     p.add_argument("--duration", type=float, help="horizon in seconds")
     p.add_argument("--step", type=float, help="integration / physics step in seconds")
+    p.add_argument("--transient", type=float, metavar="SECONDS",
+                   help="judge tracking and actuation from this time on (default: derived "
+                        "from the design's settling time; the same as --set "
+                        "verdict.transient=SECONDS)")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="KEY=VALUE",
                    help="override any config value, e.g. afbc.steps.1.k=6 (repeatable; "
@@ -175,6 +181,9 @@ def _parser() -> argparse.ArgumentParser:
     from fuzzyctl.sweep import add_sweep_parser
 
     add_sweep_parser(sub)  # `fuzzyctl sweep FILE ...`; sets its own func
+    from fuzzyctl.tuning import add_tune_parser
+
+    add_tune_parser(sub)  # `fuzzyctl tune SPEC ...`; sets its own func (Optuna: lazily)
     return parser
 
 
@@ -226,7 +235,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from fuzzyctl.runner import run_experiment, with_cli_settings
     from fuzzyctl.spec import load_experiment
 
-    config = load_experiment(args.experiment, tuple(args.overrides))
+    overrides = tuple(args.overrides) + ((f"verdict.transient={args.transient}",)
+                                         if args.transient is not None else ())
+    config = load_experiment(args.experiment, overrides)
     config = with_cli_settings(config, seed=args.seed, duration=args.duration, step=args.step)
     backend = args.backend or config.default_backend
     record = run_experiment(  # checks everything before it makes the results folder
