@@ -71,7 +71,8 @@ class JointDemand:
 
     def describe(self) -> str:
         """One line for ``fuzzyctl check``."""
-        gain = f"input gain d q''/d u {self.gain_low:.4g} .. {self.gain_high:.4g} along the reference"
+        gain = (f"input gain d q''/d u {self.gain_low:.4g} .. {self.gain_high:.4g} along the "
+                "reference")
         if self.needed is None:
             return gain + "; the needed command is not defined (the actuators cannot steer " \
                           "the listed joints independently somewhere on the reference)"

@@ -46,16 +46,19 @@ from fuzzyctl.model_cache import model_for, plant_on
 from fuzzyctl.models import model_path
 from fuzzyctl.mujoco_plant import JointsPlant
 from fuzzyctl.robot_spec import (
+    CHATTER_LOOP_GAIN,
     SpecReport,
     actuator_limits,
     afbc_is_complete,
     check_input_gain,
     completed_afbc,
     control_period,
+    demand_warning,
     design_demand,
     dof_lines,
     file_uses_degrees,
     format_values,
+    joint_loop_gain,
     range_text,
     simulation_of,
     state_ranges,
@@ -190,8 +193,12 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
                      + ", ".join(plant.joints))
     warnings: list[str] = []
     listed = set(plant.joints)
-    for i, (p, j, ref, xj, c) in enumerate(zip(plant.plants, mj.joints, config.references,
-                                              plant.split(x0), couplings, strict=True)):
+    demands = design_demand(plant, config.references, config.simulation.duration)
+    period = control_period(mj, model)
+    laws = config.build_controller().laws
+    for i, (p, j, ref, xj, c, demand, law) in enumerate(zip(
+            plant.plants, mj.joints, config.references, plant.split(x0), couplings, demands,
+            laws, strict=True)):
         jid = p.joint_id
         kind = "hinge" if int(model.jnt_type[jid]) == int(mujoco.mjtJoint.mjJNT_HINGE) else (
             "slide")
@@ -213,6 +220,17 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
         lines.append(f"  coupling at x0 (the robust term bounds it): bias torque "
                      f"{c['bias']:.4g} (ctrl units), inertia leak sum |M_jl|/M_jj = "
                      f"{c['inertia']:.3g}")
+        lines.append(f"  demand: {demand.describe()}")
+        sampled = joint_loop_gain(law, p, np.asarray(xj, dtype=float), ref, period,
+                                  demand.gain_high)
+        lines.append(f"  loop gain of one control period (largest input gain along the "
+                     f"reference, initial adaptive state): {sampled.describe()}")
+        if sampled.value > CHATTER_LOOP_GAIN:
+            warnings.append(f"joint {j.name!r}: " + sampled.warning().replace(
+                "lower the last step's gains", f"lower mujoco.joints.{i}.afbc.steps."
+                f"{len(j.afbc.steps) - 1}.k and its thetahat (theta_nominal) or raise its lam"))
+        if demand_warning(demand):
+            warnings.append(demand_warning(demand))
         afbc = j.afbc
         lines.append(f"  afbc: gamma_power = {afbc.gamma_power}, feedforward = "
                      f"{str(afbc.feedforward).lower()}")

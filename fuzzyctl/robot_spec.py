@@ -79,7 +79,7 @@ import numpy as np
 
 from fuzzyctl.config import from_data
 from fuzzyctl.core.reference import SineSum
-from fuzzyctl.demand import JointDemand, reference_demand
+from fuzzyctl.demand import AUTHORITY_MARGIN, JointDemand, reference_demand
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.experiment import AFBCConfig, ExperimentConfig, MujocoConfig
 from fuzzyctl.laws.afbc import StepDesign
@@ -713,6 +713,8 @@ def check_spec(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str
     lines += [f"  {line}" for line, _ in others]
     chatter = loop_gain(config, plant, substeps)
     lines.append(f"loop gain of one control period at x0: {chatter.describe()}")
+    demand = design_demand(plant, (config.reference,), config.simulation.duration)[0]
+    lines.append(f"demand along the reference: {demand.describe()}")
     sigma = math.sqrt(config.simulation.noise_variance)
     if sigma > 0:
         slope = abs(law_slope(config, 0))
@@ -724,6 +726,8 @@ def check_spec(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str
     warnings += [warning for _, warning in others if warning]
     if chatter.value > CHATTER_LOOP_GAIN:
         warnings.append(chatter.warning())
+    if demand_warning(demand):
+        warnings.append(demand_warning(demand))
     return SpecReport(path, config, model_path(mj.model), tuple(lines), tuple(warnings))
 
 
@@ -916,42 +920,70 @@ class LoopGain:
 
 
 def loop_gain(config: ExperimentConfig, plant: MujocoPlant, substeps: int) -> LoopGain:
+    """:func:`joint_loop_gain` of a one-joint experiment at x0, with the input gain
+    d q''/d u measured there (:func:`input_gain`)."""
+    x0 = np.asarray(config.x0, dtype=float)
+    return joint_loop_gain(config.build_controller(), plant, x0, config.reference,
+                           substeps * plant.timestep, input_gain(plant, x0))
+
+
+def joint_loop_gain(law: Any, plant: MujocoPlant, x0: np.ndarray, reference: Any,
+                    period: float, gain: float) -> LoopGain:
     """How far one control period of u moves the last state against the law's answer.
 
     Over a period T (u held), the last state x_n moves by P du per du of the command:
-    P = T g with g = d q''/d u (:func:`input_gain`) without a motor, and with the motor
+    P = T g with g = d q''/d u (``gain``) without a motor, and with the motor
     M tau' + H tau = u - K_m q' (exact over T) P = (1 - exp(-T H / M)) / H. The law
     answers a change of x_n with du/dx_n, measured by central differences at x0 with the
     initial adaptive state. lambda = P |du/dx_n|: the share of an error in x_n one period
     removes. Above 1 each period overshoots (u flips sign each period); above 2 it grows.
     """
-    period = substeps * plant.timestep
-    x0 = np.asarray(config.x0, dtype=float)
     if plant.motor is None:
-        g = abs(input_gain(plant, x0))
+        g = abs(gain)
         plant_gain, text = period * g, f"T g = {period:g} s x {g:.4g}"
         state = "x_2"
     else:
         m, h = plant.motor.inductance, plant.motor.resistance
         plant_gain = (-math.expm1(-period * h / m) / h) if h > 0 else period / m
         text, state = f"(1 - exp(-T H/M))/H with T = {period:g} s", "x_3"
-    law_gain = abs(law_slope(config, len(x0) - 1))
+    law_gain = abs(slope_of(law, x0, reference, len(x0) - 1))
     return LoopGain(plant_gain * law_gain, period, plant_gain, law_gain, state, text)
 
 
 def law_slope(config: ExperimentConfig, i: int) -> float:
     """du/dx_{i+1} of the experiment's controller at x0, t = 0, with its initial adaptive
     state (central differences)."""
-    law = config.build_controller()
-    x0 = np.asarray(config.x0, dtype=float)
+    return slope_of(config.build_controller(), np.asarray(config.x0, dtype=float),
+                    config.reference, i)
+
+
+def slope_of(law: Any, x0: np.ndarray, reference: Any, i: int) -> float:
+    """du/dx_{i+1} of ``law`` at x0, t = 0, with its initial adaptive state."""
     adaptive = np.asarray(law.initial_adaptive_state(), dtype=float)
-    ref = config.reference.derivatives(0.0, reference_order(law))
+    ref = reference.derivatives(0.0, reference_order(law))
     step = 1e-6 * max(1.0, abs(float(x0[i])))
     up, down = x0.copy(), x0.copy()
     up[i] += step
     down[i] -= step
     return (float(law(0.0, up, adaptive, ref).u) - float(law(0.0, down, adaptive, ref).u)
             ) / (2 * step)
+
+
+def demand_warning(demand: JointDemand) -> str | None:
+    """The warning of ``fuzzyctl check`` when the reference asks more of the joint's
+    actuator than :data:`fuzzyctl.demand.AUTHORITY_MARGIN` of its limits."""
+    if demand.needed is None:
+        return (f"joint {demand.joint!r}: its actuators cannot steer the listed joints "
+                "independently somewhere along the reference (H_LL singular): the needed "
+                "command is not defined")
+    if demand.feasible is False:
+        return (f"joint {demand.joint!r}: the reference needs |u| up to {demand.needed:.4g} "
+                f"at t = {demand.needed_t:.3g} s, {100 * demand.share:.0f} % of what actuator "
+                f"{demand.actuator!r} gives (more than {100 * AUTHORITY_MARGIN:.0f} %): it "
+                "will saturate and lose the reference; slow the reference (the trajectory's "
+                "times, mujoco.reference_speed) or give the actuator more (its gear, "
+                "ctrlrange, forcerange)")
+    return None
 
 
 def _given_keys(table: Mapping) -> set[str]:

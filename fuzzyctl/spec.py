@@ -39,6 +39,7 @@ from fuzzyctl.robot_spec import (
     validate_joint,
 )
 from fuzzyctl.robot_spec import check_spec as check_joint_spec
+from fuzzyctl.sim.analytic import check_samples
 from fuzzyctl.sim.disturbance import check as check_disturbances
 
 
@@ -106,6 +107,7 @@ def check_run(config: ExperimentConfig, backend: str,
     else:
         analytic = config.build_plant()
         order, step, extra = analytic.order, config.simulation.step, 0
+        check_samples(config.simulation)
         if len(config.x0) != order:
             raise ConfigError(
                 f"x0 has {len(config.x0)} {'entry' if len(config.x0) == 1 else 'entries'} "

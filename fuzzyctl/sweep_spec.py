@@ -7,7 +7,7 @@ A sweep file (TOML) names a base experiment and what to vary::
     controllers = ["afbc", "iafc"]     # an axis of its own (default: the experiment's)
     overrides = ["simulation.duration=10.0"]   # applied to every run, before the axes
     heatmap = ["afbc.steps.1.k", "afbc.steps.1.rate_theta"]  # default: first two grid axes
-    transient = 5.0                    # s; "max error after transient" starts here
+    transient = 5.0                    # s; judged from here (default: each run's derived one)
 
     [grid]                             # the Cartesian product of every axis
     "afbc.steps.1.k" = [2.0, 4.0, 8.0]                 # any config value, as --set takes it
@@ -222,7 +222,9 @@ class SweepSpec:
         overrides: ``section.key=value`` strings applied to every run, before the axes.
         grid, random: the axes (see the module docstring).
         heatmap: two grid axis names (or "controller") for ``heatmap.png``.
-        transient: the start (s) of "max error after transient".
+        transient: the start (s) of "max error after transient" and of the verdict's
+            judged window; None (the default): each run's derived one
+            (:mod:`fuzzyctl.judging`).
     """
 
     experiment: str
@@ -236,7 +238,7 @@ class SweepSpec:
     grid: Grid = field(default_factory=Grid)
     random: RandomSamples | None = None
     heatmap: tuple[str, str] | None = None
-    transient: float = 5.0
+    transient: float | None = None
 
     def __post_init__(self) -> None:
         from fuzzyctl.controllers import check_name
@@ -265,7 +267,8 @@ class SweepSpec:
                                       f"{', '.join(allowed)}")
             if self.heatmap[0] == self.heatmap[1]:
                 raise ConfigError(f"heatmap needs two different axes, got {list(self.heatmap)}")
-        if not math.isfinite(self.transient) or self.transient < 0:
+        if self.transient is not None and (not math.isfinite(self.transient)
+                                           or self.transient < 0):
             raise ConfigError(f"transient must be finite and >= 0, got {self.transient}")
 
     @property

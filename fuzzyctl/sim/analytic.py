@@ -129,6 +129,17 @@ class SimulationSettings:
         return int(round(self.duration / self.step))
 
 
+def check_samples(settings: SimulationSettings) -> None:
+    """Refuse an analytic run of fewer than two samples (a horizon shorter than one step).
+
+    Raises:
+        ConfigError: it is, with what to change."""
+    if settings.n_steps < 1:
+        raise ConfigError(f"simulation.duration {settings.duration:g} s is shorter than one "
+                          f"step ({settings.step:g} s): a run needs at least two samples; "
+                          "lengthen it or shorten simulation.step")
+
+
 #: Where the MuJoCo engines evaluate the law (``simulation.law_at``).
 LAW_AT = ("steps", "stages")
 
@@ -352,8 +363,9 @@ def simulate(
     Python for a law without (:class:`AnalyticRun`; ``meta["engine"]`` says which).
 
     Raises:
-        ConfigError: x0 or the law of the wrong order.
+        ConfigError: x0 or the law of the wrong order, a horizon shorter than one step.
         DivergenceError: the run left its bounds; carries the partial trajectory.
     """
+    check_samples(settings)
     run = AnalyticRun(plant, law, reference, x0, settings, adaptive0=adaptive0, meta=meta)
     return loop.run_to_end(run, desc="simulate", progress=progress)
