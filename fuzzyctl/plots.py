@@ -106,15 +106,70 @@ def plot_output(ax: Axes, traj_by_label: Mapping[str, Trajectory], *,
     _legend(ax)
 
 
+def command_limits(traj: Trajectory, signal: str = "u") -> tuple[float, float] | None:
+    """(low, high) where ``signal`` ("u", or "x_3": a motor run's actuator ctrl) saturates:
+    the intersection of every limit the verdict knows (``traj.meta``'s bounds: the
+    actuator's ctrlrange and forcerange / gain, a motor's voltage and torque ranges, the
+    loop's control limit; :func:`fuzzyctl.verdict.saturation_fraction`). None: unlimited."""
+    from fuzzyctl.verdict import _command_limits
+
+    limits = [(lo, hi) for which, lo, hi in _command_limits(
+        traj.meta.get("bounds"), traj.meta.get("control_limit")) if which == signal]
+    if not limits:
+        return None
+    return max(lo for lo, _ in limits), min(hi for _, hi in limits)
+
+
+def applied_command(traj: Trajectory, signal: str = "u") -> np.ndarray | None:
+    """The command the actuator applies: ``signal`` clipped to :func:`command_limits`, what
+    MuJoCo does to ctrl (ctrlrange, then forcerange on gain x ctrl) and a motor to its
+    voltage (an input disturbance adds to ctrl before MuJoCo's clamp: not included).
+    None when the command has no limit."""
+    limits = command_limits(traj, signal)
+    if limits is None:
+        return None
+    value = np.asarray(traj.u if signal == "u" else traj.x[:, 2], dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(value), np.clip(value, *limits), value)
+
+
+def _draw_limits(ax: Axes, limits: set[tuple[float, float]]) -> None:
+    """Dashed lines at each (low, high), labelled once."""
+    label = "actuator limits"
+    for lo, hi in sorted(limits):
+        for value in (lo, hi):
+            if np.isfinite(value):
+                ax.axhline(value, color="0.35", linestyle="--", linewidth=0.9, label=label,
+                           zorder=1.5)
+                label = None
+
+
 def plot_control(ax: Axes, traj_by_label: Mapping[str, Trajectory], *,
-                 legend: bool = True) -> None:
-    """Panel (b) of Figs. 3-8: the control input u(t), in its unit (N, V, N m)."""
+                 legend: bool = True, signal: str = "u") -> None:
+    """Panel (b) of Figs. 3-8: the control input u(t), in its unit (N, V, N m); with
+    actuator limits (:func:`command_limits`) dashed, and the applied (clamped) command
+    drawn over the commanded one (orange for one run, faint in the run's colour for
+    several). ``signal="x_3"``: a motor run's torque."""
+    limits: set[tuple[float, float]] = set()
+    single = len(traj_by_label) == 1
     for (label, traj), color in zip(traj_by_label.items(), _colors(len(traj_by_label)),
                                     strict=True):
-        ax.plot(traj.t, traj.u, color=color, linewidth=0.9, label=label)
+        value = traj.u if signal == "u" else traj.x[:, 2]
+        applied = applied_command(traj, signal)
+        if applied is None:
+            ax.plot(traj.t, value, color=color, linewidth=0.9, label=label)
+        else:
+            limits.add(command_limits(traj, signal))
+            ax.plot(traj.t, value, color="C1" if single else color, linewidth=0.8,
+                    alpha=0.8 if single else 0.35, label="commanded" if single else None)
+            ax.plot(traj.t, applied, color=color, linewidth=0.9,
+                    label="applied (clamped)" if single else label)
         _mark_stop(ax, traj, color)
-    ax.set_ylabel(unit_label("$u$", _units(traj_by_label).control))
-    if legend and len(traj_by_label) > 1:
+    _draw_limits(ax, limits)
+    units = _units(traj_by_label)
+    unit = units.control if signal == "u" else "N m" if units.output == "rad" else "N"
+    ax.set_ylabel(unit_label(f"${signal}$", unit))
+    if legend and (len(traj_by_label) > 1 or limits):
         _legend(ax)
 
 
@@ -177,23 +232,30 @@ def plot_paper_figure(
         show_measured: draw the noisy measured output behind y in (a).
 
     A MuJoCo run of the cart-pole also gets the cart's position (the law does not control
-    it; it drifts), from ``traj.qpos`` and the joints in ``traj.meta["units"]``.
+    it; it drifts), from ``traj.qpos`` and the joints in ``traj.meta["units"]``; a motor
+    run whose torque x_3 (the actuator's ctrl) is limited gets a panel of it. Panel (b)
+    draws the actuator's limits and the applied command (:func:`plot_control`).
     """
     if not traj_by_label:
         raise ValueError("plot_paper_figure needs at least one trajectory")
     joints = joint_panels(traj_by_label)
-    fig, axes = new_figure(2 + len(joints) + len(adaptive_labels))
+    first = next(iter(traj_by_label.values()))
+    torque = command_limits(first, "x_3") is not None  # a motor whose torque saturates
+    fig, axes = new_figure(2 + torque + len(joints) + len(adaptive_labels))
     ax = axes[:, 0]
     plot_output(ax[0], traj_by_label, show_measured=show_measured)
     _letter(ax[0], 0, r"desired $y_m$ (solid) and output $y$ (dashed)")
     plot_control(ax[1], traj_by_label)
     _letter(ax[1], 1, "control input $u$")
     row = 2
+    if torque:
+        plot_control(ax[row], traj_by_label, signal="x_3")
+        _letter(ax[row], row, "motor torque $x_3$ (the actuator's ctrl)")
+        row += 1
     for joint in joints:
         plot_joint(ax[row], traj_by_label, joint)
         _letter(ax[row], row, f"{joint[0]} position (not controlled)")
         row += 1
-    first = next(iter(traj_by_label.values()))
     for panel in adaptive_labels:
         plot_adaptive(ax[row], first, panel)
         _letter(ax[row], row, "estimated parameters: " + ", ".join(panel.values()))
@@ -252,7 +314,7 @@ def plot_joints(traj_by_label: Mapping[str, Trajectory], *, title: str) -> Figur
         axes[row, 0].set_title(f"{name}: $y_m$ (solid) and $q$ (dashed)", loc="left",
                                fontsize=9)
         plot_control(axes[row, 1], views)
-        axes[row, 1].set_title(f"{name}: $u$", loc="left", fontsize=9)
+        axes[row, 1].set_title(f"{name}: $u$ (limits dashed)", loc="left", fontsize=9)
     axes[-1, 0].set_xlabel("t (s)")
     axes[-1, 1].set_xlabel("t (s)")
     fig.suptitle(title, fontsize=11)

@@ -6,7 +6,9 @@ What these protect:
   cart-pole's other joint (the cart, m) found for its position panel; config keys as
   readable axis names;
 * figures: the units on the axes, legends outside the data, the cart's position panel
-  from ``traj.qpos``, an SVG beside every PNG, no "step check" jargon;
+  from ``traj.qpos``, an SVG beside every PNG, no "step check" jargon; u panels (one
+  joint or one row per joint) draw the actuator's limits dashed and the applied command,
+  which is what MuJoCo applied;
 * heat maps: one colour scale for every panel, diverged cells never coloured by their
   partial-run IAE, untracked cells marked (the sweep's and the physics table's);
 * videos: the ghost never covers the robot (it is pushed behind), the readout shows u and
@@ -202,6 +204,92 @@ def test_physics_table_never_colours_a_diverged_run():
     assert ax.images[0].norm.vmin == pytest.approx(math.log10(0.2))
     texts = [t.get_text() for t in ax.texts]
     assert "diverged\nat t = 3.2 s" in texts and "5\nnot tracked" in texts
+
+
+def _limited(traj: Trajectory, *, ctrlrange=None, over_gain=None, control_limit=None,
+             command: str = "u", motor=None) -> Trajectory:
+    """``traj`` with the actuator bounds a MuJoCo run records (verdict.model_bounds)."""
+    bounds = {"actuator": {"name": "a", "command": command, "ctrlrange": ctrlrange,
+                           "forcerange_over_gain": over_gain}}
+    if motor is not None:
+        bounds["motor"] = motor
+    traj.meta |= {"bounds": bounds, "control_limit": control_limit}
+    return traj
+
+
+def _dashed_levels(ax) -> list[float]:
+    return sorted(float(line.get_ydata()[0]) for line in ax.lines
+                  if line.get_linestyle() == "--" and np.ptp(line.get_ydata()) == 0)
+
+
+def _line(ax, label: str):
+    (line,) = [line for line in ax.lines if line.get_label() == label]
+    return np.asarray(line.get_ydata(), dtype=float)
+
+
+def test_u_panel_draws_the_actuator_limits_and_the_applied_command():
+    traj = _limited(_traj(CARTPOLE), ctrlrange=[-0.8, 1.0], over_gain=[-2.0, 0.6])
+    fig = plot_paper_figure({"afbc": traj}, title="t")
+    ax = fig.axes[1]  # panel (b), u
+    assert _dashed_levels(ax) == [-0.8, 0.6]  # the tighter of ctrlrange and forcerange / gain
+    np.testing.assert_array_equal(_line(ax, "commanded"), traj.u)
+    applied = _line(ax, "applied (clamped)")
+    np.testing.assert_array_equal(applied, np.minimum(np.maximum(traj.u, -0.8), 0.6))
+    assert (applied != traj.u).any()  # this u does leave the limits
+    # no limit, no lines: the paper's analytic figures are drawn as before
+    plain = plot_paper_figure({"afbc": _traj(CARTPOLE)}, title="t").axes[1]
+    assert _dashed_levels(plain) == [] and [line.get_label() for line in plain.lines] == ["afbc"]
+
+
+def test_a_motor_run_gets_its_voltage_limit_on_u_and_its_torque_panel():
+    traj = _traj(Units("rad", "V"))
+    traj.x = np.column_stack([traj.x, 3 * np.sin(traj.t * 7)])  # x_3, the motor torque
+    _limited(traj, command="x_3", ctrlrange=[-2.0, 2.5],
+             motor={"voltage_limit": 1.5, "torque_range": [-2.0, 2.5]})
+    fig = plot_paper_figure({"afbc": traj}, title="t")
+    assert _ylabels(fig)[:3] == ["output (rad)", "$u$ (V)", "$x_3$ (N m)"]
+    assert _dashed_levels(fig.axes[1]) == [-1.5, 1.5]
+    assert _dashed_levels(fig.axes[2]) == [-2.0, 2.5]
+    np.testing.assert_array_equal(_line(fig.axes[2], "applied (clamped)"),
+                                  np.clip(traj.x[:, 2], -2.0, 2.5))
+
+
+def test_each_joint_row_draws_its_own_actuators_limits():
+    from fuzzyctl.plots import plot_joints
+
+    t = np.arange(101) * 0.01
+    u = np.stack([3 * np.sin(5 * t), 0.5 * np.cos(5 * t)], axis=1)
+    q = 0.1 * np.stack([np.sin(t), np.cos(t)], axis=1)
+    x = np.column_stack([q[:, 0], 0 * t, q[:, 1], 0 * t])
+    limits = {"shoulder": [-2.0, 2.0], "elbow": [-0.4, 0.4]}
+    joints = [{"joint": name, "states": [2 * i, 2 * i + 2], "adaptive": [i, i + 1],
+               "control_limit": None, "bounds": {"actuator": {
+                   "name": name, "command": "u", "ctrlrange": lim,
+                   "forcerange_over_gain": None}}}
+              for i, (name, lim) in enumerate(limits.items())]
+    traj = Trajectory(t=t, x=x, y=q, y_m=q, u=u, z=x.copy(), adaptive=np.zeros((101, 2)),
+                      meta={"joints": joints, "units": Units("rad", "N m").to_data()})
+    fig = plot_joints({"afbc": traj}, title="t")
+    for row, (name, (lo, hi)) in enumerate(limits.items()):
+        ax = fig.axes[2 * row + 1]
+        assert ax.get_title(loc="left").startswith(name)
+        assert _dashed_levels(ax) == [lo, hi]
+        np.testing.assert_array_equal(_line(ax, "applied (clamped)"),
+                                      np.clip(u[:, row], lo, hi))
+
+
+def test_the_applied_command_is_what_mujoco_applied():
+    """On a MuJoCo run whose elbow sits at its ctrlrange, u clipped to the recorded limits
+    is the actuator force MuJoCo reports (a motor of gain 1)."""
+    from fuzzyctl.plots import applied_command
+    from fuzzyctl.runner import rollout
+
+    config = load_experiment("robots/two_link_arm", (
+        'mujoco.overrides.actuators=[{name="elbow_motor", ctrlrange=[-1.2, 1.2]}]',
+        "simulation.duration=1.5"))
+    elbow = rollout(config, backend="mujoco").joint("elbow")
+    assert np.mean(np.abs(elbow.u) > 1.2) > 0.1  # the law asks for more than it can give
+    np.testing.assert_allclose(applied_command(elbow), elbow.actuator_force, atol=1e-12)
 
 
 # ----------------------------------------------------------------------------- videos
