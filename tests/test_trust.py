@@ -1,0 +1,223 @@
+"""Trust on any robot (issue 19): the demand against a closed form, the derived design's
+exact scaling, each verdict criterion on a run that shows it, and robots nobody tuned for.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fuzzyctl
+from fuzzyctl.core.reference import Waypoints
+from fuzzyctl.demand import reference_demand
+from fuzzyctl.errors import ConfigError
+from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
+from fuzzyctl.metrics import compute_metrics
+from fuzzyctl.plants.two_link import TwoLinkArm
+from fuzzyctl.robot_spec import EX1_STEPS, Scaling, scaled_step
+from fuzzyctl.spec import check_spec, validate_mujoco
+from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.verdict import verdict
+
+RANDOM_ARM = Path(__file__).resolve().parents[2] / "shared" / "robots" / "random_arm.py"
+
+
+# ------------------------------------------------------------ the demand, by closed form
+
+
+def test_the_demand_of_the_two_link_arm_is_its_closed_form_inverse_dynamics():
+    cfg = fuzzyctl.load_experiment("robots/two_link_arm")
+    plant = validate_mujoco(cfg)
+    refs = cfg.references
+    demand = reference_demand(plant.model, plant.plants, refs, cfg.simulation.duration,
+                              samples=41)
+    arm = TwoLinkArm()
+    needed, gains = np.zeros(2), [[np.inf, 0.0], [np.inf, 0.0]]
+    for t in np.linspace(0.0, cfg.simulation.duration, 41):
+        q, qd, qdd = (np.array([r.derivatives(t, 2)[k] for r in refs]) for k in range(3))
+        m = arm.mass_matrix(q)
+        tau = m @ qdd + arm.coriolis(q, qd) @ qd + arm.gravity_torque(q) + np.multiply(
+            arm.damping, qd)
+        needed = np.maximum(needed, np.abs(tau))  # gear 1: ctrl = torque
+        inverse = np.linalg.inv(m)
+        for j in range(2):
+            gains[j] = [min(gains[j][0], inverse[j, j]), max(gains[j][1], inverse[j, j])]
+    for j in range(2):
+        assert demand[j].needed == pytest.approx(needed[j], rel=1e-6)
+        assert (demand[j].gain_low, demand[j].gain_high) == pytest.approx(gains[j], rel=1e-6)
+    assert demand[0].share == pytest.approx(demand[0].needed / 25.0, rel=1e-3)  # +-25 N m
+
+
+# ------------------------------------------------------------ the derived design
+
+
+def test_the_carried_over_step_is_the_papers_law_divided_by_the_input_gain():
+    g = 37.0
+    paper = dict(EX1_STEPS[1]) | {"memberships": ({"centres": (-1, 0, 1), "widths": (0.5,) * 3},
+                                                  {"centres": (-2, 0, 2), "widths": (1.0,) * 3})}
+    scaled = scaled_step(paper, Scaling(gain=g, needed=0.0, period=1e-3))
+
+    def law(step: dict) -> AdaptiveFuzzyBackstepping:
+        from fuzzyctl.config import from_data
+        first = StepDesign(k=8.0, fuzzy=False)
+        return AdaptiveFuzzyBackstepping([first, from_data(StepDesign, step)], gamma_power=1)
+
+    ex1, ours = law(paper), law(scaled)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = rng.uniform(-1, 1, 2)
+        psi, theta = rng.uniform(0.1, 3.0, 2)
+        ref = np.array([rng.uniform(-0.5, 0.5), 0.0, 0.0])
+        a = ex1(0.0, x, np.array([0, 0, psi, theta]), ref)
+        b = ours(0.0, x, np.array([0, 0, psi / g, theta / g]), ref)
+        # u / G exactly, but for the design written to 6 significant digits
+        assert b.u == pytest.approx(a.u / g, rel=1e-5, abs=1e-12)
+        assert np.asarray(b.adaptive_rate)[2:] == pytest.approx(
+            np.asarray(a.adaptive_rate)[2:] / g, rel=1e-6, abs=1e-12)  # the states / G too
+
+
+def test_lambda_and_thetahat_come_from_the_needed_command_and_the_control_period():
+    step = scaled_step(EX1_STEPS[1], Scaling(gain=500.0, needed=0.4, period=1e-3))
+    theta0 = 1.5 * 0.4 / 1.2          # ROBUST_MARGIN U / (1 + 1/sqrt(25))
+    assert step["theta_nominal"] == pytest.approx(theta0, rel=1e-5)
+    linear = 1e-3 * (4.0 + 0.2 / 3.2)  # T (k + psi^0 / (4 gamma))
+    assert step["lam"] == pytest.approx(1e-3 * 500 * (2 * theta0) ** 2 / (0.5 - linear),
+                                        rel=1e-5)
+
+
+# ------------------------------------------------------------ each criterion on a run
+
+
+def _run(u, *, t_end=6.0, dt=1e-3, e=None, adaptive=None, bounds=None) -> Trajectory:
+    t = np.arange(0.0, t_end + dt / 2, dt)
+    y_m = 0.3 * np.sin(t)
+    err = np.zeros_like(t) if e is None else e(t)
+    x = np.column_stack([y_m + err, np.zeros_like(t)])
+    adapt = np.full((len(t), 2), 0.5) if adaptive is None else adaptive(t)
+    return Trajectory(t=t, x=x, y=x[:, 0], y_m=y_m, u=u(t), z=np.zeros_like(x),
+                      adaptive=adapt, meta={"bounds": bounds, "judging": {
+                          "transient": 1.0, "window": 2.0, "control_period": dt}})
+
+
+def _criteria(traj: Trajectory) -> set[str]:
+    return {f["criterion"] for f in verdict(traj)["failed"]}
+
+
+ACTUATOR = {"x1": {}, "joints": [], "actuator": {
+    "name": "m", "command": "u", "ctrlrange": [-1.0, 1.0], "forcerange_over_gain": None}}
+
+
+def test_a_smooth_command_tracks():
+    assert verdict(_run(lambda t: 0.3 * np.cos(t), bounds=ACTUATOR))["status"] == "tracked"
+
+
+def test_bang_bang_at_the_sample_rate_is_chattering_even_when_the_output_tracks():
+    sign = lambda t: np.where(np.arange(len(t)) % 2, 1.0, -1.0)  # noqa: E731
+    assert _criteria(_run(sign, bounds=ACTUATOR)) >= {"chattering", "saturated"}
+    small = lambda t: 0.3 * np.cos(t) + 0.01 * sign(t)  # noqa: E731  (a 1 % dither)
+    assert "chattering" not in _criteria(_run(small, bounds=ACTUATOR))
+
+
+def test_a_command_on_its_limit_is_saturated():
+    found = _criteria(_run(lambda t: np.clip(3 * np.cos(t), -1, 1), bounds=ACTUATOR))
+    assert found == {"saturated"}
+
+
+def test_a_growing_envelope_and_growing_adaptation_fail():
+    grows = lambda t: 0.01 * np.exp(t) * np.cos(40 * t)  # noqa: E731
+    assert "growing_command" in _criteria(_run(grows))
+    ramp = lambda t: np.column_stack([0.1 * np.exp(t), np.full_like(t, 0.5)])  # noqa: E731
+    assert _criteria(_run(lambda t: 0.3 * np.cos(t), adaptive=ramp)) == {"adaptation_growing"}
+    settles = lambda t: np.column_stack([1 - 0.9 * np.exp(-t), np.full_like(t, 0.5)])  # noqa: E731
+    assert not _criteria(_run(lambda t: 0.3 * np.cos(t), adaptive=settles))
+
+
+def test_a_run_too_short_to_judge_is_not_judged_and_not_a_success():
+    v = verdict(_run(lambda t: 0.3 * np.cos(t), t_end=2.5))  # needs 1 s + 2 s
+    assert (v["status"], v["success"], v["judged_from"]) == ("not judged", False, None)
+    assert "t = 3 s" in v["summary"]
+    long = verdict(_run(lambda t: 0.3 * np.cos(t), t_end=3.0))
+    assert (long["status"], long["judged_from"]) == ("tracked", 1.0)
+
+
+def test_a_run_of_one_sample_is_refused_and_a_fast_reference_fails(tmp_path):
+    with pytest.raises(ConfigError, match="at least two samples"):
+        fuzzyctl.run_experiment(fuzzyctl.load_experiment(
+            "ex1_pendulum", ("simulation.duration=0.001",)), backend="analytic", out=tmp_path)
+    assert not any(tmp_path.iterdir())  # refused before a results folder exists
+    fast = fuzzyctl.load_experiment("ex1_pendulum", ("reference.frequencies=[30.0]",
+                                                     "simulation.duration=9.0"))
+    m = compute_metrics(fuzzyctl.rollout(fast, backend="analytic"))
+    assert not m["success"] and m["failed"][0]["criterion"] == "lost_tracking"
+    assert m["transient"] == pytest.approx(1.0)  # 4 / k_1 = 0.5 s, at least 1 s
+
+
+def test_the_two_link_arm_at_three_times_its_speed_fails_where_it_tracks_at_its_own():
+    for speed, ok in ((1.0, True), (3.0, False)):
+        cfg = fuzzyctl.load_experiment("robots/two_link_arm",
+                                       (f"mujoco.reference_speed={speed}",))
+        m = compute_metrics(fuzzyctl.rollout(cfg, backend="mujoco"))
+        assert m["success"] is ok, m["summary"]
+
+
+# ------------------------------------------------------------ robots nobody tuned for
+
+
+def _arm(tmp_path: Path, seed: int) -> Path:
+    if not RANDOM_ARM.is_file():
+        pytest.fail(f"the random-arm generator is missing: {RANDOM_ARM}")
+    out = subprocess.run([sys.executable, str(RANDOM_ARM), "--seed", str(seed), "--out",
+                          str(tmp_path)], check=True, capture_output=True, text=True)
+    return Path(out.stdout.strip())
+
+
+@pytest.mark.parametrize("seed", [2, 3, 9, 15])
+def test_a_random_arm_tracks_without_switching_or_is_refused_or_failed_naming_why(
+        tmp_path, seed):
+    spec = _arm(tmp_path, seed)
+    cfg = fuzzyctl.load_experiment(spec)
+    plant = validate_mujoco(cfg)
+    demands = reference_demand(plant.model, plant.plants, cfg.references,
+                               cfg.simulation.duration)
+    feasible = all(d.feasible for d in demands)
+    warnings = check_spec(spec).warnings
+    m = compute_metrics(fuzzyctl.rollout(cfg, backend="mujoco"))
+    if feasible:
+        assert m["success"], m["summary"]
+        for jm in m["joints"].values():
+            assert jm["judged_saturation"] == 0.0
+            assert jm["judged_chattering_hz"] < 5.0   # no switching: a few per second
+    else:
+        assert any("of what actuator" in w for w in warnings)
+        assert not m["success"]
+        assert {"saturated", "lost_tracking"} & {f["criterion"] for f in m["failed"]}
+
+
+def test_the_papers_gains_unscaled_on_a_light_joint_chatter_and_check_says_so(tmp_path):
+    spec = _arm(tmp_path, 2)  # one hinge, input gain about 2000 rad/s^2 per unit ctrl
+    paper = ("mujoco.joints.0.afbc.steps.1.k=4.0", "mujoco.joints.0.afbc.steps.1.lam=0.5",
+             "mujoco.joints.0.afbc.steps.1.coupling=1.0",
+             "mujoco.joints.0.afbc.steps.1.rate_psi=70.0",
+             "mujoco.joints.0.afbc.steps.1.rate_theta=8.0",
+             "mujoco.joints.0.afbc.steps.1.sigma_psi=0.03",
+             "mujoco.joints.0.afbc.steps.1.sigma_theta=0.03",
+             "mujoco.joints.0.afbc.steps.1.psi_nominal=0.2",
+             "mujoco.joints.0.afbc.steps.1.theta_nominal=0.2")
+    assert any("loop gain of one control period is lambda" in w
+               for w in check_spec(spec, paper).warnings)
+    m = compute_metrics(fuzzyctl.rollout(fuzzyctl.load_experiment(spec, paper),
+                                         backend="mujoco"))
+    assert "chattering" in {f["criterion"] for f in m["failed"]}
+    derived = compute_metrics(fuzzyctl.rollout(fuzzyctl.load_experiment(spec),
+                                               backend="mujoco"))
+    assert derived["success"] and derived["joints"]["j0"]["judged_chattering_hz"] < 5.0
+
+
+def test_waypoints_time_scale_is_the_longest_move():
+    from fuzzyctl.judging import _time_scale
+    assert _time_scale(Waypoints(times=(0.0, 1.0, 4.0, 5.0),
+                                 positions=(0.0, 1.0, 0.0, 0.0))) == pytest.approx(3.0)
