@@ -77,7 +77,7 @@ def test_the_carried_over_step_is_the_papers_law_divided_by_the_input_gain():
         # u / G exactly, but for the design written to 6 significant digits
         assert b.u == pytest.approx(a.u / g, rel=1e-5, abs=1e-12)
         assert np.asarray(b.adaptive_rate)[2:] == pytest.approx(
-            np.asarray(a.adaptive_rate)[2:] / g, rel=1e-6, abs=1e-12)  # the states / G too
+            np.asarray(a.adaptive_rate)[2:] / g, rel=1e-5, abs=1e-12)  # the states / G too
 
 
 def test_lambda_and_thetahat_come_from_the_needed_command_and_the_control_period():
