@@ -54,7 +54,7 @@ import copy
 import math
 import numbers
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,6 +69,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
+from fuzzyctl.camera import VideoConfig  # noqa: E402
 from fuzzyctl.errors import ConfigError, ModelError  # noqa: E402
 from fuzzyctl.io import atomic_path  # noqa: E402
 from fuzzyctl.models import joint_id  # noqa: E402
@@ -178,11 +179,167 @@ def _check_trajectory(traj: Trajectory, model: mujoco.MjModel) -> None:
                          f"this model, got {np.shape(traj.qpos)}")
 
 
-def _resolve_camera(model: mujoco.MjModel, camera: str | int | None) -> str | int:
-    if camera is not None:
+#: What ``camera`` may be: a model camera's name or id, a spec's ``[video]`` table, or None
+#: (the default of the module docstring).
+Camera = str | int | VideoConfig | None
+
+FIT_POSES = 24
+"""Recorded poses (and as many reference poses) a fitted camera keeps in the frame."""
+FIT_MARGIN = 1.12
+"""A fitted camera stands this much farther back than the tightest fit."""
+FIT_ELEVATION = (-80.0, -15.0)
+"""A fitted camera looks down between these elevations (degrees): a little from above even
+on an arm moving in a vertical plane (depth reads better), never straight down."""
+
+
+def model_cameras(model: mujoco.MjModel) -> list[str]:
+    """The names of the model's cameras (``#id`` for an unnamed one)."""
+    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) or f"#{i}"
+            for i in range(model.ncam)]
+
+
+def resolve_camera(model: mujoco.MjModel, camera: Camera, *, multi: bool = False,
+                   aspect: float = 4 / 3, bodies: frozenset[int] = frozenset(),
+                   poses: Callable[[], Iterable[np.ndarray]] | None = None,
+                   window: float = 1.0) -> str | int | tuple:
+    """What the renderer looks from: a camera's name or id, or a free camera as
+    (lookat, distance, azimuth, elevation).
+
+    ``camera`` None: a multi-joint run (``multi``) gets a free camera fitted to
+    ``bodies`` over ``poses`` (a callable giving qpos arrays; :func:`fit_camera`, in the
+    top ``window`` of the view), a
+    one-joint run the model's ``side`` camera, else MuJoCo's default free camera (-1).
+    A :class:`~fuzzyctl.camera.VideoConfig` names a camera, or fixes some of the free
+    camera's values and leaves the rest fitted.
+
+    Raises:
+        ConfigError: no such camera; the message lists the model's cameras.
+    """
+    if isinstance(camera, VideoConfig):
+        if camera.camera:
+            return resolve_camera(model, camera.camera)
+        return fit_camera(model, bodies, poses() if poses else [model.qpos0],
+                          aspect=aspect, fixed=camera, window=window)
+    if camera is None:
+        if multi:
+            return resolve_camera(model, VideoConfig(), aspect=aspect, bodies=bodies,
+                                  poses=poses, window=window)
+        has_side = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "side") >= 0
+        return "side" if has_side else -1
+    names = model_cameras(model)
+    listed = (f"the model's cameras: {', '.join(names)}" if names else
+              "the model has no camera")
+    if isinstance(camera, str):
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            raise ConfigError(f"no camera {camera!r} in the model ({listed}); name one "
+                              "of them, or give a free camera (video.lookat, distance, "
+                              "azimuth, elevation)")
         return camera
-    has_side = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "side") >= 0
-    return "side" if has_side else -1
+    if isinstance(camera, bool) or not isinstance(camera, numbers.Integral) or not (
+            -1 <= camera < model.ncam):
+        raise ConfigError(f"camera {camera!r} is not a camera id in -1..{model.ncam - 1} "
+                          f"(-1: MuJoCo's free camera; {listed})")
+    return int(camera)
+
+
+def _arm_bodies(model: mujoco.MjModel, moved: frozenset[int]) -> frozenset[int]:
+    """``moved`` (the bodies the tracked joints move) and their ancestors below the world:
+    the whole arm, its base included."""
+    out = set(moved)
+    for body in moved:
+        b = int(model.body_parentid[body])
+        while b > 0:
+            out.add(b)
+            b = int(model.body_parentid[b])
+    return frozenset(out)
+
+
+def _visible_geoms(model: mujoco.MjModel, bodies: frozenset[int]) -> np.ndarray:
+    """The geoms of ``bodies`` drawn by default (groups 0-2, not fully transparent)."""
+    ids = np.arange(model.ngeom)
+    keep = (np.isin(model.geom_bodyid, list(bodies)) & (model.geom_group <= 2)
+            & (model.geom_rgba[:, 3] > 0))
+    return ids[keep]
+
+
+def fit_camera(model: mujoco.MjModel, bodies: frozenset[int], poses: Iterable[np.ndarray], *,
+               aspect: float = 4 / 3, fixed: VideoConfig | None = None,
+               window: float = 1.0) -> tuple[tuple[float, float, float], float, float, float]:
+    """A free camera (lookat, distance, azimuth, elevation) that frames the geoms of
+    ``bodies`` at every qpos of ``poses``.
+
+    It looks along the normal of the plane the geoms spread least across (the side of an
+    arm's plane of motion; from above for an arm moving in a horizontal plane), down by
+    :data:`FIT_ELEVATION`, at the centre of their bounding box, from the nearest distance
+    at which every corner of every geom's box (``model.geom_aabb``) is inside the view
+    (``model.vis.global_.fovy``, ``aspect`` = width / height), times :data:`FIT_MARGIN`.
+    ``window`` < 1: framed in that top share of the view's height (above the text box),
+    the target lowered to put them there. ``fixed``'s values that are set are kept. No
+    bodies: the model's ``stat.center`` and ``stat.extent``.
+    """
+    fixed = fixed or VideoConfig()
+    window = min(max(float(window), 0.3), 1.0)
+    geoms = _visible_geoms(model, bodies) if bodies else np.zeros(0, int)
+    data = mujoco.MjData(model)
+    points = []
+    box = model.geom_aabb[geoms].reshape(-1, 2, 3)  # each geom's box: centre, half-sizes
+    corners = box[:, None, 0] + box[:, None, 1] * _CORNERS[None]  # (geoms, 8, 3)
+    for q in poses:
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        rot = data.geom_xmat[geoms].reshape(-1, 3, 3)
+        points.append((data.geom_xpos[geoms][:, None] + np.einsum(
+            "gij,gkj->gki", rot, corners)).reshape(-1, 3))
+    if geoms.size == 0 or not points:
+        centre = np.asarray(model.stat.center, dtype=float)
+        p = centre[None, :] + np.eye(3) * float(model.stat.extent)
+        p = np.vstack([p, 2 * centre - p])
+    else:
+        p = np.vstack(points)
+        centre = (p.min(axis=0) + p.max(axis=0)) / 2
+    lookat = np.asarray(fixed.lookat if fixed.lookat is not None else centre, dtype=float)
+    spread = p - p.mean(axis=0)
+    normal = np.linalg.eigh(spread.T @ spread)[1][:, 0]  # the least-spread direction
+    if normal[2] > 1e-9 or (abs(normal[2]) <= 1e-9 and normal[1] < 0):
+        normal = -normal  # look down (or, level, along +y)
+    azimuth = (fixed.azimuth if fixed.azimuth is not None else
+               math.degrees(math.atan2(normal[1], normal[0])) if np.hypot(*normal[:2]) > 1e-6
+               else 90.0)
+    elevation = (fixed.elevation if fixed.elevation is not None else
+                 float(np.clip(math.degrees(math.asin(np.clip(normal[2], -1, 1))),
+                               *FIT_ELEVATION)))
+    if fixed.distance is not None:
+        distance = float(fixed.distance)
+    else:
+        az, el = math.radians(azimuth), math.radians(elevation)
+        forward = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az),
+                            math.sin(el)])
+        up = np.array([-math.sin(el) * math.cos(az), -math.sin(el) * math.sin(az),
+                       math.cos(el)])
+        right = np.cross(forward, up)
+        offset = p - lookat
+        tan_v = math.tan(math.radians(model.vis.global_.fovy) / 2)
+        need = np.maximum(np.abs(offset @ up) / (tan_v * window),
+                          np.abs(offset @ right) / (tan_v * aspect)) - offset @ forward
+        distance = max(float(need.max()) * FIT_MARGIN, 1e-3)
+        if fixed.lookat is None:  # the centre to the middle of the window
+            lookat = lookat - up * (1 - window) * distance * tan_v
+    return (tuple(float(v) for v in lookat), distance, float(azimuth), float(elevation))
+
+
+_CORNERS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+
+
+def _camera_object(camera: str | int | tuple) -> str | int | mujoco.MjvCamera:
+    """The renderer's camera: a name or id as it is, a free camera as an ``MjvCamera``."""
+    if not isinstance(camera, tuple):
+        return camera
+    lookat, distance, azimuth, elevation = camera
+    view = mujoco.MjvCamera()
+    view.type = mujoco.mjtCamera.mjCAMERA_FREE
+    view.lookat[:] = lookat
+    view.distance, view.azimuth, view.elevation = distance, azimuth, elevation
+    return view
 
 
 def _font_path() -> str:
@@ -369,22 +526,31 @@ def _limits(ax, values: np.ndarray) -> None:
 
 class _Overlay:
     """Time, x_1, y_m, the error, u and the other joints' positions, written bottom left;
-    the ghost's legend top right."""
+    the ghost's legend top right. With ``tracked`` (a multi-joint run: each joint's name,
+    unit and control unit) a table of every joint's q, y_m, error e and u instead."""
 
     def __init__(self, *, unit: str, control_unit: str, joints: tuple[tuple[str, str], ...],
-                 width: int, height: int, ghost: bool):
+                 width: int, height: int, ghost: bool,
+                 tracked: tuple[tuple[str, str, str], ...] = ()):
         size = max(8, round(height / 34))
+        if tracked:  # a row per joint: a smaller font keeps the box off the arm
+            size = max(8, round(size * 0.85))
         self._font_file = _font_path()
         self._sizes = (size, max(7, round(size * 0.85)))
         self._font, self._small = (ImageFont.truetype(self._font_file, s) for s in self._sizes)
         self._unit, self._control_unit, self._joints = unit, control_unit, joints
-        self._names = max(len(n) for n in ("y_m", *(name for name, _ in joints)))
+        self._tracked = tracked
+        self._names = max(len(n) for n in ("y_m", "joint", *(name for name, _ in joints),
+                                           *(name for name, _, _ in tracked)))
         self._ghost = ghost
         self._pad = pad = max(3, size // 2)
         self._line_h = round(size * 1.25)
         probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
         # a fixed box: it never jitters
-        widest = self._lines(-8888.88, -88.8888, 88.8888, -88888.8, [-8888.888] * len(joints))
+        n = len(tracked)
+        widest = (self._table_lines(-8888.88, [-88.8888] * n, [88.8888] * n, [-88888.8] * n,
+                                    [-8888.888] * len(joints)) if tracked else
+                  self._lines(-8888.88, -88.8888, 88.8888, -88888.8, [-8888.888] * len(joints)))
         text_w = max(probe.textlength(line, font=self._font) for line in widest)
         text_h = self._line_h * (len(widest) - 1) + size
         self._box = (pad, height - pad * 3 - text_h, pad * 3 + text_w, height - pad)
@@ -396,12 +562,24 @@ class _Overlay:
                         (left + pad, pad * 2, left + pad + swatch, pad * 2 + swatch),
                         (left + 3 * pad + swatch, pad * 2))
 
+    @property
+    def top(self) -> float:
+        """The text box's top edge (px from the top of the 3D view)."""
+        return float(self._box[1])
+
     def __getstate__(self) -> dict:  # fonts do not pickle (Pillow 13): reopen them
         return {k: v for k, v in self.__dict__.items() if k not in ("_font", "_small")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._font, self._small = (ImageFont.truetype(self._font_file, s) for s in self._sizes)
+
+    def _line(self, name: str, text: str) -> str:
+        return f"{name:<{self._names}} = {text}"
+
+    def _others(self, positions: list[float]) -> list[str]:
+        return [self._line(name, f"{position:+8.3f} {unit}")
+                for (name, unit), position in zip(self._joints, positions, strict=True)]
 
     def _lines(self, time: float, x1: float, y_m: float, u: float,
                positions: list[float]) -> list[str]:
@@ -411,25 +589,55 @@ class _Overlay:
                 text += f" {math.degrees(v):+8.2f}\N{DEGREE SIGN}"
             return text
 
-        def line(name: str, text: str) -> str:
-            return f"{name:<{self._names}} = {text}"
-
+        line = self._line
         lines = [line("t", f"{time:8.2f} s"), line("x1", value(x1)), line("y_m", value(y_m)),
-                 line("e", value(x1 - y_m)), line("u", f"{u:+8.3g} {self._control_unit}")]
-        for (name, unit), position in zip(self._joints, positions, strict=True):
-            lines.append(line(name, f"{position:+8.3f} {unit}"))
+                 line("e", value(x1 - y_m)), line("u", f"{u:+8.3g} {self._control_unit}"),
+                 *self._others(positions)]
         return [text.rstrip() for text in lines]
 
-    def draw(self, frame: np.ndarray, time: float, x1: float, y_m: float, u: float,
+    def _table_lines(self, time: float, q: list[float], y_m: list[float], u: list[float],
+                     positions: list[float]) -> list[str]:
+        """t, a header, then per tracked joint: q, y_m, e = q - y_m (and in degrees for a
+        hinge), u; then the other joints' positions."""
+        w = self._names
+        lines = [self._line("t", f"{time:8.2f} s"),
+                 f"{'joint':<{w}} {'q':>8} {'y_m':>8} {'e = q - y_m':>12} {'(deg)':>8}  "
+                 f"{'u':>8}"]
+        for (name, unit, control), qj, rj, uj in zip(self._tracked, q, y_m, u, strict=True):
+            e = qj - rj
+            degrees = f"{math.degrees(e):+7.2f}\N{DEGREE SIGN}" if unit == "rad" else ""
+            lines.append(f"{name:<{w}} {qj:+8.4f} {rj:+8.4f} {e:+8.4f} {unit:<3} "
+                         f"{degrees:>8}  {uj:+8.3g} {control}")
+        return [text.rstrip() for text in lines + self._others(positions)]
+
+    def _error_span(self, line: str) -> tuple[int, int] | None:
+        """The characters of ``line`` drawn in the error's colour: the whole line "e = ..."
+        of one joint, the e columns of a table row."""
+        if not self._tracked:
+            return (0, len(line)) if line.startswith("e ") else None
+        names = {name for name, _, _ in self._tracked}
+        if line.split(" ", 1)[0] not in names:
+            return None
+        start = self._names + 1 + 2 * 9
+        return start, start + 9 + 4 + 8
+
+    def draw(self, frame: np.ndarray, time: float, x1: float | list[float],
+             y_m: float | list[float], u: float | list[float],
              positions: list[float]) -> np.ndarray:
         image = Image.fromarray(frame)
         draw = ImageDraw.Draw(image, "RGBA")
         pad = self._pad
         draw.rounded_rectangle(self._box, radius=pad, fill=(0, 0, 0, 150))
-        for i, line in enumerate(self._lines(time, x1, y_m, u, positions)):
-            color = (255, 225, 110, 255) if line.startswith("e ") else (255, 255, 255, 255)
-            position = (self._box[0] + pad, self._box[1] + pad + i * self._line_h)
-            draw.text(position, line, font=self._font, fill=color)
+        lines = (self._table_lines(time, x1, y_m, u, positions) if self._tracked
+                 else self._lines(time, x1, y_m, u, positions))
+        white, yellow = (255, 255, 255, 255), (255, 225, 110, 255)
+        for i, line in enumerate(lines):
+            x, y = (self._box[0] + pad, self._box[1] + pad + i * self._line_h)
+            a, b = self._error_span(line) or (len(line), len(line))
+            for text, color in ((line[:a], white), (line[a:b], yellow), (line[b:], white)):
+                if text:
+                    draw.text((x, y), text, font=self._font, fill=color)
+                    x += draw.textlength(text, font=self._font)
         if self._ghost:
             label, box, swatch, position = self._legend
             draw.rounded_rectangle(box, radius=pad, fill=(0, 0, 0, 150))
@@ -469,13 +677,14 @@ class _Video:
     renderer: the parent of a pool builds it once, and each worker opens its own."""
 
     def __init__(self, traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float,
-                 width: int, height: int, camera: str | int | None, ghost: bool,
-                 overlay: bool, plot: bool, reflection: bool, antialias: bool = False):
+                 width: int, height: int, camera: Camera, ghost: bool, overlay: bool,
+                 plot: bool, reflection: bool, antialias: bool = False):
         _check_size(width, height)
         self.times, self._samples = frame_samples(traj.t, fps)
-        # a multi-joint run: the ghost poses every joint at its y_m, the text and the strip
-        # show the first joint (its view: Trajectory.joint)
+        # a multi-joint run: the ghost poses every joint at its y_m, the text lists every
+        # joint, the strip shows the first (its view: Trajectory.joint)
         self._ghosts: list[tuple[int, np.ndarray]] = []
+        self._rows: tuple[tuple[str, str, str], ...] = ()
         if traj.joints is not None:
             names = [j["joint"] for j in traj.joints]
             if joint not in names:
@@ -484,6 +693,10 @@ class _Video:
             self._ghosts = [(tr.qadr, np.asarray(traj.y_m[:, i], dtype=float))
                             for i, tr in enumerate(tracks)]
             ghost_bodies = frozenset().union(*(tr.bodies for tr in tracks))
+            self._rows = tuple((name, tr.unit, trajectory_units(traj.joint(name)).control)
+                               for name, tr in zip(names, tracks, strict=True))
+            self._all = (np.asarray(traj.error, dtype=float) + np.asarray(traj.y_m, float),
+                         np.asarray(traj.y_m, dtype=float), np.asarray(traj.u, dtype=float))
             traj = traj.joint(joint)
         _check_trajectory(traj, model)
         self._track = _track(model, joint)
@@ -498,7 +711,6 @@ class _Video:
             raise ValueError("the trajectory has non-finite positions or references at the "
                              "rendered samples; render only its finite part")
         self._width, self._height = width, height
-        self._camera = _resolve_camera(model, camera)
         self._ghost, self._reflection = ghost, reflection
         samples = ANTIALIAS_SAMPLES if antialias else 0
         if (model.vis.quality.shadowsize > SHADOW_SIZE
@@ -510,19 +722,42 @@ class _Video:
         control_unit = trajectory_units(traj).control
         self._u = np.asarray(traj.u, dtype=float)
         # The other joints' readouts: only from a recorded qpos (else they sit at qpos0).
-        self._others = other_joints(model, self._track.qadr) if self._qpos is not None else ()
+        tracked = {self._track.qadr} | {qadr for qadr, _ in self._ghosts}
+        self._others = tuple(j for j in other_joints(model, self._track.qadr)
+                             if j[1] not in tracked) if self._qpos is not None else ()
         self._strip = _Plot(traj, joint=joint, unit=self._track.unit,
                             control_unit=control_unit, width=width,
                             height=plot_height(height)) if plot else None
         self._text = _Overlay(unit=self._track.unit, control_unit=control_unit,
                               joints=tuple((n, unit) for n, _, unit in self._others),
-                              width=width, height=height, ghost=ghost) if overlay else None
+                              width=width, height=height, ghost=ghost,
+                              tracked=self._rows) if overlay else None
+        # a fitted camera frames the robot above the text box
+        above = self._text.top / height if self._text is not None else 1.0
+        self._camera = resolve_camera(
+            model, camera, multi=bool(self._rows), aspect=width / height, window=above,
+            bodies=_arm_bodies(model, self._ghost_bodies), poses=self._poses)
         self._renderer: mujoco.Renderer | None = None
+
+    def _poses(self, count: int = FIT_POSES) -> Iterator[np.ndarray]:
+        """Up to ``count`` recorded poses spread over the video, each with its reference
+        pose after it (what a fitted camera must keep in the frame)."""
+        qpos0 = self._model.qpos0
+        for k in np.unique(np.linspace(0, len(self._samples) - 1, count).round().astype(int)):
+            k = self._samples[k]
+            q = np.array(qpos0 if self._qpos is None else self._qpos[k], dtype=float)
+            q[self._track.qadr] = self._x1[k]
+            yield q
+            q = q.copy()
+            q[self._track.qadr] = self._y_m[k]
+            for qadr, y_m in self._ghosts:
+                q[qadr] = y_m[k]
+            yield q
 
     def __len__(self) -> int:
         return len(self.times)
 
-    _OPEN = ("_renderer", "_data", "_reference", "_option")  # made by __enter__
+    _OPEN = ("_renderer", "_data", "_reference", "_option", "_view")  # made by __enter__
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in self._OPEN}
@@ -533,6 +768,7 @@ class _Video:
 
     def __enter__(self) -> _Video:
         model = self._model
+        self._view = _camera_object(self._camera)
         self._data = mujoco.MjData(model)
         self._reference = mujoco.MjData(model)
         self._option = mujoco.MjvOption()
@@ -541,7 +777,7 @@ class _Video:
             # A fresh renderer's first image can differ from all later ones (the cartpole's
             # floor comes out brighter), so render once and throw it away.
             mujoco.mj_forward(model, self._data)
-            renderer.update_scene(self._data, camera=self._camera, scene_option=self._option)
+            renderer.update_scene(self._data, camera=self._view, scene_option=self._option)
             renderer.render()
         except BaseException:
             renderer.close()
@@ -561,7 +797,7 @@ class _Video:
         data.qpos[:] = model.qpos0 if self._qpos is None else self._qpos[k]
         data.qpos[track.qadr] = self._x1[k]
         mujoco.mj_forward(model, data)
-        renderer.update_scene(data, camera=self._camera, scene_option=self._option)
+        renderer.update_scene(data, camera=self._view, scene_option=self._option)
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = self._reflection
         if self._ghost:
             self._reference.qpos[:] = data.qpos
@@ -574,8 +810,12 @@ class _Video:
         frame = renderer.render()
         if self._text is not None:
             positions = [float(self._qpos[k, address]) for _, address, _ in self._others]
-            frame = self._text.draw(frame, time, self._x1[k], self._y_m[k], self._u[k],
-                                    positions)
+            if self._rows:  # every joint of a multi-joint run
+                q, y_m, u = (list(a[k]) for a in self._all)
+                frame = self._text.draw(frame, time, q, y_m, u, positions)
+            else:
+                frame = self._text.draw(frame, time, self._x1[k], self._y_m[k], self._u[k],
+                                        positions)
         if self._strip is not None:
             frame = np.concatenate([frame, self._strip.frame(time, k)], axis=0)
         return frame
@@ -715,7 +955,7 @@ def _iter_frames(traj: Trajectory, model: mujoco.MjModel, *, progress: bool,
 
 
 def render_frames(traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: float = 30,
-                  width: int = 640, height: int = 480, camera: str | int | None = None,
+                  width: int = 640, height: int = 480, camera: Camera = None,
                   ghost: bool = True, overlay: bool = True, plot: bool = True,
                   reflection: bool = False, antialias: bool = False, progress: bool = False,
                   workers: int | None = 1) -> np.ndarray:
@@ -734,7 +974,7 @@ def render_frames(traj: Trajectory, model: mujoco.MjModel, *, joint: str, fps: f
 
 def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
                  path: str | os.PathLike, fps: float = 30, width: int = 640, height: int = 480,
-                 camera: str | int | None = None, ghost: bool = True, overlay: bool = True,
+                 camera: Camera = None, ghost: bool = True, overlay: bool = True,
                  plot: bool = True, reflection: bool = False, antialias: bool = False,
                  progress: bool = False,
                  workers: int | None = None) -> Path:
@@ -804,7 +1044,7 @@ def render_video(traj: Trajectory, model: mujoco.MjModel, *, joint: str,
 
 
 def render_frame(traj: Trajectory, model: mujoco.MjModel, *, joint: str, width: int = 640,
-                 height: int = 480, camera: str | int | None = None, ghost: bool = True,
+                 height: int = 480, camera: Camera = None, ghost: bool = True,
                  overlay: bool = True, plot: bool = True) -> np.ndarray:
     """The video frame of ``traj``'s last sample, uint8 (H, width, 3), drawn as
     :func:`render_video` draws its frames (the plot strip shows the run so far): what the

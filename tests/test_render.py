@@ -11,7 +11,11 @@ What these protect:
   short videos stay in-process, a worker's error or death is raised here, and closing or
   interrupting the frames stops the workers;
 * fuzzyctl.gl: EGL is chosen before mujoco loads, and a too-late or invalid choice is
-  explained.
+  explained;
+* multi-joint videos: the readout lists every joint's q, y_m, error and u; the default
+  camera frames the whole arm (the JACO: every geom inside MuJoCo's own view frustum, above
+  the text); a spec's camera is used, a wrong name lists the model's cameras, a free
+  camera keeps what it is given.
 
 Videos are read back with imageio-ffmpeg's reader: mediapy 1.2.7's ``read_video`` passes
 ``-vsync``, which the ffmpeg 9 bundled with imageio-ffmpeg 0.8.2 no longer accepts.
@@ -33,6 +37,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import imageio_ffmpeg  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
@@ -320,9 +325,10 @@ def test_worker_count():
 
 
 def test_worker_error_is_raised_here(tiny_blocks, cartpole, pole_swing):
-    # An unknown camera fails in the renderer, i.e. in the workers.
-    with pytest.raises(ValueError, match='camera "nope" does not exist') as info:
-        full_frames(pole_swing, cartpole, camera="nope", workers=2)
+    # A size beyond the offscreen buffer fails when the renderer opens, i.e. in the workers.
+    with pytest.raises(ValueError, match="offwidth") as info:
+        render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=1282,
+                      height=H, workers=2)
     assert any("render worker process" in note for note in info.value.__notes__)
     assert no_children_left()
 
@@ -381,3 +387,120 @@ def test_unset_backend_becomes_egl_and_invalid_is_refused():
     bogus = _python(code, MUJOCO_GL="vulkan")
     assert bogus.returncode != 0
     assert "MUJOCO_GL='vulkan' is not a MuJoCo backend" in bogus.stderr
+
+
+# Multi-joint videos: every joint's error in the readout, the whole arm in the frame
+
+
+@pytest.fixture(scope="module")
+def jaco_run():
+    """0.2 s of the shipped JACO spec (6 joints) and its model."""
+    from fuzzyctl.mujoco_plant import configured_model
+    from fuzzyctl.runner import rollout
+    from fuzzyctl.spec import load_experiment
+
+    config = load_experiment("robots/jaco_arm", ("simulation.duration=0.2",))
+    return rollout(config, backend="mujoco"), configured_model(config.mujoco)
+
+
+def test_the_readout_of_a_multi_joint_run_lists_every_joint_and_its_error():
+    joints = (("shoulder", "rad", "N m"), ("elbow", "rad", "N m"), ("slider", "m", "N"))
+    overlay = render._Overlay(unit="rad", control_unit="N m", joints=(), width=640,
+                              height=480, ghost=True, tracked=joints)
+    q, y_m, u = [0.5, -1.25, 0.02], [0.25, -1.0, 0.05], [3.0, -4.0, 7.5]
+    lines = overlay._table_lines(2.0, q, y_m, u, [])
+    assert lines[0].split() == ["t", "=", "2.00", "s"]
+    for (name, unit, control), qj, rj, uj, row in zip(joints, q, y_m, u, lines[2:],
+                                                       strict=True):
+        cells = row.split()
+        assert cells[0] == name and float(cells[1]) == qj and float(cells[2]) == rj
+        assert float(cells[3]) == pytest.approx(qj - rj, abs=5e-5) and cells[4] == unit
+        assert row.endswith(f"{uj:+.3g} {control}")
+    assert "+14.32\N{DEGREE SIGN}" in lines[2] and "\N{DEGREE SIGN}" not in lines[4]  # m
+    # the error columns (not the rest of the row) are what is drawn in yellow
+    a, b = overlay._error_span(lines[3])
+    assert lines[3][a:b].split() == ["-0.2500", "rad", "-14.32\N{DEGREE SIGN}"]
+    assert overlay._error_span(lines[1]) is None  # the header
+
+
+def test_a_multi_joint_video_frames_the_whole_arm(jaco_run):
+    """The fitted default camera: every corner of every arm geom, at every recorded and
+    reference pose, lies inside MuJoCo's own view frustum of that camera (not a close-up
+    of one link), and the arm fills a good part of the height above the text."""
+    traj, model = jaco_run
+    video = render._Video(traj, model, joint="joint_1", fps=FPS, width=320, height=240,
+                          camera=None, ghost=True, overlay=True, plot=False,
+                          reflection=False)
+    camera = render._camera_object(video._camera)
+    assert isinstance(camera, mujoco.MjvCamera)
+    data, scene = mujoco.MjData(model), mujoco.MjvScene(model, 2000)
+    bodies = render._arm_bodies(model, video._ghost_bodies)
+    geoms = render._visible_geoms(model, bodies)
+    assert len({int(model.geom_bodyid[g]) for g in geoms}) >= 7  # base and six links
+    window = video._text.top / 240
+    tops = []
+    for q in video._poses():
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), None, camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, scene)
+        gl = scene.camera[0]
+        eye, forward, up = (np.array(v) for v in (gl.pos, gl.forward, gl.up))
+        right = np.cross(forward, up)
+        half_h = (gl.frustum_top - gl.frustum_bottom) / 2 / gl.frustum_near
+        for g in geoms:
+            centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+            corners = centre + half * render._CORNERS
+            world = data.geom_xpos[g] + corners @ data.geom_xmat[g].reshape(3, 3).T
+            rel = world - eye
+            depth = rel @ forward
+            y = rel @ up / (depth * half_h)  # normalised: -1 bottom, +1 top
+            x = rel @ right / (depth * half_h * 320 / 240)
+            assert np.all(np.abs(x) <= 1) and np.all(y <= 1), "an arm geom leaves the view"
+            assert np.all(y >= 1 - 2 * window - 1e-6), "an arm geom is under the text"
+            tops.append((y.min(), y.max()))
+    low, high = min(t[0] for t in tops), max(t[1] for t in tops)
+    assert (high - low) / (2 * window) > 0.6  # the arm fills the window, not a speck
+
+
+def test_a_spec_camera_is_used_and_a_wrong_name_lists_the_models_cameras(cartpole):
+    from fuzzyctl.camera import VideoConfig
+
+    names = render.model_cameras(cartpole)
+    assert names and render.resolve_camera(cartpole, VideoConfig(camera=names[0])) == names[0]
+    with pytest.raises(ConfigError, match=r"no camera 'nope' in the model \(the model's "
+                       rf"cameras: {', '.join(names)}\)"):
+        render.resolve_camera(cartpole, VideoConfig(camera="nope"))
+    with pytest.raises(ConfigError, match="not a camera id"):
+        render.resolve_camera(cartpole, cartpole.ncam)
+    # a free camera: what is given is kept, the rest fitted
+    lookat, distance, azimuth, elevation = render.resolve_camera(
+        cartpole, VideoConfig(azimuth=30.0, distance=4.0))
+    assert (distance, azimuth) == (4.0, 30.0) and -90 <= elevation <= 0
+    fixed = VideoConfig(lookat=(0.0, 0.0, 1.0), distance=2.0, azimuth=90.0, elevation=-10.0)
+    assert render.resolve_camera(cartpole, fixed) == ((0.0, 0.0, 1.0), 2.0, 90.0, -10.0)
+
+
+def test_a_free_camera_renders_where_it_is_told(cartpole, pole_swing):
+    from fuzzyctl.camera import VideoConfig
+
+    near, far = (render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=W,
+                               height=H, camera=VideoConfig(
+                                   lookat=(0.0, 0.0, 1.0), distance=d, azimuth=90.0,
+                                   elevation=-10.0), **VIEW_ONLY)[5] for d in (2.0, 8.0))
+    assert mean_abs(near, far) > 5  # the distance changes the picture
+
+
+@pytest.mark.parametrize(("table", "match"), [
+    ({"camera": "side", "distance": 2.0}, "give one or the other"),
+    ({"distance": 0.0}, r"video.distance must be finite and > 0"),
+    ({"elevation": -100.0}, r"video.elevation must be in \[-90, 90\]"),
+    ({"lookat": [0.0, float("nan"), 0.0]}, r"video.lookat\[1\] must be a finite number"),
+    ({"fov": 45}, "unknown key video.fov"),
+])
+def test_bad_video_tables_are_refused(table, match):
+    from fuzzyctl.camera import VideoConfig
+    from fuzzyctl.config import from_data
+
+    with pytest.raises(ConfigError, match=match):
+        from_data(VideoConfig, table, where="video")
