@@ -17,15 +17,20 @@ the horizontal, negative looking down); any of the four left out is fitted to th
 With no ``[video]`` table a multi-joint run's video frames the whole arm (a fitted free
 camera) and a one-joint run's uses the model's ``side`` camera (MuJoCo's default free
 camera without one). This module compiles nothing; the camera's name is checked against
-the model when the video is rendered (:func:`fuzzyctl.render.resolve_camera`).
+the model by :func:`check_camera` (when the video is rendered:
+:func:`fuzzyctl.render.resolve_camera`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from fuzzyctl.errors import ConfigError
+
+if TYPE_CHECKING:
+    import mujoco
 
 
 @dataclass(frozen=True)
@@ -73,3 +78,31 @@ class VideoConfig:
     def free(self) -> bool:
         """True for a free camera (no model camera named)."""
         return not self.camera
+
+
+def model_cameras(model: mujoco.MjModel) -> list[str]:
+    """The names of the model's cameras (``#id`` for an unnamed one)."""
+    import mujoco
+
+    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) or f"#{i}"
+            for i in range(model.ncam)]
+
+
+def check_camera(model: mujoco.MjModel, name: str) -> str:
+    """``name`` if the model has a camera of that name.
+
+    Raises:
+        ConfigError: no such camera; the message lists the model's cameras.
+    """
+    import mujoco
+
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name) < 0:
+        raise ConfigError(f"no camera {name!r} in the model ({_listed(model)}); name one of "
+                          "them, or give a free camera (video.lookat, distance, azimuth, "
+                          "elevation)")
+    return name
+
+
+def _listed(model: mujoco.MjModel) -> str:
+    names = model_cameras(model)
+    return f"the model's cameras: {', '.join(names)}" if names else "the model has no camera"

@@ -69,7 +69,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw, ImageFont  # noqa: E402
 
-from fuzzyctl.camera import VideoConfig  # noqa: E402
+from fuzzyctl.camera import VideoConfig, check_camera, model_cameras  # noqa: E402
 from fuzzyctl.errors import ConfigError, ModelError  # noqa: E402
 from fuzzyctl.io import atomic_path  # noqa: E402
 from fuzzyctl.models import joint_id  # noqa: E402
@@ -192,12 +192,6 @@ FIT_ELEVATION = (-80.0, -15.0)
 on an arm moving in a vertical plane (depth reads better), never straight down."""
 
 
-def model_cameras(model: mujoco.MjModel) -> list[str]:
-    """The names of the model's cameras (``#id`` for an unnamed one)."""
-    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) or f"#{i}"
-            for i in range(model.ncam)]
-
-
 def resolve_camera(model: mujoco.MjModel, camera: Camera, *, multi: bool = False,
                    aspect: float = 4 / 3, bodies: frozenset[int] = frozenset(),
                    poses: Callable[[], Iterable[np.ndarray]] | None = None,
@@ -226,19 +220,12 @@ def resolve_camera(model: mujoco.MjModel, camera: Camera, *, multi: bool = False
                                   poses=poses, window=window)
         has_side = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "side") >= 0
         return "side" if has_side else -1
-    names = model_cameras(model)
-    listed = (f"the model's cameras: {', '.join(names)}" if names else
-              "the model has no camera")
     if isinstance(camera, str):
-        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
-            raise ConfigError(f"no camera {camera!r} in the model ({listed}); name one "
-                              "of them, or give a free camera (video.lookat, distance, "
-                              "azimuth, elevation)")
-        return camera
+        return check_camera(model, camera)
     if isinstance(camera, bool) or not isinstance(camera, numbers.Integral) or not (
             -1 <= camera < model.ncam):
         raise ConfigError(f"camera {camera!r} is not a camera id in -1..{model.ncam - 1} "
-                          f"(-1: MuJoCo's free camera; {listed})")
+                          f"(-1: MuJoCo's free camera; {', '.join(model_cameras(model))})")
     return int(camera)
 
 

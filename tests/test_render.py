@@ -464,9 +464,9 @@ def test_a_multi_joint_video_frames_the_whole_arm(jaco_run):
 
 
 def test_a_spec_camera_is_used_and_a_wrong_name_lists_the_models_cameras(cartpole):
-    from fuzzyctl.camera import VideoConfig
+    from fuzzyctl.camera import VideoConfig, model_cameras
 
-    names = render.model_cameras(cartpole)
+    names = model_cameras(cartpole)
     assert names and render.resolve_camera(cartpole, VideoConfig(camera=names[0])) == names[0]
     with pytest.raises(ConfigError, match=r"no camera 'nope' in the model \(the model's "
                        rf"cameras: {', '.join(names)}\)"):
