@@ -14,9 +14,18 @@ What is derived (every default is a module constant below):
 * step 1 is the known-model step alpha_1 = -k_1 z_1 (``fuzzy = false``): q' = x_2 is exact
   kinematics for any joint, so f_1 = 0, g_1 = 1 (as in the paper's Ex. 1 and 3).
 * the gains of every step: the paper's Ex. 1 (n = 2, :data:`EX1_STEPS`) or Ex. 3 (n = 3,
-  :data:`EX3_STEPS`), with ``gamma_power = 1`` as the paper prints it, no y_m' feedforward,
-  no known disturbance bound (varphi_i = 0), and the theory's coupling 1 in u (Ex. 3
-  prints 4 there: open point 2).
+  :data:`EX3_STEPS`), with ``gamma_power = 1`` as the paper prints it, no known disturbance
+  bound (varphi_i = 0), the theory's coupling 1 in u (Ex. 3 prints 4 there: open point 2),
+  and the y_m' feedforward in alpha_1 (:data:`FEEDFORWARD`). The step that drives the
+  joint's acceleration (u; with a motor, the torque alpha_2) is carried over from the
+  paper's unit input gain to the robot's (:func:`scaled_step`): the reference's demand
+  (:mod:`fuzzyctl.demand`: MuJoCo's dynamics along the reference, the coupling included)
+  gives G, the largest d q''/d u on it, and U, the largest command it needs; every term of
+  that step is divided by G, thetahat^0 lets the robust term give U from the start with a
+  margin, and lambda keeps the sampled loop gain of one control period at
+  :data:`DESIGN_LOOP_GAIN`. So a joint with gear 100 on 0.01 kg m^2 (G = 10^4) is not
+  driven with gains made for G = 1.4 (the paper's pendulum), which at 1 kHz is a bang-bang
+  switch.
 * the memberships of each fuzzy step: :data:`MEMBERSHIP_COUNT` Gaussians per input, centres
   evenly over that state's range, neighbours crossing at exp(-1/2) (width = half the
   spacing), as the paper presets read Fig. 2. The ranges (:func:`state_ranges`):
@@ -24,9 +33,12 @@ What is derived (every default is a module constant below):
   ======  ===============================================================================
   state   range
   ======  ===============================================================================
-  x_1     the joint's ``range`` if it is limited; else +-:data:`HINGE_RANGE` rad (hinge)
-          or +-:data:`SLIDE_RANGE` m (slide) around the reference's offset
-  x_2     +-:data:`HINGE_SPEED` rad/s (hinge) or +-:data:`SLIDE_SPEED` m/s (slide)
+  x_1     the span the reference visits, widened by :data:`REGION_MARGIN` of it on each
+          side (at least :data:`MIN_POSITION_MARGIN`), inside the joint's ``range`` if it
+          is limited
+  x_2     +- the reference's largest speed times 1 + :data:`REGION_MARGIN`, at least
+          :data:`MIN_SPEED_FRACTION` of :data:`HINGE_SPEED` rad/s (hinge) or
+          :data:`SLIDE_SPEED` m/s (slide)
   x_3     the actuator's ``ctrlrange`` if limited, and ``forcerange / gain`` if limited
           (both: their overlap); else the largest torque that holds the joint still against
           gravity and springs over the x_1 range (``qfrc_bias - qfrc_passive`` at zero
@@ -91,9 +103,10 @@ from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.verdict import actuator_ctrl_limits, model_bounds
 
 HINGE_RANGE = math.pi / 2
-"""Half-range (rad) of x_1's memberships for an unlimited hinge."""
+"""Half-range (rad) of x_1's memberships for an unlimited hinge (:func:`state_ranges`
+without a reference)."""
 SLIDE_RANGE = 1.0
-"""Half-range (m) of x_1's memberships for an unlimited slide."""
+"""Half-range (m) of x_1's memberships for an unlimited slide (without a reference)."""
 HINGE_SPEED = 2.0
 """Half-range (rad/s) of x_2's memberships on a hinge (Ex. 3's velocity range)."""
 SLIDE_SPEED = 1.0

@@ -255,19 +255,23 @@ EX3 = {
     **{f"afbc.steps.2.{k}": v for k, v in EX3_STEP3.items()},
 }
 # Plant specs: no paper example of their own; the controller derived for them is Ex. 1's
-# (n = 2) or Ex. 3's (n = 3) printed law, with the theory's coupling 1 in u (open point 2).
-DERIVED_EX1 = {"afbc.steps": 2, "afbc.gamma_power": 1,
+# (n = 2) or Ex. 3's (n = 3) printed law, with the theory's coupling 1 in u (open point 2),
+# the y_m' feedforward, and its actuating step (index 1) carried over to the joint's input
+# gain G (CARRIED below): pinned here are the constants the carry-over leaves as printed.
+UNSCALED = ("gamma", "fuzzy")
+
+
+DERIVED_EX1 = {"afbc.steps": 2, "afbc.gamma_power": 1, "afbc.feedforward": True,
                **{f"afbc.steps.0.{k}": v for k, v in KNOWN_STEP1.items()},
-               **{f"afbc.steps.1.{k}": v for k, v in EX1_STEP2.items()}}
-DERIVED_EX3 = {"afbc.steps": 3, "afbc.gamma_power": 1, "afbc.feedforward": False,
+               **{f"afbc.steps.1.{k}": EX1_STEP2[k] for k in UNSCALED}}
+DERIVED_EX3 = {"afbc.steps": 3, "afbc.gamma_power": 1, "afbc.feedforward": True,
                **{f"afbc.steps.0.{k}": v for k, v in KNOWN_STEP1.items()},
-               **{f"afbc.steps.1.{k}": v for k, v in EX3_STEP2.items()},
+               **{f"afbc.steps.1.{k}": EX3_STEP2[k] for k in UNSCALED},
                **{f"afbc.steps.2.{k}": v for k, v in {**EX3_STEP3, "coupling": 1.0}.items()}}
 
 
-
 def derived_per_joint(joints: int) -> dict:
-    """A multi-joint spec's designs: every joint gets Ex. 1's printed law (n = 2, no motor)."""
+    """A multi-joint spec's designs: every joint gets Ex. 1's law (n = 2, no motor)."""
     return {f"mujoco.joints.{j}.afbc.{key[len('afbc.'):]}": value for j in range(joints)
             for key, value in DERIVED_EX1.items() if key != "afbc.steps"}
 
@@ -285,7 +289,7 @@ PRINTED: dict[str, dict] = {
     "ex3_arm_regulation": {**EX3, "paper.iae": 6.88, "reference.amplitudes": (),
                            "reference.offset": 0.0},
     "robots/dmc_cartpole": DERIVED_EX1,
-    "robots/dmc_pendulum": {**DERIVED_EX1, "afbc.feedforward": False},
+    "robots/dmc_pendulum": DERIVED_EX1,
     # the file's motor: K_t = K_e = 0.1 N m/A, R = 0.8 ohm, L = 2.5 mH behind a 20:1 gear:
     # M = L / K_t, H = R / K_t, K_m = 20 K_e
     "robots/geared_arm": {**DERIVED_EX3, "mujoco.motor.inductance": 2.5e-3 / 0.1,
@@ -343,6 +347,36 @@ def test_experiment_file_carries_the_printed_values(name):
     wrong = {key: (lookup(cfg, key), printed) for key, printed in PRINTED[name].items()
              if not same(lookup(cfg, key), printed)}
     assert not wrong, f"{name}: (file, printed) differ: {wrong}"
+
+
+#: The derived specs' actuating steps: (spec, its designs' path, the printed step).
+CARRIED = [(name, joint, paper)
+           for name, joints, paper in (
+               ("robots/dmc_cartpole", [None], EX1_STEP2),
+               ("robots/dmc_pendulum", [None], EX1_STEP2),
+               ("robots/geared_arm", [None], EX3_STEP2),
+               ("robots/two_link_arm", [0, 1], EX1_STEP2),
+               ("robots/dmc_reacher", [0, 1], EX1_STEP2),
+               ("robots/jaco_arm", range(6), EX1_STEP2))
+           for joint in joints]
+
+
+@pytest.mark.parametrize(("name", "joint", "paper"), CARRIED)
+def test_a_derived_step_is_the_printed_one_carried_over_by_the_input_gain(name, joint, paper):
+    """alpha_n / G: with G = printed k / derived k, every other constant is the printed one
+    times (or, for delta, over) the same G; lambda and thetahat^0 only grow, from the
+    robot's needed command (fuzzyctl.robot_spec.scaled_step)."""
+    cfg = load_experiment(name)
+    afbc = cfg.afbc if joint is None else cfg.mujoco.joints[joint].afbc
+    step = afbc.steps[1]
+    g = paper["k"] / step.k
+    assert g > 0
+    back = {"coupling": step.coupling * g, "rate_psi": step.rate_psi * g,
+            "rate_theta": step.rate_theta * g, "sigma_psi": step.sigma_psi / g,
+            "sigma_theta": step.sigma_theta / g, "psi_nominal": step.psi_nominal * g}
+    assert back == pytest.approx({k: paper[k] for k in back}, rel=1e-5)
+    assert step.lam * g >= paper["lam"] * (1 - 1e-5)
+    assert step.theta_nominal * g >= paper["theta_nominal"] * (1 - 1e-5)
 
 
 # --------------------------------------------------------------------------- 4. gamma_power
