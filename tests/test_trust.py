@@ -221,3 +221,36 @@ def test_waypoints_time_scale_is_the_longest_move():
     from fuzzyctl.judging import _time_scale
     assert _time_scale(Waypoints(times=(0.0, 1.0, 4.0, 5.0),
                                  positions=(0.0, 1.0, 0.0, 0.0))) == pytest.approx(3.0)
+
+
+# ------------------------------------------------------------ behaviour pinned
+
+#: Every shipped robot spec's derived design on MuJoCo (its own horizon): the verdict, each
+#: joint's IAE (rad s), the largest judged saturation and sign changes of u per second.
+#: Measured with the locked MuJoCo; a derivation change that moves one fails here.
+PINNED = {
+    "robots/two_link_arm": ("tracked", {"shoulder": 0.0709, "elbow": 0.301}, 0.0, 1.0),
+    "robots/jaco_arm": ("tracked", {f"joint_{j}": v for j, v in zip(
+        range(1, 7), (0.0150, 0.0138, 0.0135, 0.0149, 0.0160, 0.0140), strict=True)}, 0.0,
+        2.0),
+    "robots/dmc_cartpole": ("tracked", {"hinge_1": 0.0592}, 0.0, 1.0),
+    "robots/dmc_pendulum": ("tracked", {"hinge": 0.0987}, 0.0, 1.0),
+    # the Python motor's voltage loop switches 47 times a second (under 0.1 of the 1 kHz
+    # control rate, 13 % of max |u|): pinned, not called chattering
+    "robots/geared_arm": ("tracked", {"elbow": 0.131}, 0.0, 60.0),
+    # the wrist at dm_control's 50 Hz: the sampled loop allows too little gain for the
+    # shoulder's coupling (rms error 36 % of the swing)
+    "robots/dmc_reacher": ("failed", {"shoulder": 0.129, "wrist": 0.879}, 0.0, 1.0),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_every_shipped_robot_spec_keeps_its_verdict_iae_saturation_and_switching(name):
+    status, iae, saturation, switching = PINNED[name]
+    cfg = fuzzyctl.load_experiment(name)
+    m = compute_metrics(fuzzyctl.rollout(cfg, backend="mujoco"))
+    assert m["status"] == status, m["summary"]
+    joints = m.get("joints") or {next(iter(iae)): m}
+    assert {j: jm["iae"] for j, jm in joints.items()} == pytest.approx(iae, rel=0.1)
+    assert max(jm["judged_saturation"] or 0.0 for jm in joints.values()) <= saturation + 0.01
+    assert max(jm["judged_chattering_hz"] for jm in joints.values()) <= switching
