@@ -305,19 +305,23 @@ class Scaling:
     """How the paper's gains are carried over to one joint (:func:`scaled_step`).
 
     ``gain``: G, the largest input gain d q''/d u along the reference; ``needed``: U, the
-    largest command the reference needs (ctrl units); ``period``: T, the control period.
+    largest command the reference needs (ctrl units); ``period``: T, the control period;
+    ``authority``: the smallest magnitude of the actuator's command limits (None: none).
     """
 
     gain: float
     needed: float
     period: float
+    authority: float | None = None
 
     @classmethod
     def of(cls, demand: JointDemand | None, period: float) -> Scaling:
         if demand is None:
             return cls(1.0, 0.0, period)
         gain = max(abs(demand.gain_low), abs(demand.gain_high))
-        return cls(gain if gain > 0 else 1.0, demand.needed or 0.0, period)
+        limits = [abs(v) for lim in demand.limits.values() for v in lim]
+        return cls(gain if gain > 0 else 1.0, demand.needed or 0.0, period,
+                   min(limits) if limits else None)
 
 
 def scaled_step(step: Mapping[str, Any], scaling: Scaling) -> dict[str, Any]:
@@ -326,9 +330,10 @@ def scaled_step(step: Mapping[str, Any], scaling: Scaling) -> dict[str, Any]:
     nominal values and lambda by G; Gamma by G and delta times G, so the adaptive states'
     time constants stay the paper's), then from the robot
 
-    * thetahat^0 (and its start) = :data:`ROBUST_MARGIN` U / phi_min: the robust term
-      thetahat phi tanh(.) is bounded by thetahat phi, and phi_i = 1 + ||xi_i|| >= 1 +
-      1/sqrt(rules), so from t = 0 it can give the U the reference needs, with a margin;
+    * thetahat^0 (and its start) = :data:`ROBUST_MARGIN` U / phi_min, at most the
+      actuator's authority / phi_min: the robust term thetahat phi tanh(.) is bounded by
+      thetahat phi, and phi_i = 1 + ||xi_i|| >= 1 + 1/sqrt(rules), so from t = 0 it can
+      give the U the reference needs, with a margin, and no more than the actuator has;
     * lambda so that one control period's loop gain T G |du/dx_n| stays at most
       :data:`DESIGN_LOOP_GAIN` with thetahat at that start and phi at its largest, 2 (at
       least the paper's lambda / G): the tanh's slope (thetahat phi)^2 / lambda is what
@@ -338,9 +343,11 @@ def scaled_step(step: Mapping[str, Any], scaling: Scaling) -> dict[str, Any]:
     if not out.get("fuzzy", True):
         return out
     k, psi0 = float(out["k"]), float(out["psi_nominal"])
-    rules = MEMBERSHIP_COUNT ** (ACTUATING_STEP + 1)
-    theta0 = max(float(out["theta_nominal"]) / g,
-                 ROBUST_MARGIN * scaling.needed / (1 + 1 / math.sqrt(rules)))
+    phi_min = 1 + 1 / math.sqrt(MEMBERSHIP_COUNT ** (ACTUATING_STEP + 1))
+    wanted = ROBUST_MARGIN * scaling.needed
+    if scaling.authority is not None:
+        wanted = min(wanted, scaling.authority)  # no bound past what the actuator gives
+    theta0 = max(float(out["theta_nominal"]) / g, wanted / phi_min)
     linear = scaling.period * (k + psi0 / (4 * float(out["gamma"]) ** GAMMA_POWER))
     lam = float(out["lam"]) / g
     if scaling.needed > 0 and linear < DESIGN_LOOP_GAIN:

@@ -87,6 +87,9 @@ def test_lambda_and_thetahat_come_from_the_needed_command_and_the_control_period
     linear = 1e-3 * (4.0 + 0.2 / 3.2)  # T (k + psi^0 / (4 gamma))
     assert step["lam"] == pytest.approx(1e-3 * 500 * (2 * theta0) ** 2 / (0.5 - linear),
                                         rel=1e-5)
+    capped = scaled_step(EX1_STEPS[1], Scaling(gain=500.0, needed=0.4, period=1e-3,
+                                               authority=0.5))
+    assert capped["theta_nominal"] == pytest.approx(0.5 / 1.2, rel=1e-5)  # the actuator's
 
 
 # ------------------------------------------------------------ each criterion on a run
@@ -154,6 +157,11 @@ def test_a_run_of_one_sample_is_refused_and_a_fast_reference_fails(tmp_path):
     m = compute_metrics(fuzzyctl.rollout(fast, backend="analytic"))
     assert not m["success"] and m["failed"][0]["criterion"] == "lost_tracking"
     assert m["transient"] == pytest.approx(1.0)  # 4 / k_1 = 0.5 s, at least 1 s
+    short = fuzzyctl.load_experiment("ex1_pendulum", ("simulation.duration=3.0",))
+    m = compute_metrics(fuzzyctl.rollout(short, backend="analytic"))
+    # judging needs the 1 s transient and half the reference's period, pi s, after it
+    assert (m["status"], m["success"]) == ("not judged", False)
+    assert "until t = 4.142 s" in m["summary"]
 
 
 def test_the_two_link_arm_at_three_times_its_speed_fails_where_it_tracks_at_its_own():
@@ -194,7 +202,7 @@ def test_a_random_arm_tracks_without_switching_or_is_refused_or_failed_naming_wh
     else:
         assert any("of what actuator" in w for w in warnings)
         assert not m["success"]
-        assert {"saturated", "lost_tracking"} & {f["criterion"] for f in m["failed"]}
+        assert "saturated" in {f["criterion"] for f in m["failed"]}
 
 
 def test_the_papers_gains_unscaled_on_a_light_joint_chatter_and_check_says_so(tmp_path):
