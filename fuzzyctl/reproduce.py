@@ -7,11 +7,13 @@
 * ``out/<experiment>/<run-id>/``: Examples 1 and 3 simulated in MuJoCo with the paper's
   controller (and IAFC on the cart-pole), and the robot specs of ``experiments/robots/``
   (dm_control's cart-pole and pendulum, a geared arm; the multi-joint two-link arm,
-  dm_control's reacher and the Kinova JACO), each with trajectory, metrics, plots and
-  video;
+  dm_control's reacher and the Kinova JACO, and these three with their tuned designs), each
+  with trajectory, metrics, plots and video;
 * ``out/multijoint/``: decentralised AFBC against computed torque and independent PD on
   the two-link arm and the JACO, nominal and with a payload
   (:mod:`fuzzyctl.studies.baselines`);
+* ``out/tuned/``: ``tuned.md``, the shipped tuned specs (``<robot>_tuned.toml``, from
+  ``fuzzyctl tune``) against the derived designs, from the runs above;
 * ``out/physics/``: the real-physics variants table (friction, end stops, limits...);
 * ``out/pushes/``: the largest push each controller recovers from, on the pole and on the
   arm's link (:mod:`fuzzyctl.studies.pushes`): table, plot, a video for AFBC;
@@ -32,6 +34,7 @@ from fuzzyctl.progress import progress_bar
 from fuzzyctl.report import write_report
 from fuzzyctl.runner import run_experiment
 from fuzzyctl.spec import load_experiment
+from fuzzyctl.tuning_report import tuned_table
 from fuzzyctl.warmup import warm_cache
 
 #: (experiment, controller) pairs run in MuJoCo by ``reproduce``: the paper's Examples 1
@@ -43,6 +46,9 @@ MUJOCO_RUNS = (
     # multi-joint specs (decentralised AFBC, one chain per joint: issue 12)
     ("robots/two_link_arm", "afbc"), ("robots/dmc_reacher", "afbc"),
     ("robots/jaco_arm", "afbc"),
+    # the same robots with the designs `fuzzyctl tune` found (fuzzyctl.tuning)
+    ("robots/two_link_arm_tuned", "afbc"), ("robots/dmc_reacher_tuned", "afbc"),
+    ("robots/jaco_arm_tuned", "afbc"),
 )
 
 
@@ -54,7 +60,8 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     from fuzzyctl.studies.pushes import write_push_study
 
     out = Path(out)
-    kept = keep_previous(out, ("paper", "physics", "pushes", "multijoint", "summary.md"))
+    kept = keep_previous(out, ("paper", "physics", "pushes", "multijoint", "tuned",
+                               "summary.md"))
     sections: dict[str, dict] = {}
     started = time.perf_counter()
     warm_cache(log=lambda line: print(line, file=sys.stderr, flush=True))  # on every core
@@ -65,11 +72,13 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
     sections["paper"] = {"path": str(out / "paper"), "seconds": time.perf_counter() - t0}
 
     overrides = ("simulation.duration=3.0",) if quick else ()
+    metrics: dict[str, dict] = {}  # spec -> its run's metrics (the tuned designs' table)
     bar = progress_bar(total=len(MUJOCO_RUNS), desc="mujoco runs", unit="run", keep=True)
     for name, controller in MUJOCO_RUNS:
         t0 = time.perf_counter()
         record = run_experiment(load_experiment(name, overrides), backend="mujoco",
                                 controller=controller, out=out, progress=True)
+        metrics.setdefault(name, record.metrics)
         sections[f"mujoco {name} {controller}"] = {
             "path": str(record.path), "seconds": time.perf_counter() - t0,
             "completed": record.trajectory.success, "success": record.metrics["success"],
@@ -77,6 +86,9 @@ def reproduce_all(out: Path, *, quick: bool = False) -> dict:
         }
         bar.update(1)
     bar.close()
+    write_text(out / "tuned" / "tuned.md", tuned_table(metrics))
+    sections["tuned designs against the derived ones"] = {"path": str(out / "tuned"),
+                                                         "seconds": 0.0}
 
     t0 = time.perf_counter()
     write_baselines(out / "multijoint", quick=quick)

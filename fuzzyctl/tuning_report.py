@@ -124,8 +124,8 @@ def spec_header(setup, best: Mapping, derived: Mapping | None, trials: int,
         f"Best of {trials} trials: trial {best['number']}, mean IAE {best['iae']:.4g} "
         f"(summed over the joints; {before}).",
         "The [afbc] keys below replace the derived ones; the rest of each design is still "
-        "derived from the model. The search's report: trials.json and best.md beside the "
-        "study.",
+        "derived from the model. The search's report (trials.json, best.md, trials.png) is "
+        "in the --out folder; the same command, seed and versions redo it.",
     ]
     import textwrap
 
@@ -275,3 +275,38 @@ def plot_trials(records: Sequence[Mapping[str, Any]], *, title: str):
         ax.text(0.5, 0.5, "no trial yet", ha="center", va="center", transform=ax.transAxes)
     fig.suptitle(wrap_title(title), fontsize=11)
     return fig
+
+
+# ------------------------------------------------------------------ make reproduce
+
+#: The shipped tuned specs (experiments/robots/<robot>_tuned.toml), each beside the spec
+#: it was tuned from.
+SHIPPED = ("robots/two_link_arm", "robots/dmc_reacher", "robots/jaco_arm")
+
+
+def tuned_table(runs: Mapping[str, Mapping[str, Any]]) -> str:
+    """``tuned.md`` of ``make reproduce``: each shipped robot's derived and tuned design
+    side by side (verdict, IAE summed over the joints, saturation, sign changes of u per
+    second). ``runs``: spec name -> that run's metrics (metrics.json)."""
+    from fuzzyctl.metrics import totals
+
+    lines = ["# Tuned designs against the derived ones", "",
+             "Each robot's spec as derived, and its `<robot>_tuned.toml` from `fuzzyctl tune` "
+             "(its header says how it was tuned), in the same nominal run; IAE summed over "
+             "the joints (rad s), saturation as the share of the time the command sits at "
+             "its limit (the worst joint), chattering as sign changes of u per second.", "",
+             "| robot | design | verdict | IAE | saturation | chattering (1/s) |",
+             "|---|---|---|---|---|---|"]
+    for spec in SHIPPED:
+        for name, design in ((spec, "derived"), (f"{spec}_tuned", "tuned")):
+            m = runs.get(name)
+            if m is None:
+                continue
+            iae = totals(m)["iae"]
+            sat, hz = m.get("saturation_fraction"), m.get("chattering_hz")
+            lines.append(
+                f"| {spec.split('/')[-1]} | {design} | {m.get('summary', '?')} | "
+                f"{'-' if iae is None else f'{iae:.4g}'} | "
+                f"{'-' if sat is None else f'{100 * sat:.1f} %'} | "
+                f"{'-' if hz is None else f'{hz:.3g}'} |")
+    return "\n".join(lines) + "\n"

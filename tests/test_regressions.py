@@ -298,6 +298,8 @@ PRINTED: dict[str, dict] = {
     "robots/two_link_arm": derived_per_joint(2),
     "robots/dmc_reacher": derived_per_joint(2),
     "robots/jaco_arm": derived_per_joint(6),
+    # designs found by `fuzzyctl tune`: nothing printed (tests/test_tune.py checks them)
+    "robots/two_link_arm_tuned": {}, "robots/dmc_reacher_tuned": {}, "robots/jaco_arm_tuned": {},
 }
 
 

@@ -151,3 +151,46 @@ def test_actuated_joints_are_written_out_with_their_own_keys() -> None:
     assert [j["name"] for j in joints] == [j["name"] for j in designed["mujoco"]["joints"]]
     assert joints[1]["afbc"]["steps"][1]["lam"] == 0.123
     assert joints[0]["afbc"] == designed["mujoco"]["joints"][0]["afbc"]
+
+
+@pytest.mark.parametrize("robot", ["two_link_arm", "dmc_reacher", "jaco_arm"])
+def test_a_shipped_tuned_spec_says_how_it_was_tuned_and_tracks(robot) -> None:
+    """Each tuned key is what the file says and inside the search range around the source
+    spec's design as derived today (a derivation that moved further asks for a retune), and
+    the nominal run tracks."""
+    from fuzzyctl.experiment import read_experiment_data
+    from fuzzyctl.spec import design
+    from fuzzyctl.tuning import search_space
+
+    name = f"robots/{robot}_tuned"
+    text = fuzzyctl.experiments_dir().joinpath(f"{name}.toml").read_text()
+    assert text.startswith(f"# Tuned design of robots/{robot}, written by `fuzzyctl")
+    config = fuzzyctl.load_experiment(name)
+    assert config.name == f"{robot}_tuned"
+    written = read_experiment_data(name)["mujoco"]["joints"]
+    space = search_space(design(read_experiment_data(f"robots/{robot}")))
+    assert len(space) == 5 * len(config.mujoco.joints)
+    for p in space:
+        _, _, j, _, _, step, key = p.key.split(".")
+        value = written[int(j)]["afbc"]["steps"][step][key]
+        assert getattr(config.mujoco.joints[int(j)].afbc.steps[int(step)], key) == value
+        assert p.low <= value <= p.high, (p.key, value, p.low, p.high)
+    metrics = compute_metrics(fuzzyctl.rollout(config, backend="mujoco"))
+    assert metrics["success"], metrics["summary"]
+
+
+def test_reproduce_runs_the_tuned_specs_and_tables_them_beside_the_derived() -> None:
+    from fuzzyctl.reproduce import MUJOCO_RUNS
+    from fuzzyctl.tuning_report import SHIPPED, tuned_table
+
+    names = [name for name, _ in MUJOCO_RUNS]
+    for spec in SHIPPED:
+        assert names.index(f"{spec}_tuned") > names.index(spec)
+    runs = {"robots/two_link_arm": {"summary": "failed: x", "iae": 0.5,
+                                    "saturation_fraction": 0.25, "chattering_hz": 3.0},
+            "robots/two_link_arm_tuned": {"summary": "tracked", "iae": 0.125,
+                                          "saturation_fraction": 0.0, "chattering_hz": 0.5}}
+    text = tuned_table(runs)
+    assert "| two_link_arm | derived | failed: x | 0.5 | 25.0 % | 3 |" in text
+    assert "| two_link_arm | tuned | tracked | 0.125 | 0.0 % | 0.5 |" in text
+    assert "jaco_arm" not in text  # a robot that did not run has no row
