@@ -22,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from fuzzyctl import controllers
+from fuzzyctl.camera import VideoConfig
 from fuzzyctl.config import from_data, read_toml
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.core.reference import SineSum, Waypoints
@@ -252,7 +253,8 @@ class ExperimentConfig:
     ``[mujoco]`` table and has no analytic backend and no ``ideal`` controller.
     ``controller`` is a built-in law or a law of your own (``"module:factory"``,
     ``"file.py:factory"``: :mod:`fuzzyctl.controllers`), whose factory gets
-    ``controller_options`` as keyword arguments.
+    ``controller_options`` as keyword arguments. ``video`` says where a MuJoCo run's
+    video looks from (:mod:`fuzzyctl.camera`).
     """
 
     name: str
@@ -270,6 +272,7 @@ class ExperimentConfig:
     paper: PaperResult = field(default_factory=PaperResult)
     mujoco: MujocoConfig | None = None
     verdict: VerdictConfig = field(default_factory=VerdictConfig)
+    video: VideoConfig = field(default_factory=VideoConfig)
 
     def __post_init__(self) -> None:
         if self.multi:

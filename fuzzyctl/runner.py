@@ -182,7 +182,7 @@ def run_experiment(
             joint = (config.mujoco.joints[0].name if config.multi else config.mujoco.joint)
             render_video(traj, configured_model(config.mujoco), joint=joint,
                          path=run_dir / "video.mp4", progress=progress, fps=fps,
-                         width=width, height=height)
+                         width=width, height=height, camera=config.video)
             files.append("video.mp4")
         manifest["files"] = files
         write_json(run_dir / "manifest.json", manifest)

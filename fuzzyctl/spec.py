@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from fuzzyctl import controllers
+from fuzzyctl.camera import check_camera
 from fuzzyctl.config import apply_overrides, from_data
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.experiment import ExperimentConfig, experiment_path, read_experiment_data
@@ -91,8 +92,8 @@ def check_run(config: ExperimentConfig, backend: str,
               controller: controllers.Controller = None) -> None:
     """Every check of a run of ``config`` on ``backend`` that can be made before it starts:
     the controller, the plant and x0 (analytic: their orders; MuJoCo:
-    :func:`validate_mujoco`), the disturbances (bodies, states, periods), and the memory
-    its trajectory will take.
+    :func:`validate_mujoco` and the video's camera), the disturbances (bodies, states,
+    periods), and the memory its trajectory will take.
 
     Raises:
         ConfigError, ModelError: the message names what to change.
@@ -104,6 +105,8 @@ def check_run(config: ExperimentConfig, backend: str,
         order, step = plant.order, plant.timestep
         extra = plant.model.nq + 3  # qpos, contacts, limits, actuator force
         model = plant.model
+        if config.video.camera:  # the video's camera, named before a results folder
+            check_camera(model, config.video.camera)
     else:
         analytic = config.build_plant()
         order, step, extra = analytic.order, config.simulation.step, 0

@@ -504,3 +504,30 @@ def test_bad_video_tables_are_refused(table, match):
 
     with pytest.raises(ConfigError, match=match):
         from_data(VideoConfig, table, where="video")
+
+
+def test_a_specs_video_table_reaches_the_video_and_a_wrong_camera_is_refused_before_a_run(
+        tmp_path):
+    """[video] in a spec: typed into config.video, kept in config.json, checked against the
+    model before the run (a wrong name lists the model's cameras), and used by the run."""
+    from fuzzyctl.camera import VideoConfig
+    from fuzzyctl.mujoco_plant import configured_model
+    from fuzzyctl.results import load_run
+    from fuzzyctl.runner import run_experiment
+    from fuzzyctl.spec import check_run, load_experiment
+
+    spec = "robots/two_link_arm"
+    free = load_experiment(spec, ("video.azimuth=45.0", "video.distance=3.0",
+                                  "simulation.duration=0.1"))
+    assert free.video == VideoConfig(azimuth=45.0, distance=3.0)
+    wrong = load_experiment(spec, ('video.camera="nope"',))
+    with pytest.raises(ConfigError, match=r"no camera 'nope' in the model \(the model"):
+        check_run(wrong, "mujoco")
+    record = run_experiment(free, backend="mujoco", out=tmp_path, fps=FPS, width=W,
+                            height=H)
+    assert (record.path / "video.mp4").exists()
+    assert load_run(record.path).config.video == free.video  # config.json round trip
+    video = render._Video(record.trajectory, configured_model(free.mujoco),
+                          joint="shoulder", fps=FPS, width=W, height=H, camera=free.video,
+                          **VIEW_ONLY, reflection=False)
+    assert video._camera[1:3] == (3.0, 45.0)  # what the spec gave is kept
