@@ -164,4 +164,5 @@ def render_run(run_dir: Path, *, fps: float = 30, width: int = 640, height: int 
     writable_dir(path.parent, "--output")
     joint = config.mujoco.joints[0].name if config.multi else config.mujoco.joint
     return render_video(traj, configured_model(config.mujoco), joint=joint,
-                        path=path, fps=fps, width=width, height=height, progress=True)
+                        path=path, fps=fps, width=width, height=height, progress=True,
+                        camera=config.video)
