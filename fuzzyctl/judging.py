@@ -4,7 +4,7 @@ The verdict (:mod:`fuzzyctl.verdict`) judges tracking and actuation from a *tran
 and only when at least a *window* of the run is left after it; both come from the
 experiment, never a fixed time, and go with the run as ``meta["judging"]``:
 
-* transient = :data:`SETTLING_FACTOR` / r, at least :data:`~fuzzyctl.verdict.MIN_WINDOW`:
+* transient = :data:`SETTLING_FACTOR` / r, at least :data:`MIN_TRANSIENT`:
   r is the slowest rate of the controller's nominal error dynamics: k_1 of the AFBC's
   first step (alpha_1 = -k_1 z_1: the error's own rate, the kinematic step that no input
   gain scales; the slowest over the joints), the real part of the slowest root of
@@ -27,10 +27,14 @@ from typing import Any
 import numpy as np
 
 from fuzzyctl.core.reference import SineSum, Waypoints
-from fuzzyctl.verdict import MIN_WINDOW, VerdictConfig
+from fuzzyctl.verdict import DEFAULT_TRANSIENT, MIN_WINDOW, VerdictConfig
 
 SETTLING_FACTOR = 4.0
 """Time constants of the slowest error mode in the transient (e^-4 < 2 %)."""
+MIN_TRANSIENT = 0.1
+"""The shortest derived transient (s): a stiff design's few time constants, still long
+enough for the adaptive states to leave their start. Short on purpose: a fast reference's
+whole move can lie in the first second, and the verdict must see it."""
 
 
 def _rate(config: Any, controller: Any) -> tuple[float, str] | None:
@@ -72,12 +76,13 @@ def judging(config: Any, controller: Any = None, *,
     if settings.transient is not None:
         transient, t_source = settings.transient, "verdict.transient"
     elif rate is None or not rate[0] > 0:
-        transient, t_source = MIN_WINDOW, f"no design to derive it from: {MIN_WINDOW:g} s"
+        transient, t_source = DEFAULT_TRANSIENT, (f"no design to derive it from: "
+                                                  f"{DEFAULT_TRANSIENT:g} s")
     else:
-        transient = max(SETTLING_FACTOR / rate[0], MIN_WINDOW)
+        transient = max(SETTLING_FACTOR / rate[0], MIN_TRANSIENT)
         t_source = f"{SETTLING_FACTOR:g} time constants of {rate[1]}"
-        if transient == MIN_WINDOW:
-            t_source += f", at least {MIN_WINDOW:g} s"
+        if transient == MIN_TRANSIENT:
+            t_source += f", at least {MIN_TRANSIENT:g} s"
     if settings.window is not None:
         window, w_source = settings.window, "verdict.window"
     else:

@@ -11,8 +11,9 @@ What is derived (every default is a module constant below):
 
 * the order: n = 2, x = (q, q') of ``mujoco.joint``, u = the actuator's ``ctrl``; or n = 3
   with ``mujoco.motor``, x_3 = the motor torque written to ``ctrl`` and u a voltage.
-* step 1 is the known-model step alpha_1 = -k_1 z_1 (``fuzzy = false``): q' = x_2 is exact
-  kinematics for any joint, so f_1 = 0, g_1 = 1 (as in the paper's Ex. 1 and 3).
+* step 1 is the known-model step alpha_1 = y_m' - k_1 z_1 (``fuzzy = false``): q' = x_2 is
+  exact kinematics for any joint, so f_1 = 0, g_1 = 1 (as in the paper's Ex. 1 and 3); k_1
+  from the control period (:func:`outer_gain`), at least the paper's 8.
 * the gains of every step: the paper's Ex. 1 (n = 2, :data:`EX1_STEPS`) or Ex. 3 (n = 3,
   :data:`EX3_STEPS`), with ``gamma_power = 1`` as the paper prints it, no known disturbance
   bound (varphi_i = 0), the theory's coupling 1 in u (Ex. 3 prints 4 there: open point 2),
@@ -133,6 +134,11 @@ DESIGN_LOOP_GAIN = 0.5
 and phi at its largest, 2 (:func:`scaled_step`): at a typical phi of 1.5 about 0.3, and
 thetahat can grow by sqrt(2) before a period overshoots (:data:`CHATTER_LOOP_GAIN`)."""
 ACTUATING_STEP = 1
+LOOP_SEPARATION = 5.0
+"""The inner (z_2) loop's rate over the outer (z_1) loop's, k_1 (:func:`outer_gain`)."""
+MAX_OUTER_GAIN = 40.0
+"""The largest derived k_1 (1/s): a stiffer outer loop turns measurement noise on q into
+command noise k_1 times larger."""
 ROBUST_MARGIN = 1.5
 """thetahat^0 makes the robust term's bound this many times the command the reference
 needs (:func:`scaled_step`)."""
@@ -360,6 +366,16 @@ def scaled_step(step: Mapping[str, Any], scaling: Scaling) -> dict[str, Any]:
     return {key: _round(v) if isinstance(v, float) else v for key, v in out.items()}
 
 
+def outer_gain(paper: float, period: float) -> float:
+    """k_1 of alpha_1 = y_m' - k_1 z_1: the error follows the inner loop's z_2 by z_1 =
+    z_2 / k_1, so k_1 is as high as the sampled inner loop leaves room for, a
+    :data:`LOOP_SEPARATION`-th of its rate (DESIGN_LOOP_GAIN (3/4)^2 / T at a typical phi
+    of 1.5), never below the paper's k_1 nor above :data:`MAX_OUTER_GAIN`. Not with a
+    motor: there the torque loop (Ex. 3's, unscaled) lies between the two."""
+    inner = DESIGN_LOOP_GAIN * 0.75**2 / period
+    return _round(min(max(paper, inner / LOOP_SEPARATION), max(paper, MAX_OUTER_GAIN)))
+
+
 def _round(value: float) -> float:
     return float(f"{value:.6g}")
 
@@ -375,6 +391,8 @@ def _derived(plant: MujocoPlant, reference: Any | None, duration: float, *,
     steps = []
     for i, entry in enumerate(table):
         step = scaled_step(entry, scaling) if i == ACTUATING_STEP else copy.deepcopy(dict(entry))
+        if i == 0 and demand is not None and plant.motor is None:
+            step["k"] = outer_gain(float(step["k"]), period)
         if step.get("fuzzy", True):
             step["memberships"] = copy.deepcopy(inputs[: i + 1])
         steps.append(step)

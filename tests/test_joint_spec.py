@@ -76,12 +76,16 @@ def test_a_multi_joint_spec_loads_with_an_added_actuator_and_per_joint_designs(t
     assert model.actuator_ctrllimited[added] and list(model.actuator_ctrlrange[added]) == [
         -4.0, 6.0]
     j1, j2 = (j.afbc for j in cfg.mujoco.joints)
-    # j1's memberships over its range [-2, 2]; j2 unlimited: +-pi/2 around its path's start
-    np.testing.assert_allclose(j1.steps[1].memberships[0].centres, [-2, -1, 0, 1, 2])
-    np.testing.assert_allclose(j2.steps[1].memberships[0].centres,
-                               0.2 + np.pi / 2 * np.array([-1, -0.5, 0, 0.5, 1]))
-    assert (j2.feedforward, j2.steps[1].k, j1.feedforward, j1.steps[1].k) == (
-        True, 6.0, False, 4.0)
+    # memberships over what each reference visits in the 1 s horizon, widened by a quarter
+    # of its span on each side, at least 0.1 rad: j1's 0.3 sin t spans [0, 0.3 sin 1], j2's
+    # path [0.2, 0.6]
+    top = 0.3 * np.sin(1.0)
+    np.testing.assert_allclose(j1.steps[1].memberships[0].centres,
+                               np.linspace(-0.1, top + 0.1, 5))
+    np.testing.assert_allclose(j2.steps[1].memberships[0].centres, np.linspace(0.1, 0.7, 5))
+    assert (j2.feedforward, j2.steps[1].k, j1.feedforward) == (True, 6.0, True)
+    # j1's step carried over by its input gain: the printed ratios stay (Ex. 1: 70 / 4)
+    assert j1.steps[1].rate_psi / j1.steps[1].k == pytest.approx(70.0 / 4.0, rel=1e-5)
     law = cfg.build_controller()
     assert isinstance(law, DecentralisedAFBC) and law.names == ("j1", "j2")
     report = check_spec(_spec(tmp_path, TWO)).text()
@@ -130,19 +134,19 @@ def test_actuated_expands_to_every_driven_hinge():
     assert all(j.trajectory is not None for j in cfg.mujoco.joints)
 
 
-@pytest.mark.parametrize("spec, duration", [("robots/two_link_arm", 3.0),
-                                            ("robots/jaco_arm", 2.0)])
+@pytest.mark.parametrize("spec, duration", [("robots/two_link_arm", 4.0),
+                                            ("robots/jaco_arm", 4.0)])
 def test_the_shipped_robots_stay_bounded_with_a_verdict_per_joint(spec, duration):
     cfg = load_experiment(spec, (f"simulation.duration={duration}",))
     traj = rollout(cfg, backend="mujoco")
     assert traj.success, traj.message
-    metrics = compute_metrics(traj, transient=0.5)
+    metrics = compute_metrics(traj)  # judged from 1 s over a waypoint move (2-2.5 s)
     names = [j.name for j in cfg.mujoco.joints]
     assert list(metrics["joints"]) == names
     for name in names:
         m = metrics["joints"][name]
         assert m["success"], (name, m["summary"])
-        assert m["max_error_after_transient"] < 0.2, name  # no y_m' feedforward: a lag
+        assert m["max_error_after_transient"] < 0.2, name
     assert metrics["success"] and metrics["summary"] == "tracked"
     # the verdict is per joint: a reference past joint 1's range fails that joint only
     if spec == "robots/two_link_arm":
@@ -151,7 +155,7 @@ def test_the_shipped_robots_stay_bounded_with_a_verdict_per_joint(spec, duration
             first.trajectory, positions=(0.0, 3.2, 3.2, 3.2)))
         bad = dataclasses.replace(cfg, mujoco=dataclasses.replace(
             cfg.mujoco, joints=(far, *cfg.mujoco.joints[1:])))
-        judged = compute_metrics(rollout(bad, backend="mujoco"), transient=0.5)
+        judged = compute_metrics(rollout(bad, backend="mujoco"))
         assert not judged["joints"]["shoulder"]["success"]
         assert judged["summary"].startswith("failed: joint 'shoulder'")
 

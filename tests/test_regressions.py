@@ -262,7 +262,7 @@ UNSCALED = ("gamma", "fuzzy")
 
 
 DERIVED_EX1 = {"afbc.steps": 2, "afbc.gamma_power": 1, "afbc.feedforward": True,
-               **{f"afbc.steps.0.{k}": v for k, v in KNOWN_STEP1.items()},
+               "afbc.steps.0.fuzzy": False,  # k_1 from the control period: below
                **{f"afbc.steps.1.{k}": EX1_STEP2[k] for k in UNSCALED}}
 DERIVED_EX3 = {"afbc.steps": 3, "afbc.gamma_power": 1, "afbc.feedforward": True,
                **{f"afbc.steps.0.{k}": v for k, v in KNOWN_STEP1.items()},
@@ -361,6 +361,18 @@ CARRIED = [(name, joint, paper)
                ("robots/dmc_reacher", [0, 1], EX1_STEP2),
                ("robots/jaco_arm", range(6), EX1_STEP2))
            for joint in joints]
+
+
+@pytest.mark.parametrize(("name", "joint", "paper"), CARRIED)
+def test_a_derived_k1_is_a_fifth_of_the_sampled_inner_loops_rate(name, joint, paper):
+    """k_1 = (0.5 x 0.75^2 / T) / 5 within [8, 40] (the paper's 8 with a motor): the
+    inner loop's rate at the design's loop gain 0.5 and phi = 1.5, over 5."""
+    cfg = load_experiment(name)
+    afbc = cfg.afbc if joint is None else cfg.mujoco.joints[joint].afbc
+    period = cfg.mujoco.control_period or cfg.mujoco.physics_step
+    motor = (cfg.mujoco.motor if joint is None else cfg.mujoco.joints[joint].motor)
+    want = 8.0 if motor is not None else min(max(8.0, 0.5 * 0.75**2 / period / 5), 40.0)
+    assert afbc.steps[0].k == pytest.approx(want, rel=1e-5)
 
 
 @pytest.mark.parametrize(("name", "joint", "paper"), CARRIED)

@@ -98,13 +98,21 @@ def test_a_spec_without_plant_or_afbc_gets_the_paper_controller_derived(spec):
     cfg = load_experiment(spec)
     assert cfg.plant is None and cfg.default_backend == "mujoco"
     first, second = cfg.afbc.steps
-    assert (first.fuzzy, first.k) == (False, 8.0)  # alpha_1 = -8 z_1: exact kinematics
-    assert second.fuzzy and (second.k, second.rate_psi, second.rate_theta) == (4.0, 70.0, 8.0)
-    assert cfg.afbc.gamma_power == 1 and not cfg.afbc.feedforward
+    assert (first.fuzzy, first.k) == (False, 8.0)  # alpha_1 = y_m' - 8 z_1: exact kinematics
+    # Ex. 1's u carried over to this hinge's input gain G = gear / inertia: a 0.5 kg rod of
+    # 0.5 m about its end, m L^2 / 3, behind gear 2 (the capsule's caps add a little)
+    g = 4.0 / second.k
+    assert g == pytest.approx(2.0 / (0.5 * 0.5**2 / 3), rel=0.05)
+    assert second.fuzzy and (second.rate_psi * g, second.rate_theta * g) == pytest.approx(
+        (70.0, 8.0), rel=1e-5)
+    assert cfg.afbc.gamma_power == 1 and cfg.afbc.feedforward
     position, velocity = second.memberships
-    assert position.centres == pytest.approx((-1.0, -0.5, 0.0, 0.5, 1.0))  # range="-1 1"
-    assert position.widths == pytest.approx((0.25,) * 5)  # neighbours cross at exp(-1/2)
-    assert velocity.centres == pytest.approx((-2.0, -1.0, 0.0, 1.0, 2.0))  # +-2 rad/s
+    # 0.3 sin t spans [0, 0.3] in 2 s (< pi), widened by a quarter of its span on each side,
+    # at least 0.1 rad
+    assert position.centres == pytest.approx((-0.1, 0.025, 0.15, 0.275, 0.4))
+    assert position.widths == pytest.approx((0.0625,) * 5)  # neighbours cross at exp(-1/2)
+    # its speed reaches 0.3 rad/s: x 1.25 is under the floor of a quarter of 2 rad/s
+    assert velocity.centres == pytest.approx((-0.5, -0.25, 0.0, 0.25, 0.5))
 
 
 def test_unlimited_joints_use_the_stated_defaults_around_the_reference_offset(spec):
@@ -139,10 +147,14 @@ def test_a_partial_afbc_table_replaces_only_the_keys_it_gives(spec):
     cfg = load_experiment(spec, ("afbc.steps.0.k=5.0",))
     assert cfg.afbc.feedforward and cfg.afbc.steps[0].k == 5.0
     step = cfg.afbc.steps[1]
-    assert (step.k, step.lam, step.rate_psi) == (6.0, 0.3, EX1_STEPS[1]["rate_psi"])
+    (spec.parent / "plain.toml").write_text(SPEC)  # the same robot, nothing given
+    derived = load_experiment(spec.parent / "plain.toml").afbc.steps[1]
+    assert (step.k, step.lam, step.rate_psi) == (6.0, 0.3, derived.rate_psi)
+    assert derived.rate_psi * 4.0 / derived.k == pytest.approx(EX1_STEPS[1]["rate_psi"],
+                                                              rel=1e-5)
     assert len(step.memberships) == 2  # still derived
     made_fuzzy = load_experiment(spec, ("afbc.steps.0.fuzzy=true",)).afbc.steps[0]
-    assert made_fuzzy.fuzzy and made_fuzzy.memberships[0].centres[-1] == pytest.approx(1.0)
+    assert made_fuzzy.fuzzy and made_fuzzy.memberships[0].centres[-1] == pytest.approx(0.4)
 
 
 def test_a_complete_afbc_table_is_used_as_it_is_without_loading_a_model():
@@ -433,12 +445,13 @@ def test_run_refuses_a_bad_spec_before_writing_any_results(spec, tmp_path, capsy
 
 def test_a_spec_in_a_temporary_folder_runs_end_to_end(spec, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # the spec's model path is relative to the spec file
-    code = main(["run", spec.name, "--backend", "mujoco", "--duration", "1", "--no-video",
+    # 5 s: the verdict judges from 1 s on over half the reference's period (pi s)
+    code = main(["run", spec.name, "--backend", "mujoco", "--duration", "5", "--no-video",
                  "--out", "tmp"])
     assert code == 0, capsys.readouterr().err
     (run_dir,) = (tmp_path / "tmp" / "tmp_robot").iterdir()
     traj = Trajectory.load(run_dir / "trajectory.npz")
-    assert traj.success and traj.t[-1] == pytest.approx(1.0)
+    assert traj.success and traj.t[-1] == pytest.approx(5.0)
     assert np.max(np.abs(traj.x[:, 0] - traj.y_m)[100:]) < 0.1  # settled onto y_m
     config = json.loads((run_dir / "config.json").read_text())
     assert "plant" not in config and config["mujoco"]["model"] == str(tmp_path / "robot.xml")
@@ -481,7 +494,9 @@ def test_check_prints_the_derived_memberships_and_gains(capsys):
     out = capsys.readouterr().out
     assert "given in the spec: none (all derived)" in out
     assert "step 1: known model, alpha_1 = -8 z_1" in out
-    assert "memberships x_1: centres [-2, -1, 0, 1, 2], widths [0.5, 0.5, 0.5, 0.5, 0.5]" in out
+    assert "memberships x_1: centres [" in out
+    assert "derived ranges: x_1 [" in out and "(the reference's [" in out
+    assert "demand along the reference: input gain d q''/d u " in out
     assert "x_3 [-2, 2] N m (the actuator's forcerange / gain)" in out
     assert "input gain at x0: d q''/d x_3 = " in out
 

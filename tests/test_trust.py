@@ -156,20 +156,24 @@ def test_a_run_of_one_sample_is_refused_and_a_fast_reference_fails(tmp_path):
                                                      "simulation.duration=9.0"))
     m = compute_metrics(fuzzyctl.rollout(fast, backend="analytic"))
     assert not m["success"] and m["failed"][0]["criterion"] == "lost_tracking"
-    assert m["transient"] == pytest.approx(1.0)  # 4 / k_1 = 0.5 s, at least 1 s
+    assert m["transient"] == pytest.approx(0.5)  # 4 / k_1 = 4 / 8
     short = fuzzyctl.load_experiment("ex1_pendulum", ("simulation.duration=3.0",))
     m = compute_metrics(fuzzyctl.rollout(short, backend="analytic"))
-    # judging needs the 1 s transient and half the reference's period, pi s, after it
+    # judging needs the 0.5 s transient and half the reference's period, pi s, after it
     assert (m["status"], m["success"]) == ("not judged", False)
-    assert "until t = 4.142 s" in m["summary"]
+    assert "until t = 3.642 s" in m["summary"]
 
 
-def test_the_two_link_arm_at_three_times_its_speed_fails_where_it_tracks_at_its_own():
-    for speed, ok in ((1.0, True), (3.0, False)):
-        cfg = fuzzyctl.load_experiment("robots/two_link_arm",
-                                       (f"mujoco.reference_speed={speed}",))
+def test_the_two_link_arm_eight_times_as_fast_is_warned_about_and_fails():
+    """At 8 x its speed the shoulder's reference needs twice its +-25 N m (inverse
+    dynamics along it): check says so, and the run fails where at 1 x it tracks."""
+    for speed, ok in ((1.0, True), (8.0, False)):
+        overrides = (f"mujoco.reference_speed={speed}",)
+        warned = any("'shoulder': the reference needs" in w
+                     for w in check_spec("robots/two_link_arm", overrides).warnings)
+        cfg = fuzzyctl.load_experiment("robots/two_link_arm", overrides)
         m = compute_metrics(fuzzyctl.rollout(cfg, backend="mujoco"))
-        assert m["success"] is ok, m["summary"]
+        assert (m["success"], warned) == (ok, not ok), m["summary"]
 
 
 # ------------------------------------------------------------ robots nobody tuned for
@@ -237,18 +241,18 @@ def test_waypoints_time_scale_is_the_longest_move():
 #: joint's IAE (rad s), the largest judged saturation and sign changes of u per second.
 #: Measured with the locked MuJoCo; a derivation change that moves one fails here.
 PINNED = {
-    "robots/two_link_arm": ("tracked", {"shoulder": 0.0709, "elbow": 0.301}, 0.0, 1.0),
+    "robots/two_link_arm": ("tracked", {"shoulder": 0.0208, "elbow": 0.0884}, 0.0, 1.0),
     "robots/jaco_arm": ("tracked", {f"joint_{j}": v for j, v in zip(
-        range(1, 7), (0.0150, 0.0138, 0.0135, 0.0149, 0.0160, 0.0140), strict=True)}, 0.0,
-        2.0),
+        range(1, 7), (0.00450, 0.00395, 0.00391, 0.00444, 0.00475, 0.00426), strict=True)},
+        0.0, 2.0),
     "robots/dmc_cartpole": ("tracked", {"hinge_1": 0.0592}, 0.0, 1.0),
     "robots/dmc_pendulum": ("tracked", {"hinge": 0.0987}, 0.0, 1.0),
     # the Python motor's voltage loop switches 47 times a second (under 0.1 of the 1 kHz
     # control rate, 13 % of max |u|): pinned, not called chattering
     "robots/geared_arm": ("tracked", {"elbow": 0.131}, 0.0, 60.0),
-    # the wrist at dm_control's 50 Hz: the sampled loop allows too little gain for the
-    # shoulder's coupling (rms error 36 % of the swing)
-    "robots/dmc_reacher": ("failed", {"shoulder": 0.129, "wrist": 0.879}, 0.0, 1.0),
+    # the wrist at 200 Hz: the sampled loop allows too little gain for the shoulder's
+    # coupling (its tuned spec, robots/dmc_reacher_tuned, tracks)
+    "robots/dmc_reacher": ("failed", {"shoulder": 0.0928, "wrist": 0.662}, 0.0, 1.0),
 }
 
 

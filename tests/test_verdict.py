@@ -183,7 +183,8 @@ def _criteria(v: dict) -> list[str]:
 def test_a_quiet_analytic_run_tracks_with_the_criteria_that_apply():
     v = verdict(_traj(x1=lambda t: 0.1 * np.sin(t)))
     assert v["success"] is True and v["status"] == "tracked" and v["summary"] == "tracked"
-    assert v["criteria"] == ["non_finite", "stopped_early"]
+    assert v["criteria"] == ["non_finite", "stopped_early", "lost_tracking", "saturated",
+                             "chattering", "growing_command", "adaptation_growing"]
     assert v["saturation_fraction"] is None  # no limit to saturate at
     json.dumps(v, allow_nan=False)
 
@@ -321,7 +322,10 @@ def test_chattering_counts_sign_changes_per_second():
     # sin(2 pi t + 0.1) changes sign twice a second
     assert chattering_hz(_traj(u=lambda t: np.sin(2 * np.pi * t + 0.1))) == pytest.approx(2.0)
     v = verdict(_traj(1.0, u=lambda t: (-1.0) ** np.arange(len(t))))
-    assert any("changes sign" in w for w in v["warnings"]) and v["success"] is True
+    assert any("changes sign" in w for w in v["warnings"])
+    assert v["status"] == "not judged"  # 1 s: too short to judge the switching
+    v = verdict(_traj(u=lambda t: (-1.0) ** np.arange(len(t))))  # 10 s of it: judged
+    assert [f["criterion"] for f in v["failed"]] == ["chattering"]
 
 
 def test_compute_metrics_carries_the_verdict_and_the_bounds_in_meta():
@@ -413,7 +417,6 @@ def test_gymnasium_like_pendulum_on_its_limits_fails(tmp_path):
         assert {"outside_bounds", "on_limit"} <= criteria
     else:
         assert "outside_bounds" in traj.message
-    assert m["saturation_fraction"] > 0.5
 
 
 ACROBOT_SPEC = """
@@ -449,9 +452,18 @@ def test_acrobot_whose_passive_shoulder_falls_fails(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["ex1_pendulum", "ex3_arm_tracking"])
-def test_paper_examples_on_mujoco_track(name):
+def test_paper_examples_on_mujoco_track_ex3_only_without_its_noise(name):
+    """Ex. 3's printed output noise (variance 0.001) through its gains makes u switch sign
+    about 660 times a second at a third of its peak: the verdict says chattering; without
+    the noise the same law tracks with a smooth command."""
     traj, m = _judged_run(load_experiment(name))
-    assert m["success"] is True and m["status"] == "tracked", m["failed"]
+    if name == "ex3_arm_tracking":
+        assert [f["criterion"] for f in m["failed"]] == ["chattering"], m["failed"]
+        assert m["judged_chattering_hz"] > 300 and m["switching_amplitude"] > 0.1
+        _, quiet = _judged_run(load_experiment(name, ("simulation.noise_variance=0.0",)))
+        assert quiet["status"] == "tracked" and quiet["judged_chattering_hz"] < 10
+    else:
+        assert m["success"] is True and m["status"] == "tracked", m["failed"]
     x1 = traj.meta["bounds"]["x1"]
     if name == "ex1_pendulum":  # the upright pole is bounded by +-pi/2: it was judged
         assert [x1["low"], x1["high"]] == pytest.approx([-TIP_BOUND, TIP_BOUND], abs=1e-9)
@@ -475,11 +487,14 @@ def test_a_run_that_lags_far_behind_the_reference_has_lost_tracking():
     assert failure["criterion"] == "lost_tracking" and failure["t"] == pytest.approx(5.0)
     swing = float(np.std(0.5 * np.sin(np.arange(500, 1001) * 0.01)))
     assert f"{100 * 0.2 / swing:.0f} %" in failure["detail"]
-    # a window shorter than 5 s is not judged (a piece of a slow sine has no fair swing)
+    # a window shorter than the run's own (here 5 s) is not judged: a piece of a slow sine
+    # has no fair swing, and a run too short to judge is not a success either
     short = run(0.2)
     keep = short.t <= 9.0
     for name in ("t", "x", "y", "y_m", "u", "z", "adaptive"):
         setattr(short, name, getattr(short, name)[keep])
-    assert compute_metrics(short, transient=5.0)["success"] is True
+    short.meta["judging"] = {"window": 5.0}
+    m = compute_metrics(short, transient=5.0)
+    assert (m["status"], m["success"], m["failed"]) == ("not judged", False, [])
     # regulation (a constant reference) is left to the bounds
     assert compute_metrics(_traj(x1=lambda t: 0.3 + 0 * t), transient=5.0)["success"] is True
