@@ -167,7 +167,7 @@ def sweep_file(tmp_path_factory) -> Path:
         experiment = "ex1_pendulum"
         backend = "analytic"
         controllers = ["afbc"]
-        overrides = ["simulation.duration=0.2"]
+        overrides = ["simulation.duration=4.0"]   # judged from 0.5 s over pi s: tracked
         [grid]
         "afbc.steps.1.k" = [2.0, 4.0]
     """))
@@ -233,8 +233,9 @@ def test_sweep_out_on_a_file(capsys, tmp_path, sweep_file):
 @pytest.fixture(scope="module")
 def mujoco_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("mujoco-run")
+    # 0.1 s is too short to judge (exit 1: not a success), its folder is complete all the same
     assert main(["run", "ex1_pendulum", "--backend", "mujoco", "--duration", "0.1",
-                 "--no-video", "--out", str(out)]) == 0
+                 "--no-video", "--out", str(out)]) == 1
     (run_dir,) = (out / "ex1_pendulum").iterdir()
     return run_dir
 

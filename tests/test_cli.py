@@ -39,7 +39,8 @@ def test_version_is_the_packages(capsys):
 
 
 def test_run_writes_a_complete_results_folder(tmp_path, capsys):
-    code = main(["run", "ex1_pendulum", "--duration", "1.0", "--seed", "4", "--set",
+    # 4 s: long enough to judge (from 0.5 s over half the reference's period, pi s)
+    code = main(["run", "ex1_pendulum", "--duration", "4.0", "--seed", "4", "--set",
                  "afbc.steps.1.k=5.0", "--out", str(tmp_path)])
     assert code == 0
     (run_dir,) = (tmp_path / "ex1_pendulum").iterdir()
@@ -49,11 +50,11 @@ def test_run_writes_a_complete_results_folder(tmp_path, capsys):
     assert "INCOMPLETE" not in names  # marked while it was written, unmarked last
     config = json.loads((run_dir / "config.json").read_text())
     assert config["afbc"]["steps"][1]["k"] == 5.0 and config["simulation"]["seed"] == 4
-    assert config["simulation"]["duration"] == 1.0
+    assert config["simulation"]["duration"] == 4.0
     manifest = json.loads((run_dir / "manifest.json").read_text())
     assert manifest["seed"] == 4 and manifest["metadata"]["packages"]["mujoco"] == "4.0.1"
     traj = Trajectory.load(run_dir / "trajectory.npz")
-    assert traj.success and traj.t[-1] == pytest.approx(1.0)
+    assert traj.success and traj.t[-1] == pytest.approx(4.0)
     metrics = json.loads((run_dir / "metrics.json").read_text())
     e = np.abs(traj.error)
     assert metrics["iae"] == pytest.approx(float(np.sum((e[1:] + e[:-1]) / 2 * 0.01)))
@@ -62,7 +63,7 @@ def test_run_writes_a_complete_results_folder(tmp_path, capsys):
 
 def test_a_second_run_never_overwrites_the_first(tmp_path):
     for _ in range(2):
-        assert main(["run", "ex1_pendulum", "--duration", "0.2", "--out", str(tmp_path)]) == 0
+        assert main(["run", "ex1_pendulum", "--duration", "4", "--out", str(tmp_path)]) == 0
     runs = sorted((tmp_path / "ex1_pendulum").iterdir())
     assert len(runs) == 2 and runs[0].name != runs[1].name
     assert not list(tmp_path.rglob("*.tmp"))
@@ -219,7 +220,7 @@ def test_python_dash_m_is_the_command():
 
 
 def test_verbose_and_quiet(tmp_path, capsys):
-    args = ["run", "ex1_pendulum", "--duration", "0.5", "--out", str(tmp_path)]
+    args = ["run", "ex1_pendulum", "--duration", "4", "--out", str(tmp_path)]
     assert main([*args, "-v"]) == 0  # after the subcommand, as --debug
     out = capsys.readouterr()
     assert "  engine: compiled (the compiled loop; the law its compiled kernel)" in out.out
@@ -231,3 +232,17 @@ def test_verbose_and_quiet(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(["-q", "-v", *args])
     assert info.value.code == 2  # one or the other
+
+
+def test_a_run_too_short_to_judge_says_so_and_exits_1_and_transient_moves_the_window(
+        tmp_path, capsys):
+    assert main(["run", "ex1_pendulum", "--duration", "2", "--out", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "ex1_pendulum: not judged: the run ends at t = 2 s" in out
+    assert "until t = 3.642 s" in out  # 0.5 s transient (4 / k_1) + pi s (half a period)
+    code = main(["run", "ex1_pendulum", "--duration", "4", "--transient", "0.8", "--out",
+                 str(tmp_path / "t")])
+    assert code == 0
+    (run_dir,) = (tmp_path / "t" / "ex1_pendulum").iterdir()
+    assert json.loads((run_dir / "config.json").read_text())["verdict"]["transient"] == 0.8
+    assert json.loads((run_dir / "metrics.json").read_text())["judged_from"] == 0.8

@@ -198,7 +198,9 @@ def test_the_verdict_is_per_joint_and_names_the_joint_that_failed():
     metrics = compute_metrics(traj, transient=0.5)
     qa, qb = metrics["joints"]["qa"], metrics["joints"]["qb"]
     assert not qa["success"] and "on_limit" in {f["criterion"] for f in qa["failed"]}
-    assert qb["success"], qb["summary"]
+    # qb is judged on its own: qa's stop is not its failure (its hand-set gains lag its
+    # sine over [0.5, 2] s, which the verdict now judges: a window of 1 s at least)
+    assert "on_limit" not in {f["criterion"] for f in qb["failed"]}, qb["summary"]
     assert not metrics["success"] and metrics["summary"].startswith("failed: joint 'qa'")
     assert len(metrics["iae"]) == 2 and metrics["iae"][1] == qb["iae"]
 
