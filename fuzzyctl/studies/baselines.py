@@ -6,8 +6,10 @@
   on the model of the run itself (a payload included): the best a model-based law can do;
 * **independent-joint PD**: u_j = K_p,j (q_d - q) + K_d,j (q_d' - q'), no model;
 * the paper's law on every joint (decentralised AFBC, :mod:`fuzzyctl.laws.decentralised`),
-  as derived (alpha_1 = -8 z_1: it lags a moving reference) and with the y_m' feedforward
-  in alpha_1 (``afbc_feedforward``, beyond the paper as in the dm_control cart-pole spec).
+  as derived for the robot (:mod:`fuzzyctl.robot_spec`: carried over to each joint's input
+  gain, k_1 from the control period, the y_m' feedforward) and with the paper's Ex. 1
+  constants as printed (``afbc_paper``: alpha_1 = -8 z_1, no feedforward, u's gains for the
+  paper's pendulum, the derived memberships): what the derivation changes.
 
 Gains: a closed-loop bandwidth of :data:`BANDWIDTH` rad/s, critically damped: computed
 torque K_p = w^2, K_d = 2 w on every joint; PD scaled by each joint's own inertia M_jj at x0
@@ -47,7 +49,7 @@ PAYLOAD = 1.3
 """The payload variant: the last link's mass (and inertia) times this (+30 %)."""
 #: spec -> the last link that has mass (the JACO's b_6 is a 1e-9 kg ring: b_5 carries it)
 ROBOTS = {"robots/two_link_arm": "link2", "robots/jaco_arm": "b_5"}
-CONTROLLERS = ("afbc", "afbc_feedforward", "computed_torque", "pd")
+CONTROLLERS = ("afbc", "afbc_paper", "computed_torque", "pd")
 #: Horizon (s) of quick runs; the full study uses each spec's own.
 QUICK_HORIZON = 2.0
 
@@ -157,8 +159,31 @@ def afbc_feedforward(config: ExperimentConfig):
     return with_feedforward(config).build_controller()
 
 
-_FACTORIES = {"afbc_feedforward": afbc_feedforward, "computed_torque": computed_torque,
-              "pd": pd}
+def with_paper_constants(config: ExperimentConfig) -> ExperimentConfig:
+    """``config`` with every joint's design the paper's Ex. 1 as printed (alpha_1 = -8 z_1,
+    no feedforward, u's constants unscaled), its memberships kept."""
+    from fuzzyctl.config import from_data
+    from fuzzyctl.laws.afbc import StepDesign
+    from fuzzyctl.robot_spec import EX1_STEPS
+
+    def paper(afbc):
+        first = dataclasses.replace(afbc.steps[0], k=EX1_STEPS[0]["k"])
+        second = from_data(StepDesign, dict(EX1_STEPS[1]), where="afbc.steps.1")
+        second = dataclasses.replace(second, memberships=afbc.steps[1].memberships)
+        return dataclasses.replace(afbc, steps=(first, second), feedforward=False)
+
+    joints = tuple(dataclasses.replace(j, afbc=paper(j.afbc)) for j in config.mujoco.joints)
+    return dataclasses.replace(config, mujoco=dataclasses.replace(config.mujoco,
+                                                                  joints=joints))
+
+
+def afbc_paper(config: ExperimentConfig):
+    """Decentralised AFBC with the paper's printed constants (:func:`with_paper_constants`)."""
+    return with_paper_constants(config).build_controller()
+
+
+_FACTORIES = {"afbc_feedforward": afbc_feedforward, "afbc_paper": afbc_paper,
+              "computed_torque": computed_torque, "pd": pd}
 
 
 def run_controller(config: ExperimentConfig, controller: str) -> Trajectory:
@@ -181,6 +206,7 @@ def _row(robot: str, variant: str, controller: str, metrics: dict) -> dict:
         "iae": {name: m["iae"] for name, m in joints.items()},
         "max_u": {name: m["max_control"] for name, m in joints.items()},
         "saturation": metrics["saturation_fraction"], "success": metrics["success"],
+        "switching": max(m["chattering_hz"] for m in joints.values()),
         "summary": metrics["summary"],
     }
 
@@ -195,8 +221,7 @@ def baseline_rows(*, quick: bool = False) -> tuple[list[dict], dict[str, Traject
                                 (f"+{PAYLOAD - 1:.0%} payload", with_payload(nominal, body))):
             for controller in CONTROLLERS:
                 traj = run_controller(config, controller)
-                rows.append(_row(nominal.name, variant, controller,
-                                 compute_metrics(traj, transient=1.0)))
+                rows.append(_row(nominal.name, variant, controller, compute_metrics(traj)))
                 if spec == "robots/jaco_arm" and variant != "nominal":
                     shown[controller] = traj
     return rows, shown
@@ -205,7 +230,8 @@ def baseline_rows(*, quick: bool = False) -> tuple[list[dict], dict[str, Traject
 def baselines_table(rows: list[dict]) -> str:
     """The markdown table: IAE per joint (rad s), max |u| per joint, saturation, verdict."""
     out = ["| robot | variant | controller | IAE per joint (rad s) | sum | max abs(u) per "
-           "joint | saturation | verdict |", "|---|---|---|---|---|---|---|---|"]
+           "joint | saturation | sign changes /s | verdict |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         iae = list(r["iae"].values())
         sat = "" if r["saturation"] is None else f"{100 * r['saturation']:.0f} %"
@@ -213,7 +239,7 @@ def baselines_table(rows: list[dict]) -> str:
             f"| {r['robot']} | {r['variant']} | {r['controller']} | "
             + ", ".join(f"{v:.3g}" for v in iae) + f" | {sum(iae):.3g} | "
             + ", ".join(f"{v:.3g}" for v in r["max_u"].values())
-            + f" | {sat} | {r['summary']} |")
+            + f" | {sat} | {r.get('switching', 0.0):.3g} | {r['summary']} |")
     return "\n".join(out) + "\n"
 
 
@@ -234,7 +260,7 @@ def write_baselines(out: Path, *, quick: bool = False) -> dict:
     write_json(out / "baselines.json", {"rows": rows, "bandwidth": BANDWIDTH,
                                         "payload": PAYLOAD, "quick": quick})
     fig = plot_joints(shown, title=f"JACO, +{PAYLOAD - 1:.0%} payload on the last link: "
-                      "decentralised AFBC (without, with y_m' feedforward), computed torque, "
+                      "decentralised AFBC (derived, the paper's constants), computed torque, "
                       "independent PD")
     save_figure(fig, out / "baselines.png")
     return {"rows": rows, "table": table, "seconds": seconds}
