@@ -610,21 +610,41 @@ def _actuation_criteria(traj: Trajectory, late: np.ndarray, limits: list, th: Ma
             "growing_command", float(t[k]), f"max |u| grows from {early:.3g} (t < "
             f"{t[k]:.3g} s) to {last:.3g} over the last third of the run (more than "
             f"{th['command_growth']:g} x): the loop winds up"))
-    adaptive = np.abs(np.asarray(traj.adaptive, dtype=float)[late])
-    if adaptive.ndim == 2 and adaptive.shape[1] and np.any(thirds):
+    signals = _adapted_magnitudes(np.asarray(traj.adaptive, dtype=float)[late],
+                                  traj.meta.get("law"))
+    if signals and np.any(thirds):
         k = int(np.flatnonzero(thirds)[0])
-        floor = ADAPTATION_FLOOR * float(np.nanmax(adaptive)) if np.all(
-            np.isfinite(adaptive)) else 0.0
-        for c in range(adaptive.shape[1]):
-            mid, end, top = adaptive[k, c], adaptive[-1, c], np.max(adaptive[k:, c])
+        values = np.column_stack([v for _, v in signals])
+        floor = ADAPTATION_FLOOR * float(np.nanmax(values)) if np.all(
+            np.isfinite(values)) else 0.0
+        for name, v in signals:
+            mid, end, top = v[k], v[-1], np.max(v[k:])
             if end > th["adaptation_growth"] * mid and end >= top and end - mid > floor:
                 failed.append(_failure(
                     "adaptation_growing", float(t[k]),
-                    f"adapted parameter {c} grows from {mid:.3g} at t = {t[k]:.3g} s to "
-                    f"{end:.3g} at the end (more than {th['adaptation_growth']:g} x) and is "
-                    "still at its largest: the adaptation is not bounded"))
+                    f"{name} grows from {mid:.3g} at t = {t[k]:.3g} s to {end:.3g} at the "
+                    f"end (more than {th['adaptation_growth']:g} x) and is still at its "
+                    "largest: the adaptation is not bounded"))
                 break
     return failed, figures
+
+
+#: Laws whose adapted entries are each a magnitude (the AFBC's psi_i, thetahat_i: bounds
+#: that sigma-modification holds), judged one by one by ``adaptation_growing``.
+MAGNITUDE_LAWS = ("AdaptiveFuzzyBackstepping", "DecentralisedAFBC")
+
+
+def _adapted_magnitudes(adaptive: np.ndarray, law: Any) -> list[tuple[str, np.ndarray]]:
+    """What ``adaptation_growing`` watches: each entry of a law in :data:`MAGNITUDE_LAWS`
+    on its own; any other law's (IAFC's rule weights, a law of your own) as the norm of
+    the whole vector (one weight drifting through its range is not growth)."""
+    if adaptive.ndim != 2 or not adaptive.shape[1] or not len(adaptive):
+        return []
+    if law in MAGNITUDE_LAWS:
+        return [(f"adapted parameter {c}", np.abs(adaptive[:, c]))
+                for c in range(adaptive.shape[1])]
+    return [(f"the norm of the {adaptive.shape[1]} adapted parameters",
+             np.sqrt(np.sum(adaptive ** 2, axis=1)))]
 
 
 def _window(traj: Trajectory, late: np.ndarray) -> Trajectory:

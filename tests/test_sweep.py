@@ -32,11 +32,11 @@ SEED_AXIS = {"keys": ["simulation.seed", "iafc.seed"], "values": [0, 1]}
 
 
 def small_spec(**changes) -> dict:
-    """2 x 2 gains x 2 noise seeds of Ex. 1, AFBC, 1 s: 8 runs of ~0.2 s each."""
+    """2 x 2 gains x 2 noise seeds of Ex. 1, AFBC, 4 s (long enough to judge): 8 runs."""
     spec = {
         "name": "small", "experiment": "ex1_pendulum", "backend": "analytic",
         "controllers": ["afbc"], "transient": 0.5,
-        "overrides": ["simulation.duration=1.0", "simulation.noise_variance=1e-5"],
+        "overrides": ["simulation.duration=4.0", "simulation.noise_variance=1e-8"],
         "grid": {"afbc.steps.1.k": [3.0, 5.0], "afbc.steps.1.rate_theta": [4.0, 8.0],
                  "seed": dict(SEED_AXIS)},
     }
@@ -118,7 +118,7 @@ def test_expansion_is_deterministic_and_ids_follow_the_overrides():
     assert len(masses) == 3 and all(0.05 <= m <= 0.5 for m in masses)
     assert {r.axes["simulation.mode"] for r in a.runs} <= {"rk4", "zoh"}
     first = a.runs[0]
-    assert first.overrides[:2] == ("simulation.duration=1.0", "simulation.noise_variance=1e-5")
+    assert first.overrides[:2] == ("simulation.duration=4.0", "simulation.noise_variance=1e-8")
     assert "afbc.steps.1.k=3.0" in first.overrides and "simulation.seed=0" in first.overrides
     moved = load_sweep(small_spec(overrides=["simulation.duration=2.0"]))
     assert not {r.id for r in moved.runs} & {r.id for r in a.runs}
@@ -149,7 +149,7 @@ def test_sweep_writes_one_row_per_run_with_the_axis_values(pool_sweep):
     assert {(r["afbc.steps.1.k"], r["afbc.steps.1.rate_theta"], r["seed"]) for r in rows} == {
         (k, g, s) for k in ("3.0", "5.0") for g in ("4.0", "8.0") for s in ("0", "1")}
     assert all(r["status"] == "ok" and r["controller"] == "afbc" for r in rows)
-    assert all(0 < float(r["iae"]) < 1 and float(r["t_end"]) == 1.0 for r in rows)
+    assert all(0 < float(r["iae"]) < 1 and float(r["t_end"]) == 4.0 for r in rows)
     assert all(float(r["max_error_after_transient"]) > 0 for r in rows)
     # the seed is the noise seed: same gains, other seed -> another IAE
     by_seed = {(r["afbc.steps.1.k"], r["afbc.steps.1.rate_theta"], r["seed"]): r["iae"]
@@ -166,7 +166,7 @@ def test_sweep_writes_one_row_per_run_with_the_axis_values(pool_sweep):
 
 
 def test_a_run_that_raises_is_recorded_and_the_others_complete(tmp_path):
-    sweep = load_sweep(small_spec(overrides=["simulation.duration=0.5"], grid={
+    sweep = load_sweep(small_spec(overrides=["simulation.duration=4.0"], grid={
         "afbc.steps.1.k": [-1.0, 4.0]}))
     result = run_sweep(sweep, tmp_path, workers=2, progress=False)
     bad, good = read_table(tmp_path / "sweep.csv")
@@ -184,7 +184,11 @@ def test_a_run_that_raises_is_recorded_and_the_others_complete(tmp_path):
 
 def test_a_diverging_run_is_recorded_with_its_message(tmp_path):
     # IAFC seed 1 of Ex. 1 loses the pole (the paper's point about IAFC, Figs. 3-4)
-    sweep = load_sweep(small_spec(controllers=["iafc"], grid={"iafc.seed": [0, 1]}))
+    # IAFC is judged from its own derived transient (4 s: s^2 + 2 s + 1), so 8 s
+    spec = small_spec(controllers=["iafc"], grid={"iafc.seed": [0, 1]},
+                      overrides=["simulation.duration=8.0"])
+    del spec["transient"]
+    sweep = load_sweep(spec)
     run_sweep(sweep, tmp_path, workers=0, progress=False)
     ok, diverged = read_table(tmp_path / "sweep.csv")
     assert ok["status"] == "ok"
@@ -195,7 +199,7 @@ def test_a_diverging_run_is_recorded_with_its_message(tmp_path):
 
 def test_limit_then_rerun_completes_without_redoing(tmp_path):
     sweep = load_sweep(small_spec(grid={"afbc.steps.1.k": [3.0, 4.0, 5.0, 6.0]},
-                                  overrides=["simulation.duration=0.3"]))
+                                  overrides=["simulation.duration=4.0"]))
     first = run_sweep(sweep, tmp_path, workers=0, limit=3, progress=False)
     assert first.executed == 3 and first.counts["pending"] == 1
     assert [r["status"] for r in read_table(tmp_path / "sweep.csv")] == ["ok"] * 3 + ["pending"]
@@ -259,7 +263,7 @@ def test_a_run_that_kills_its_worker_is_found_and_the_rest_complete(tmp_path):
 
 
 def test_mujoco_runs_in_worker_processes_match_this_process(tmp_path):
-    sweep = load_sweep(small_spec(backend="mujoco", overrides=["simulation.duration=0.5"],
+    sweep = load_sweep(small_spec(backend="mujoco", overrides=["simulation.duration=4.0"],
                                   grid={"mujoco.timestep": [0.01, 0.005]}, pool="processes"))
     run_sweep(sweep, tmp_path, workers=2, progress=False)  # the pool the file names
     rows = read_table(tmp_path / "sweep.csv")
@@ -308,7 +312,7 @@ def test_mujoco_runs_on_threads_match_one_at_a_time_whatever_their_callback(tmp_
     # with and without Ex. 1's input disturbance: the compiled engine installs its staged
     # callback for the runs with one; the callback engine installs one for every run
     spec = small_spec(backend="mujoco", engine=engine, overrides=[
-        "simulation.duration=0.3", "simulation.noise_variance=1e-5"], grid={
+        "simulation.duration=4.0", "simulation.noise_variance=1e-8"], grid={
         "mujoco.input_disturbance": [{"amplitudes": [], "frequencies": []},
                                      {"amplitudes": [0.01], "frequencies": [5.0]}],
         "seed": dict(SEED_AXIS)})
@@ -418,7 +422,7 @@ def test_a_run_that_completes_without_tracking_is_untracked_not_ok(monkeypatch):
 
     payload = {"id": "x", "experiment_data": read_experiment_data("ex1_pendulum"),
                "backend": "analytic", "controller": "afbc", "transient": 0.5,
-               "overrides": ["simulation.duration=0.5"]}
+               "overrides": ["simulation.duration=4.0"]}
     assert execute_run(payload)["status"] == "ok"
     monkeypatch.setattr(fuzzyctl.metrics, "compute_metrics", failing)
     record = execute_run(payload)

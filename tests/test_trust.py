@@ -95,14 +95,15 @@ def test_lambda_and_thetahat_come_from_the_needed_command_and_the_control_period
 # ------------------------------------------------------------ each criterion on a run
 
 
-def _run(u, *, t_end=6.0, dt=1e-3, e=None, adaptive=None, bounds=None) -> Trajectory:
+def _run(u, *, t_end=6.0, dt=1e-3, e=None, adaptive=None, bounds=None,
+         law="AdaptiveFuzzyBackstepping") -> Trajectory:
     t = np.arange(0.0, t_end + dt / 2, dt)
     y_m = 0.3 * np.sin(t)
     err = np.zeros_like(t) if e is None else e(t)
     x = np.column_stack([y_m + err, np.zeros_like(t)])
     adapt = np.full((len(t), 2), 0.5) if adaptive is None else adaptive(t)
     return Trajectory(t=t, x=x, y=x[:, 0], y_m=y_m, u=u(t), z=np.zeros_like(x),
-                      adaptive=adapt, meta={"bounds": bounds, "judging": {
+                      adaptive=adapt, meta={"bounds": bounds, "law": law, "judging": {
                           "transient": 1.0, "window": 2.0, "control_period": dt}})
 
 
@@ -137,6 +138,14 @@ def test_a_growing_envelope_and_growing_adaptation_fail():
     assert _criteria(_run(lambda t: 0.3 * np.cos(t), adaptive=ramp)) == {"adaptation_growing"}
     settles = lambda t: np.column_stack([1 - 0.9 * np.exp(-t), np.full_like(t, 0.5)])  # noqa: E731
     assert not _criteria(_run(lambda t: 0.3 * np.cos(t), adaptive=settles))
+    # a weight vector (IAFC's) is judged by its norm: one weight growing from near zero in
+    # a vector that holds is not growth, the whole vector growing is
+    weights = lambda t: np.column_stack([0.01 * np.exp(t / 2), np.full_like(t, 2.0)])  # noqa: E731
+    assert not _criteria(_run(lambda t: 0.3 * np.cos(t), adaptive=weights, law="IAFC"))
+    assert _criteria(_run(lambda t: 0.3 * np.cos(t), adaptive=weights)) == {
+        "adaptation_growing"}
+    assert _criteria(_run(lambda t: 0.3 * np.cos(t), adaptive=ramp, law="IAFC")) == {
+        "adaptation_growing"}
 
 
 def test_a_run_too_short_to_judge_is_not_judged_and_not_a_success():
