@@ -50,6 +50,7 @@ class JointDemand:
         gain_low, gain_high: the smallest and largest input gain H_jj = d q_j''/d u_j
             (rad/s^2 or m/s^2 per ctrl unit) along the reference.
         needed: the largest |u_j| the reference needs (None: H_LL singular somewhere).
+        needed_rms: its rms over the horizon (None as ``needed``).
         needed_t: when it needs it (s).
         hold: the largest |u_j| that only holds the joints still along the reference
             (u at y_m'' = 0, y_m' = 0: gravity and springs).
@@ -64,6 +65,7 @@ class JointDemand:
     gain_low: float
     gain_high: float
     needed: float | None
+    needed_rms: float | None
     needed_t: float
     hold: float | None
     limits: dict[str, tuple[float, float]]
@@ -162,6 +164,7 @@ def reference_demand(model: mujoco.MjModel, plants: Sequence[Any],
             joint=p.joint, actuator=p.actuator,
             gain_low=float(np.min(gains[:, j])), gain_high=float(np.max(gains[:, j])),
             needed=float(np.max(np.abs(column))) if ok else None,
+            needed_rms=float(np.sqrt(np.mean(column ** 2))) if ok else None,
             needed_t=float(times[worst]),
             hold=float(np.max(np.abs(hold[:, j]))) if ok else None,
             limits=limits, share=share))

@@ -31,6 +31,7 @@ coupling it will see at x0 (:func:`coupling_at`).
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -52,15 +53,21 @@ from fuzzyctl.robot_spec import (
     afbc_is_complete,
     check_input_gain,
     completed_afbc,
+    contact_warning,
     control_period,
     demand_warning,
     design_demand,
     dof_lines,
+    error_line,
+    error_warning,
+    expected_error,
     file_uses_degrees,
     format_values,
     joint_loop_gain,
+    noise_warning,
     range_text,
     simulation_of,
+    slope_of,
     state_ranges,
     step_line,
 )
@@ -196,6 +203,7 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
     demands = design_demand(plant, config.references, config.simulation.duration)
     period = control_period(mj, model)
     laws = config.build_controller().laws
+    sigma = math.sqrt(config.simulation.noise_variance)
     for i, (p, j, ref, xj, c, demand, law) in enumerate(zip(
             plant.plants, mj.joints, config.references, plant.split(x0), couplings, demands,
             laws, strict=True)):
@@ -220,7 +228,19 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
         lines.append(f"  coupling at x0 (the robust term bounds it): bias torque "
                      f"{c['bias']:.4g} (ctrl units), inertia leak sum |M_jl|/M_jj = "
                      f"{c['inertia']:.3g}")
+        x1 = model_bounds(model, jid, p.actuator_id, motor=p.motor is not None,
+                          held=[q.joint_id for q in plant.plants])["x1"]
+        lines.append(f"  verdict bounds of q: [{_bound(x1['low'])}, {_bound(x1['high'])}] "
+                     f"{unit} ({x1['source']})")
         lines.append(f"  demand: {demand.describe()}")
+        if sigma > 0:
+            slope = abs(slope_of(law, np.asarray(xj, dtype=float), ref, 0))
+            lines.append(f"  measurement noise: each noise sample moves u by about "
+                         f"|du/dx_1| sigma = {slope:.4g} x {sigma:.4g} = {slope * sigma:.3g}")
+            noisy = (noise_warning(f"joint {j.name!r}: ", slope * sigma, demand)
+                     if p.motor is None else None)
+            if noisy:
+                warnings.append(noisy)
         sampled = joint_loop_gain(law, p, np.asarray(xj, dtype=float), ref, period,
                                   demand.gain_high)
         lines.append(f"  loop gain of one control period (largest input gain along the "
@@ -231,6 +251,13 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
                 f"{len(j.afbc.steps) - 1}.k and its thetahat (theta_nominal) or raise its lam"))
         if demand_warning(demand):
             warnings.append(demand_warning(demand))
+        expected = expected_error(j.afbc, demand, ref, config.simulation.duration)
+        if error_line(expected):
+            lines.append("  " + error_line(expected))
+        warning = error_warning(f"joint {j.name!r}: ", expected,
+                                f"mujoco.joints.{i}.afbc.steps.0.k")
+        if warning:
+            warnings.append(warning)
         afbc = j.afbc
         lines.append(f"  afbc: gamma_power = {afbc.gamma_power}, feedforward = "
                      f"{str(afbc.feedforward).lower()}")
@@ -252,6 +279,9 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
                                                   for v in lim):
             warnings.append(f"joint {j.name!r}: holding it at x0 takes {abs(c['bias']):.3g} "
                             "of its actuator's limits: little is left to track")
+    touching = contact_warning(plant, x0)
+    if touching:
+        warnings.append(touching)
     bounds = model_bounds(model, plant.plants[0].joint_id, plant.plants[0].actuator_id)
     others = [(line, w) for line, w in dof_lines(model, bounds, degree)
               if not any(line.startswith(f"joint {name!r} ") for name in listed)]
@@ -261,6 +291,10 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
     warnings += [w for _, w in others if w]
     lines.append(f"ok: run it with `fuzzyctl run {name} --backend mujoco`")
     return SpecReport(path, config, model_path(mj.model), tuple(lines), tuple(warnings))
+
+
+def _bound(value: float | None) -> str:
+    return "unbounded" if value is None else f"{value:.4g}"
 
 
 def _describe(path: Any) -> str:

@@ -11,9 +11,11 @@ experiment, never a fixed time, and go with the run as ``meta["judging"]``:
   s^2 + k_1 s + k_2 for IAFC (Wang's e'' + k_1 e' + k_2 e = 0), the smallest gain for the
   exact-model law; for any other law the experiment's AFBC design's. 4 time constants:
   within 2 % of a first-order settle.
+  A run that starts on its reference (every joint's q and q' at y_m(0), y_m'(0): a
+  waypoint trajectory from x0) has no initial error to settle: transient 0, the whole
+  motion judged, however fast.
 * window = the reference's own time scale: half the period of its slowest sine, or its
-  longest move between waypoints (at its speed), at least :data:`~fuzzyctl.verdict.MIN_WINDOW`
-  and at least the transient (a regulation run: its settle again).
+  longest move between waypoints (at its speed), at least :data:`~fuzzyctl.verdict.MIN_WINDOW`.
 
 ``verdict.transient`` and ``verdict.window`` in the experiment (``--transient`` on
 ``fuzzyctl run``) replace either, and its ``[verdict]`` thresholds go along.
@@ -31,6 +33,9 @@ from fuzzyctl.verdict import DEFAULT_TRANSIENT, MIN_WINDOW, VerdictConfig
 
 SETTLING_FACTOR = 4.0
 """Time constants of the slowest error mode in the transient (e^-4 < 2 %)."""
+START_TOLERANCE = 1e-9
+"""|q(0) - y_m(0)| and |q'(0) - y_m'(0)| (rad, m, per s) below which a run starts on its
+reference."""
 MIN_TRANSIENT = 0.1
 """The shortest derived transient (s): a stiff design's few time constants, still long
 enough for the adaptive states to leave their start. Short on purpose: a fast reference's
@@ -67,6 +72,21 @@ def _time_scale(reference: SineSum | Waypoints) -> float:
     return math.pi / min(moving) if moving else 0.0
 
 
+def starts_on_reference(config: Any) -> bool:
+    """Whether every joint starts at its reference's position and speed (to
+    :data:`START_TOLERANCE`): then there is no initial transient."""
+    x0 = np.asarray(config.x0, dtype=float)
+    orders = ([3 if j.motor is not None else 2 for j in config.mujoco.joints]
+              if config.multi else [len(x0)])
+    at = 0
+    for order, reference in zip(orders, config.references, strict=True):
+        y = np.asarray(reference.derivatives(0.0, 1), dtype=float)
+        if abs(x0[at] - y[0]) > START_TOLERANCE or abs(x0[at + 1] - y[1]) > START_TOLERANCE:
+            return False
+        at += order
+    return True
+
+
 def judging(config: Any, controller: Any = None, *,
             control_period: float | None = None) -> dict[str, Any]:
     """``meta["judging"]`` of a run of ``config`` with ``controller`` (module docstring):
@@ -78,6 +98,9 @@ def judging(config: Any, controller: Any = None, *,
     elif rate is None or not rate[0] > 0:
         transient, t_source = DEFAULT_TRANSIENT, (f"no design to derive it from: "
                                                   f"{DEFAULT_TRANSIENT:g} s")
+    elif starts_on_reference(config):
+        transient, t_source = 0.0, "x0 is on the reference (q and q' at y_m(0), y_m'(0)): " \
+                                   "no initial error to settle, the whole run is judged"
     else:
         transient = max(SETTLING_FACTOR / rate[0], MIN_TRANSIENT)
         t_source = f"{SETTLING_FACTOR:g} time constants of {rate[1]}"
@@ -87,9 +110,9 @@ def judging(config: Any, controller: Any = None, *,
         window, w_source = settings.window, "verdict.window"
     else:
         scale = max(_time_scale(r) for r in config.references)
-        window = max(scale, MIN_WINDOW, transient)
+        window = max(scale, MIN_WINDOW)
         w_source = (f"the reference's time scale {scale:.3g} s (half its slowest period, or "
-                    f"its longest move), at least {MIN_WINDOW:g} s and the transient")
+                    f"its longest move), at least {MIN_WINDOW:g} s")
     out = {"transient": float(transient), "transient_source": t_source,
            "window": float(window), "window_source": w_source,
            "thresholds": settings.thresholds()}

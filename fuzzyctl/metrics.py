@@ -48,7 +48,8 @@ def compute_metrics(
     A multi-joint run (``traj.joints``) gets these per joint under ``joints`` (name ->
     metrics of :func:`fuzzyctl.verdict.joint_view`), the verdict's fields of
     :func:`fuzzyctl.verdict.combined_verdict`, and ``iae`` / ``max_control`` as one list
-    entry per joint.
+    entry per joint, in ``joint_order`` (the spec's; a JSON file's ``joints`` table may be
+    written with sorted keys).
     """
     if traj.joints is not None:
         return _joint_metrics(traj, transient=transient, sample_period=sample_period)
@@ -96,7 +97,7 @@ def _joint_metrics(traj: Trajectory, *, transient: float | None, sample_period: 
         "max_control": [m["max_control"] for m in per_joint.values()],
         "duration": float(traj.t[-1]) if len(traj.t) else 0.0,
         "transient": judged_transient(traj, transient), "sample_period": float(sample_period),
-        "joints": per_joint,
+        "joints": per_joint, "joint_order": list(per_joint),
     } | {key: combined[key] for key in VERDICT_FIELDS}
 
 

@@ -101,7 +101,12 @@ from fuzzyctl.models import actuator_id, joint_id, load_spec, model_path
 from fuzzyctl.mujoco_plant import JointsPlant, MujocoPlant
 from fuzzyctl.sim.analytic import SimulationSettings, reference_order, whole_steps
 from fuzzyctl.sim.callback import callbacks_suspended
-from fuzzyctl.verdict import actuator_ctrl_limits, model_bounds
+from fuzzyctl.verdict import (
+    CHATTER_AMPLITUDE,
+    TRACKING_FRACTION,
+    actuator_ctrl_limits,
+    model_bounds,
+)
 
 HINGE_RANGE = math.pi / 2
 """Half-range (rad) of x_1's memberships for an unlimited hinge (:func:`state_ranges`
@@ -753,11 +758,15 @@ def check_spec(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str
     lines.append(f"loop gain of one control period at x0: {chatter.describe()}")
     demand = design_demand(plant, (config.reference,), config.simulation.duration)[0]
     lines.append(f"demand along the reference: {demand.describe()}")
+    expected = expected_error(config.afbc, demand, config.reference,
+                              config.simulation.duration)
+    if error_line(expected):
+        lines.append(error_line(expected))
     sigma = math.sqrt(config.simulation.noise_variance)
+    moved = abs(law_slope(config, 0)) * sigma
     if sigma > 0:
-        slope = abs(law_slope(config, 0))
         lines.append(f"measurement noise: each noise sample moves u by about |du/dx_1| sigma = "
-                     f"{slope:.4g} x {sigma:.4g} = {slope * sigma:.3g} at x0")
+                     f"{moved / sigma:.4g} x {sigma:.4g} = {moved:.3g} at x0")
     lines.append(f"ok: run it with `fuzzyctl run {name} --backend mujoco`")
     warnings = _warnings(config, plant, limits, file_step)
     warnings += _range_warnings(config, plant, bounds, degree)
@@ -766,6 +775,12 @@ def check_spec(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str
         warnings.append(chatter.warning())
     if demand_warning(demand):
         warnings.append(demand_warning(demand))
+    if error_warning("", expected, "afbc.steps.0.k"):
+        warnings.append(error_warning("", expected, "afbc.steps.0.k"))
+    if sigma > 0 and plant.motor is None and noise_warning("", moved, demand):
+        warnings.append(noise_warning("", moved, demand))
+    if contact_warning(plant, np.asarray(config.x0, dtype=float)):
+        warnings.append(contact_warning(plant, np.asarray(config.x0, dtype=float)))
     return SpecReport(path, config, model_path(mj.model), tuple(lines), tuple(warnings))
 
 
@@ -1005,6 +1020,93 @@ def slope_of(law: Any, x0: np.ndarray, reference: Any, i: int) -> float:
     down[i] -= step
     return (float(law(0.0, up, adaptive, ref).u) - float(law(0.0, down, adaptive, ref).u)
             ) / (2 * step)
+
+
+def contact_warning(plant: MujocoPlant | JointsPlant, x0: np.ndarray) -> str | None:
+    """A warning when the model is in contact at x0 (``mj_forward``): the ``contact``
+    criterion counts contacts beyond those at t = 0, so a start in contact hides them."""
+    model = plant.model
+    data = mujoco.MjData(model)
+    plant.set_state(data, np.asarray(x0, dtype=float))
+    if data.ncon == 0:
+        return None
+
+    def geom(g: int) -> str:
+        return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom #{g}"
+
+    pairs = sorted({f"{geom(int(c.geom1))} - {geom(int(c.geom2))} ({c.dist:.3g} m)"
+                    for c in data.contact[:data.ncon]})
+    return (f"at x0 the model is in contact ({data.ncon}: {', '.join(pairs[:4])}"
+            + (" ..." if len(pairs) > 4 else "") + "): the verdict's contact criterion counts "
+            "only contacts beyond those at t = 0, so these are never judged; start the "
+            "joints where nothing touches (the model's qpos0 is one such place, usually)")
+
+
+def noise_warning(name: str, moved: float, demand: JointDemand) -> str | None:
+    """A warning when one noise sample moves u by more than the verdict's chattering
+    amplitude share of the largest command the reference needs: the command will be
+    made of noise (``chattering``). Without a motor only (with one, u is a voltage and the
+    demand a torque)."""
+    if demand.needed is None or not demand.needed > 0:
+        return None
+    if moved <= CHATTER_AMPLITUDE * demand.needed:
+        return None
+    return (f"{name}each measurement noise sample moves u by about {moved:.3g}, "
+            f"{100 * moved / demand.needed:.0f} % of the largest command the reference "
+            f"needs ({demand.needed:.3g}): the command will switch with the noise (the "
+            f"verdict's chattering fails above {100 * CHATTER_AMPLITUDE:.0f} % of max |u|); "
+            "lower simulation.noise_variance, or filter the output, or lower k_1")
+
+
+TYPICAL_PHI = 1.5
+"""phi_i = 1 + ||xi_i|| in the middle of its range [1 + 1/sqrt(rules), 2]."""
+
+
+def expected_error(afbc: AFBCConfig, demand: JointDemand, reference: Any, duration: float
+                   ) -> tuple[float, float] | None:
+    """(rms error, the reference's rms swing) that a design of order 2 should leave: the
+    law gives the command the reference needs only through z_2, with the gain
+    k_2 + (thetahat phi)^2 / lambda at its start (phi = :data:`TYPICAL_PHI`), so z_2 is about
+    u / gain and the error z_1 = z_2 / k_1 (alpha_1 = y_m' - k_1 z_1). A lower bound on the
+    gain (adaptation raises thetahat), so an upper estimate of the error. None for a motor
+    plant or an undefined demand."""
+    if len(afbc.steps) != 2 or demand.needed_rms is None:
+        return None
+    first, step = afbc.steps
+    theta = step.theta_nominal if step.theta_init is None else step.theta_init
+    gain = step.k + ((theta * TYPICAL_PHI) ** 2 / step.lam if step.fuzzy else 0.0)
+    if not gain > 0 or not first.k > 0:
+        return None
+    t = np.linspace(0.0, max(float(duration), 0.0), REFERENCE_SAMPLES)
+    y = np.asarray(reference(t), dtype=float)
+    swing = float(np.sqrt(np.mean((y - y.mean()) ** 2)))
+    return demand.needed_rms / gain / first.k, swing
+
+
+def error_line(expected: tuple[float, float] | None) -> str | None:
+    """``fuzzyctl check``'s line for :func:`expected_error`."""
+    if expected is None:
+        return None
+    error, swing = expected
+    share = f", {100 * error / swing:.0f} % of the reference's rms swing {swing:.3g}" if (
+        swing > 1e-9) else ""
+    return (f"expected error: about {error:.3g} rms (the needed command through the law's "
+            f"gain on z_2 at its start, over k_1){share}")
+
+
+def error_warning(name: str, expected: tuple[float, float] | None, key: str) -> str | None:
+    """The warning when :func:`expected_error` is more than the verdict's tracking
+    threshold of the swing."""
+    if expected is None:
+        return None
+    error, swing = expected
+    if not (swing > 1e-9 and error > TRACKING_FRACTION * swing):
+        return None
+    return (f"{name}expected rms error {error:.3g} is {100 * error / swing:.0f} % of the "
+            f"reference's swing (lost_tracking fails above {100 * TRACKING_FRACTION:.0f} %): "
+            "the law's gain on z_2 is what the sampled loop allows at this control period; "
+            "shorten the physics step (mujoco.timestep) or the control period, slow the "
+            f"reference, or raise {key} (the loop gain line says how far)")
 
 
 def demand_warning(demand: JointDemand) -> str | None:

@@ -469,8 +469,8 @@ CHATTER_RATE_FRACTION = 0.1
 second at a 1 kHz control rate; a sinusoidal reference of a few rad/s gives about one) ..."""
 CHATTER_AMPLITUDE = 0.05
 """... with the part of u faster than :data:`CHATTER_SMOOTHING` (rms of u less its moving
-average) above this share of the actuator's authority (the half-width of its tightest
-command limit; without one, max |u| over the window): switching, not a small dither."""
+average) above this share of the command's largest |u| over the window: a command made of
+switching, not a smooth one with a small dither (on an oversized actuator too)."""
 CHATTER_SMOOTHING = 0.02
 """The moving average (s) whose residual is the switching part of u (at least 3 samples)."""
 COMMAND_GROWTH = 3.0
@@ -587,18 +587,18 @@ def _actuation_criteria(traj: Trajectory, late: np.ndarray, limits: list, th: Ma
                                f"{100 * sat:.1f} % of the judged time from t = {start:g} s "
                                f"(more than {100 * th['saturation']:.0f} %)"))
     rate = chattering_hz(_window(traj, late))
-    authority = _authority(limits, u)
-    amplitude = switching_amplitude(u, _step(t)) / authority if authority > 0 else 0.0
+    finite = np.abs(u[np.isfinite(u)])
+    largest = float(np.max(finite)) if finite.size else 0.0
+    amplitude = switching_amplitude(u, _step(t)) / largest if largest > 0 else 0.0
     figures |= {"judged_chattering_hz": rate, "switching_amplitude": amplitude}
     if rate > th["chatter_rate"] / period and amplitude > th["chatter_amplitude"]:
-        of = ("the actuator's authority" if any(s == "u" for s, *_ in limits)
-              else "max |u|")
         failed.append(_failure(
             "chattering", start, f"u changes sign {rate:.3g} times per second (the control "
             f"rate is {1 / period:.4g}/s) and its part faster than {CHATTER_SMOOTHING:g} s "
-            f"is {100 * amplitude:.0f} % of {of} ({authority:.3g}): a switching command "
-            "(a gain too high for the sampling, or measurement noise through the law's "
-            "gain), not a smooth one"))
+            f"is {100 * amplitude:.0f} % of its largest |u| ({largest:.3g}): a switching "
+            "command (a gain too high for the sampling, or measurement noise through the "
+            "law's gain), not a smooth one"))
+    authority = _authority(limits, u)
     thirds = t >= start + 2 * (float(t[-1]) - start) / 3
     mag = np.abs(np.nan_to_num(u, nan=0.0))
     early, last = (float(np.max(mag[~thirds])) if np.any(~thirds) else 0.0,

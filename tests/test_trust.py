@@ -275,3 +275,43 @@ def test_every_shipped_robot_spec_keeps_its_verdict_iae_saturation_and_switching
     assert {j: jm["iae"] for j, jm in joints.items()} == pytest.approx(iae, rel=0.1)
     assert max(jm["judged_saturation"] or 0.0 for jm in joints.values()) <= saturation + 0.01
     assert max(jm["judged_chattering_hz"] for jm in joints.values()) <= switching
+
+
+def test_check_predicts_the_sampled_loops_error_and_the_noise():
+    """The reacher's wrist at 200 Hz: check expects about 40 % of its swing (the run
+    loses it: pinned above); the two-link arm's joints a few %. Noise through the law's
+    gain is warned about before the run, and the run then fails chattering."""
+    reacher = check_spec("robots/dmc_reacher")
+    assert any("'wrist': expected rms error" in w for w in reacher.warnings)
+    assert not any("expected rms error" in w for w in check_spec("robots/two_link_arm").warnings)
+    assert "expected error: about" in check_spec("robots/two_link_arm").text()
+    noisy = check_spec("robots/two_link_arm", ("simulation.noise_variance=1e-4",))
+    assert any("each measurement noise sample moves u" in w for w in noisy.warnings)
+    m = compute_metrics(fuzzyctl.rollout(fuzzyctl.load_experiment(
+        "robots/two_link_arm", ("simulation.noise_variance=1e-4",)), backend="mujoco"))
+    assert "chattering" in {f["criterion"] for f in m["failed"]}
+    assert m["joint_order"] == ["shoulder", "elbow"]
+
+
+def test_a_start_in_contact_is_warned_about(tmp_path):
+    (tmp_path / "box.xml").write_text("""
+<mujoco><option timestep="0.002"/><worldbody>
+  <geom name="floor" type="plane" size="1 1 0.1"/>
+  <body name="link" pos="0 0 0.1"><joint name="hinge" type="hinge" axis="0 1 0"
+      range="-1 1"/><geom name="rod" type="capsule" fromto="0 0 0 0.3 0 0" size="0.2"/>
+  </body></worldbody>
+  <actuator><motor name="m" joint="hinge" ctrlrange="-5 5"/></actuator></mujoco>""")
+    (tmp_path / "box.toml").write_text("""
+name = "box"
+x0 = [0.0, 0.0]
+[simulation]
+duration = 4.0
+[mujoco]
+model = "box.xml"
+joint = "hinge"
+actuator = "m"
+timestep = 0.002
+""")
+    warnings = check_spec(tmp_path / "box.toml").warnings
+    assert any(w.startswith("at x0 the model is in contact (") and "floor - rod" in w
+               for w in warnings)
