@@ -31,21 +31,36 @@ criterion               fails when
                         at a range end) for more than :data:`LIMIT_FRACTION` of the run
 ``contact``             more contacts than at t = 0 (``traj.contacts``: an end stop, the
                         floor) for more than :data:`CONTACT_FRACTION` of the run
-``lost_tracking``       (given a transient) after it, the rms of e = x_1 - y_m above
+``lost_tracking``       after the transient, the rms of e = x_1 - y_m above
                         :data:`TRACKING_FRACTION` of the reference's rms swing (a
-                        reference that moves, a window of at least
-                        :data:`TRACKING_WINDOW`; at the window's start)
+                        reference that moves; at the judged window's start)
+``saturated``           after the transient, the command at a limit more than
+                        :data:`SATURATION_FRACTION` of the judged samples
+``chattering``          after the transient, u changes sign more than
+                        :data:`CHATTER_RATE_FRACTION` of the control rate and its part
+                        faster than :data:`CHATTER_SMOOTHING` is above
+                        :data:`CHATTER_AMPLITUDE` of its largest |u|
+``growing_command``     max |u| over the judged window's last third above
+                        :data:`COMMAND_GROWTH` times its max before
+``adaptation_growing``  an adapted estimate (an AFBC's psi_i, thetahat_i; another law's
+                        adapted vector by its norm) ends above :data:`ADAPTATION_GROWTH`
+                        times its value at the last third's start, still at its largest
 ======================  ===============================================================
+
+Tracking and actuation are judged only after the run's *transient* and only when a
+*window* (both derived, :mod:`fuzzyctl.judging`, carried in ``meta["judging"]`` with the
+thresholds of the experiment's ``[verdict]`` table, :class:`VerdictConfig`) is left after
+it; a shorter run is ``not judged`` (status "not judged", not a success).
 
 ``t`` of a fraction criterion is when the time spent on the limit (or in contact) first
 exceeded the fraction of the horizon; its detail gives the first touch. Analytic runs
 (no model, no bounds) get ``non_finite``, ``stopped_early`` and ``lost_tracking``.
 
-Reported beside the criteria, never changing ``success``: the saturation fraction (share
-of samples whose applied command is at the actuator's ctrlrange, its forcerange / gain,
-or the loop's control limit), chattering (sign changes of u per second), max |u| and the
-control energy (integral of u^2 dt), with warnings above :data:`SATURATION_WARNING` and
-:data:`CHATTER_WARNING_HZ`.
+Reported beside the criteria: the whole run's saturation fraction (share of samples whose
+applied command is at the actuator's ctrlrange, its forcerange / gain, or the loop's
+control limit) and chattering (sign changes of u per second), the judged window's, max |u|
+and the control energy (integral of u^2 dt), with warnings above
+:data:`SATURATION_WARNING` and :data:`CHATTER_WARNING_HZ` over the whole run.
 """
 
 from __future__ import annotations
@@ -854,6 +869,18 @@ def combined_verdict(per_joint: Mapping[str, Mapping[str, Any]]) -> dict[str, An
         "summary": summary, "failed": failed,
         "saturation_fraction": max(saturation) if saturation else None,
         "chattering_hz": max((v["chattering_hz"] for v in per_joint.values()), default=0.0),
-        "warnings": [f"joint {name!r}: {w}" for name, v in per_joint.items()
-                     for w in v["warnings"]],
+        "warnings": _joint_warnings(per_joint),
     }
+
+
+def _joint_warnings(per_joint: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Every joint's warnings with its name; one about a joint outside every controller's
+    state (the same in every joint's view) once, without a name."""
+    out: list[str] = []
+    for name, v in per_joint.items():
+        for w in v["warnings"]:
+            shared = w.startswith(("passive joint ", "driven joint "))
+            line = w if shared else f"joint {name!r}: {w}"
+            if line not in out:
+                out.append(line)
+    return out

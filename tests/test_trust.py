@@ -315,3 +315,14 @@ timestep = 0.002
     warnings = check_spec(tmp_path / "box.toml").warnings
     assert any(w.startswith("at x0 the model is in contact (") and "floor - rod" in w
                for w in warnings)
+
+
+def test_a_warning_about_a_joint_no_controller_sees_is_given_once():
+    from fuzzyctl.verdict import combined_verdict
+    shared = "passive joint 'ball' moved over [0, 1] rad: nothing in the model bounds it"
+    joints = {name: {"success": True, "status": "tracked", "summary": "tracked",
+                     "failed": [], "saturation_fraction": 0.0, "chattering_hz": 0.0,
+                     "warnings": [shared, f"u of {name} changes sign"]}
+              for name in ("a", "b")}
+    assert combined_verdict(joints)["warnings"] == [
+        shared, "joint 'a': u of a changes sign", "joint 'b': u of b changes sign"]
