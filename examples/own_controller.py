@@ -27,7 +27,7 @@ PD_SPEC = f"{HERE / 'own_controller_laws.py'}:pd"
 
 
 def row(name: str, backend: str, traj: fuzzyctl.Trajectory) -> dict:
-    metrics = fuzzyctl.compute_metrics(traj, transient=1.0)
+    metrics = fuzzyctl.compute_metrics(traj)  # judged from its derived transient
     engine = traj.meta["engine"]  # compiled / callback (MuJoCo), compiled / python (ODE)
     if traj.meta.get("law_engine") == "python" and engine != "python":
         engine += ", law in Python"
@@ -38,8 +38,8 @@ def row(name: str, backend: str, traj: fuzzyctl.Trajectory) -> dict:
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| controller | backend | engine | IAE (rad s) | max abs(e) after 1 s (rad) | "
-            "max abs(u) (N) | verdict | max abs(cart) (m) |")
+    head = ("| controller | backend | engine | IAE (rad s) | max abs(e) after the transient "
+            "(rad) | max abs(u) (N) | verdict | max abs(cart) (m) |")
     lines = [head, "|" + "---|" * 8]
     for r in rows:
         drift = "-" if r["drift"] is None else f"{r['drift']:.3g}"
@@ -62,10 +62,11 @@ What each controller knows (an honest comparison):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="3 s instead of 20 s")
+    parser.add_argument("--quick", action="store_true",
+                        help="4 s (long enough to judge) instead of 20 s")
     parser.add_argument("--out", default="results", help="results root of the PD run")
     args = parser.parse_args()
-    duration = 3.0 if args.quick else 20.0
+    duration = 4.0 if args.quick else 20.0
     config = fuzzyctl.load_experiment("ex1_pendulum", (f"simulation.duration={duration}",))
     controllers = {"AFBC": "afbc", "PD": PD_SPEC, "LQR": lqr(config)}
     rows = []

@@ -3,7 +3,7 @@ experiment file with no analytic plant and no controller table), the controller 
 from the model, checked, run on MuJoCo, judged.
 
     python examples/own_robot.py                   # 20 s
-    python examples/own_robot.py --quick           # 3 s
+    python examples/own_robot.py --quick           # 4 s (long enough to judge)
     python examples/own_robot.py --out my_robot/   # where the two files are written
 
 The robot is a 0.5 m, 1 kg link hanging from a hinge with a torque motor (+-20 N m); the
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import fuzzyctl
 
-QUICK_DURATION = 3.0  # s
+QUICK_DURATION = 4.0  # s
 
 MODEL = """\
 <mujoco model="my_arm">

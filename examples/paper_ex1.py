@@ -3,7 +3,7 @@ Python API: the same experiment file on the analytic ODE and on the MuJoCo cart-
 IAE and the verdict of each, and one figure with both.
 
     python examples/paper_ex1.py                     # 20 s, the horizon of the paper's figures
-    python examples/paper_ex1.py --quick             # 3 s
+    python examples/paper_ex1.py --quick             # 4 s (long enough to judge)
     python examples/paper_ex1.py --out ex1.png       # where the figure goes
 
 Exit status 0 when both runs tracked (see the README's "Verdicts"), 1 otherwise.
@@ -16,7 +16,7 @@ import sys
 
 import fuzzyctl
 
-QUICK_DURATION = 3.0  # s
+QUICK_DURATION = 4.0  # s
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,7 +2,7 @@
 the model compiled once and given both to the rollout and to the renderer.
 
     python examples/render_video.py                       # 5 s, 640x480 at 30 fps
-    python examples/render_video.py --quick               # 1 s, 320x240 at 15 fps
+    python examples/render_video.py --quick               # 4 s, 320x240 at 15 fps
     python examples/render_video.py --out ex1.mp4
 
 The video shows the cart-pole, a green ghost at the reference pose, time and error in the
@@ -23,10 +23,11 @@ fuzzyctl.ensure_gl_backend()
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="1 s, 320x240 at 15 fps")
+    parser.add_argument("--quick", action="store_true",
+                        help="4 s (long enough to judge), 320x240 at 15 fps")
     parser.add_argument("--out", default="ex1_pendulum.mp4", help="MP4 file")
     args = parser.parse_args(argv)
-    duration, fps, width, height = (1.0, 15, 320, 240) if args.quick else (5.0, 30, 640, 480)
+    duration, fps, width, height = (4.0, 15, 320, 240) if args.quick else (5.0, 30, 640, 480)
 
     config = fuzzyctl.load_experiment("ex1_pendulum", (f"simulation.duration={duration}",))
     model = fuzzyctl.compiled_model(config)  # the MjModel of config.mujoco, compiled once

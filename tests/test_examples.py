@@ -81,10 +81,10 @@ def test_every_export_is_the_object_of_its_module():
 def test_paper_ex1_example_runs_both_simulators(tmp_path):
     figure = tmp_path / "ex1.png"
     out = _example("paper_ex1.py", "--quick", "--out", str(figure))
-    analytic = _number(r"analytic: IAE = ([0-9.e+-]+) rad s over 3 s", out)
-    mujoco = _number(r"mujoco: IAE = ([0-9.e+-]+) rad s over 3 s", out)
+    analytic = _number(r"analytic: IAE = ([0-9.e+-]+) rad s over 4 s", out)
+    mujoco = _number(r"mujoco: IAE = ([0-9.e+-]+) rad s over 4 s", out)
     assert out.count("verdict: tracked") == 2
-    # IAE integrates |e| >= 0, so 3 s give less than the README's 20 s value (0.182); the
+    # IAE integrates |e| >= 0, so 4 s give less than the README's 20 s value (0.182); the
     # error starts at |x_1(0) - y_m(0)| = pi/60, so at least the first 0.1 s add > 0.004.
     assert 0.004 < analytic < 0.182
     # MuJoCo's cart-pole is the same plant (tests/test_mujoco_rollout.py): within 2 %
@@ -98,13 +98,16 @@ def test_own_robot_example_derives_checks_and_tracks(tmp_path):
     assert "ok: run it with" in out  # what `fuzzyctl check` prints for a spec that passes
     assert "step 2: fuzzy" in out  # the derived controller
     assert "verdict: tracked" in out
-    iae = _number(r"my_arm: IAE = ([0-9.e+-]+) rad s over 3 s", out)
-    # Holding still would give the integral of |0.3 sin t| over 3 s = 0.3 (1 - cos 3).
-    assert 0 < iae < 0.2 * 0.3 * (1 - math.cos(3.0))
+    iae = _number(r"my_arm: IAE = ([0-9.e+-]+) rad s over 4 s", out)
+    # Holding still would give the integral of |0.3 sin t| over 4 s: 0.3 (2 + (1 + cos 4))
+    # (sin t < 0 after pi).
+    assert 0 < iae < 0.2 * 0.3 * (3.0 + math.cos(4.0))
     # At the reference's peak (0.3 rad, t = pi/2) the motor holds the 1 kg link's weight
-    # at its centre, 0.25 m out: m g (l/2) sin 0.3 = 0.725 N m, less I q'' = 0.03 N m.
+    # at its centre, 0.25 m out: m g (l/2) sin 0.3 = 0.725 N m, less I q'' = 0.03 N m; the
+    # derived robust term can give up to twice 1.5 / 1.2 of the needed command (phi <= 2)
     max_u = _number(r"max\|u\| = ([0-9.e+-]+) N m", out)
-    assert max_u == pytest.approx(1.0 * 9.81 * 0.25 * math.sin(0.3), rel=0.2)
+    hold = 1.0 * 9.81 * 0.25 * math.sin(0.3)
+    assert 0.8 * hold < max_u < 2 * 1.5 / 1.2 * hold * 1.1
 
 
 def test_render_video_example_writes_the_frames(tmp_path):
@@ -114,7 +117,7 @@ def test_render_video_example_writes_the_frames(tmp_path):
     out = _example("render_video.py", "--quick", "--out", str(video))
     assert "verdict: tracked" in out and f"video: {video}" in out
     frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(video))
-    assert frames == 16  # 1 s at 15 fps: t = 0, 1/15, ..., 1
+    assert frames == 61  # 4 s at 15 fps: t = 0, 1/15, ..., 4
     reader = imageio_ffmpeg.read_frames(str(video))
     meta = next(reader)
     reader.close()
@@ -127,7 +130,7 @@ def test_own_controller_example_compares_pd_and_lqr_with_afbc(tmp_path):
     for name in ("AFBC", "PD", "LQR"):
         for backend in ("analytic", "mujoco"):
             iae[name, backend] = _number(
-                rf"{name} on {backend}: IAE = ([0-9.e+-]+) rad s over 3 s", out)
+                rf"{name} on {backend}: IAE = ([0-9.e+-]+) rad s over 4 s", out)
     # the same physics, but the ODE runs the law at every RK4 stage (Ex. 1's "rk4" mode)
     # where MuJoCo holds u over each 0.01 s step: within 2 % for AFBC and PD (measured
     # 0.3 %, 1.0 %), 5 % for LQR, the stiffest (measured 4.4 %)
