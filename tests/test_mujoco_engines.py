@@ -251,7 +251,7 @@ def test_a_sweep_run_records_the_same_numbers_on_both_engines():
 
     payload = {"id": "x", "experiment_data": read_experiment_data("ex1_pendulum"),
                "backend": "mujoco", "controller": "afbc", "transient": 0.5,
-               "overrides": ["simulation.duration=1.0"]}
+               "overrides": ["simulation.duration=4.0"]}
     compiled = execute_run({**payload, "engine": "compiled"})
     callback = execute_run({**payload, "engine": "callback"})
     assert compiled["status"] == callback["status"] == "ok"

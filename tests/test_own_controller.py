@@ -28,7 +28,7 @@ LAWS = ROOT / "examples" / "own_controller_laws.py"
 PD_SPEC = f"{LAWS}:pd"
 PD = controllers.factory(f"{LAWS}:PD")  # the example's law, from the module specs load
 KP, KD = 100.0, 20.0  # the example factory's defaults
-DURATION = 1.0
+DURATION = 4.0  # s: long enough to judge (0.5 s transient, then pi s)
 
 
 class PythonPD(PD):
@@ -119,7 +119,7 @@ def test_the_python_law_cannot_run_on_the_compiled_engine(config):
 
 
 def test_run_experiment_writes_the_folder_and_a_video(tmp_path):
-    spec = ex1(f"controller={PD_SPEC!r}", "simulation.duration=0.5")
+    spec = ex1(f"controller={PD_SPEC!r}")
     record = run_experiment(spec, backend="mujoco", out=tmp_path, video=True)
     assert record.metrics["success"] and record.metrics["n_adapted"] == 0
     assert {"response.png", "video.mp4", "metrics.json"} <= set(record.files)
@@ -132,10 +132,10 @@ def test_the_command_line_names_the_engine(tmp_path, capsys):
     from fuzzyctl.cli import main
 
     code = main(["run", "ex1_pendulum", "--controller", PD_SPEC, "--backend", "mujoco",
-                 "--duration", "0.5", "--no-video", "--out", str(tmp_path)])
+                 "--duration", "4", "--no-video", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert code == 0 and "engine: compiled (the compiled loop; the law its compiled kernel)" in out
-    code = main(["-q", "run", "ex1_pendulum", "--controller", PD_SPEC, "--duration", "0.5",
+    code = main(["-q", "run", "ex1_pendulum", "--controller", PD_SPEC, "--duration", "4",
                  "--out", str(tmp_path)])
     assert code == 0 and capsys.readouterr().out.strip().splitlines() == [
         "ex1_pendulum: tracked (completed)"]
@@ -147,14 +147,15 @@ def test_a_sweep_takes_specs_as_controllers(tmp_path):
 
     sweep = load_sweep({"experiment": "ex1_pendulum", "backend": "analytic",
                         "controllers": ["afbc", PD_SPEC], "transient": 0.5,
-                        "overrides": ["simulation.duration=1.0"],
-                        "grid": {"controller_options.kp": [60.0, 100.0]}})
+                        "overrides": ["simulation.duration=4.0"],
+                        "grid": {"controller_options.kp": [100.0, 150.0]}})
     assert [r.controller for r in sweep.runs] == ["afbc", "afbc", PD_SPEC, PD_SPEC]
     result = run_sweep(sweep, out=tmp_path, progress=False)
     rows = result.rows
     assert [r["status"] for r in rows] == ["ok"] * 4
     pd_iae = [r["iae"] for r in rows if r["controller"] == PD_SPEC]
-    assert pd_iae[0] > pd_iae[1]  # a softer PD lags more (kp = 60 vs 100)
+    assert pd_iae[0] > pd_iae[1]  # a softer PD lags more (kp = 100 vs 150; at 60 it lags
+    # 26 % of the reference's swing over 4 s: lost_tracking)
     # the AFBC runs ignore controller_options: the same IAE twice
     assert [r["iae"] for r in rows if r["controller"] == "afbc"][0] == pytest.approx(
         [r["iae"] for r in rows if r["controller"] == "afbc"][1], rel=0, abs=0)

@@ -590,10 +590,10 @@ def test_two_cli_runs_in_the_same_second_never_overwrite(tmp_path, monkeypatch, 
 
     monkeypatch.setattr(fuzzyctl.runner, "_write_plots", lambda *args, **kwargs: [])
     argv = ["run", "ex2_regulation", "--duration", "0.05", "--out", str(tmp_path)]
-    assert main(argv) == 0
+    assert main(argv) == 1  # 0.05 s is too short to judge: exit 1, its folder complete
     (first,) = (tmp_path / "ex2_regulation").iterdir()
     before = {p.name: p.read_bytes() for p in first.iterdir()}
-    assert main(argv) == 0
+    assert main(argv) == 1
     runs = sorted((tmp_path / "ex2_regulation").iterdir())
     assert len(runs) == 2 and all(frozen_clock in p.name for p in runs)
     (second,) = [p for p in runs if p != first]

@@ -98,7 +98,9 @@ def test_a_spec_without_plant_or_afbc_gets_the_paper_controller_derived(spec):
     cfg = load_experiment(spec)
     assert cfg.plant is None and cfg.default_backend == "mujoco"
     first, second = cfg.afbc.steps
-    assert (first.fuzzy, first.k) == (False, 8.0)  # alpha_1 = y_m' - 8 z_1: exact kinematics
+    # alpha_1 = y_m' - k_1 z_1 (exact kinematics), k_1 a fifth of the inner loop's rate
+    # at the 0.005 s step: 0.5 x 0.75^2 / 0.005 / 5
+    assert (first.fuzzy, first.k) == (False, pytest.approx(0.5 * 0.75**2 / 0.005 / 5))
     # Ex. 1's u carried over to this hinge's input gain G = gear / inertia: a 0.5 kg rod of
     # 0.5 m about its end, m L^2 / 3, behind gear 2 (the capsule's caps add a little)
     g = 4.0 / second.k
