@@ -966,8 +966,9 @@ class LoopGain:
         return (f"the loop gain of one control period is lambda = {self.value:.3g} > "
                 f"{CHATTER_LOOP_GAIN:g} ({self.plant_text} x |du/d{self.state}|, at x0 with "
                 f"the initial adaptive state): one period of u moves {self.state} by lambda "
-                "times the error the law answers, so each period overshoots and u changes "
-                f"sign every period (chatter){grows}. Shorten the control period below "
+                "times the error the law answers, so each period can overshoot and u change "
+                f"sign every period (chatter; the run's chattering criterion says whether it "
+                f"does){grows}. Shorten the control period below "
                 f"{limit:.3g} s (mujoco.control_period / mujoco.timestep) or lower the last "
                 "step's gains; adaptation raises the gain further during the run")
 
