@@ -282,6 +282,14 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
     touching = contact_warning(plant, x0)
     if touching:
         warnings.append(touching)
+    used = {p.actuator_id for p in plant.plants}
+    for a in range(model.nu):
+        if a in used:
+            continue
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"#{a}"
+        kind = mujoco.mjtTrn(int(model.actuator_trntype[a])).name.removeprefix("mjTRN_")
+        warnings.append(f"actuator {name!r} ({kind.lower()} transmission) drives no listed "
+                        "joint: no controller uses it and its ctrl stays 0 in the run")
     bounds = model_bounds(model, plant.plants[0].joint_id, plant.plants[0].actuator_id)
     others = [(line, w) for line, w in dof_lines(model, bounds, degree)
               if not any(line.startswith(f"joint {name!r} ") for name in listed)]

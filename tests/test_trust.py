@@ -326,3 +326,20 @@ def test_a_warning_about_a_joint_no_controller_sees_is_given_once():
               for name in ("a", "b")}
     assert combined_verdict(joints)["warnings"] == [
         shared, "joint 'a': u of a changes sign", "joint 'b': u of b changes sign"]
+
+
+def test_check_names_an_actuator_no_listed_joint_uses(tmp_path):
+    """dm_control's manipulator: `joints = "actuated"` takes the four arm hinges; its
+    tendon actuator "grasp" drives the fingers, which no controller sees: check says so,
+    and that the arm's damping leaves more error than the sampled loop can remove."""
+    spec = tmp_path / "manipulator.toml"
+    spec.write_text(
+        'name = "manipulator"\nx0 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n'
+        '[simulation]\nduration = 8.0\n[mujoco]\n'
+        'model = "pkg://dm_control/suite/manipulator.xml"\ntimestep = 0.002\n'
+        'joints = "actuated"\n[mujoco.every_joint]\n'
+        'trajectory = { times = [0.0, 2.5, 5.0], positions = [0.0, 0.3, 0.0] }\n')
+    warnings = check_spec(spec).warnings
+    assert any(w.startswith("actuator 'grasp' (tendon transmission) drives no listed joint")
+               for w in warnings)
+    assert any("expected rms error" in w for w in warnings)
