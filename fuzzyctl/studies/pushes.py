@@ -80,7 +80,7 @@ def push_overrides(case: PushCase, impulse: float | str) -> tuple[str, ...]:
     push = (f'{{kind="impulse", entry="dynamics", impulse={impulse}, start={PUSH_TIME!r}, '
             f'body="{case.body}", direction={list(case.direction)!r}}}')
     return (*case.overrides, f"simulation.duration={HORIZON}",
-            f"simulation.disturbances=[{push}]")
+            f"simulation.disturbances=[{push}]", f"verdict.window={TRACKING_WINDOW}")
 
 
 def push_config(case: PushCase, impulse: float) -> ExperimentConfig:
