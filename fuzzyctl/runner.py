@@ -57,11 +57,12 @@ class RunRecord:
 
 
 def rollout(
-    config: ExperimentConfig, *, backend: Backend, controller: Controller = None,
+    config: ExperimentConfig, *, backend: Backend | None = None, controller: Controller = None,
     progress: bool = False, engine: str | None = None,
 ) -> Trajectory:
-    """Simulate ``config`` on ``backend``; returns the trajectory (partial if it diverged,
-    with ``success = False``) instead of raising.
+    """Simulate ``config`` on ``backend`` (default: its own, ``config.default_backend``:
+    analytic when it has an analytic plant, else MuJoCo); returns the trajectory (partial if
+    it diverged, with ``success = False``) instead of raising.
 
     ``controller``: a built-in name, a law of your own (a ``"module:factory"`` spec, or a
     law object: :mod:`fuzzyctl.controllers`); default the experiment's. ``engine``: see
@@ -69,6 +70,7 @@ def rollout(
     one without in Python). ``meta["engine"]`` says which ran, on both backends."""
     if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
+    backend = backend or config.default_backend
     law = config.build_controller(controller)
     check_backend(config, backend)
     meta = {"experiment": config.name, "controller": controller_name(config, controller),

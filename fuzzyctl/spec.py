@@ -63,13 +63,17 @@ def designed_data(name_or_path: str | Path) -> dict[str, Any]:
     return design(read_experiment_data(name_or_path))
 
 
-def load_experiment(name_or_path: str | Path, overrides: tuple[str, ...] = ()) -> ExperimentConfig:
-    """Read, override (``section.key=value``), design and validate an experiment.
+def load_experiment(name_or_path: str | Path,
+                    overrides: str | tuple[str, ...] | list[str] = ()) -> ExperimentConfig:
+    """Read, override (``section.key=value``; one string is one override), design and
+    validate an experiment.
 
     The design follows the overrides, so ``--set`` changes to the model (joint, motor,
     actuator limits) shape the derived controller.
     """
-    data = apply_overrides(read_experiment_data(name_or_path), overrides)
+    if isinstance(overrides, str):
+        overrides = (overrides,)
+    data = apply_overrides(read_experiment_data(name_or_path), tuple(overrides))
     return from_data(ExperimentConfig, design(data))
 
 

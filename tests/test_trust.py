@@ -343,3 +343,11 @@ def test_check_names_an_actuator_no_listed_joint_uses(tmp_path):
     assert any(w.startswith("actuator 'grasp' (tendon transmission) drives no listed joint")
                for w in warnings)
     assert any("expected rms error" in w for w in warnings)
+
+
+def test_the_api_takes_one_override_as_a_string_and_a_config_runs_on_its_own_backend():
+    one = fuzzyctl.load_experiment("ex1_pendulum", "simulation.duration=0.5")
+    assert one.simulation.duration == 0.5
+    assert fuzzyctl.rollout(one).meta["backend"] == "analytic"  # it has an analytic plant
+    spec = fuzzyctl.load_experiment("robots/dmc_pendulum", ["simulation.duration=0.2"])
+    assert fuzzyctl.rollout(spec).meta["backend"] == "mujoco"  # a plant spec: MuJoCo only
