@@ -743,6 +743,11 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
                    help="run at most N of the missing runs, then write the table")
     p.add_argument("--retry-failed", action="store_true",
                    help="rerun the runs recorded as failed (diverged runs are kept)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="add a base override for every run, after the sweep file's own, "
+                   "e.g. simulation.duration=5 (repeatable; the runs' ids follow, so a "
+                   "changed --set never reuses another sweep's records)")
     p.set_defaults(func=cmd_sweep)
     return p
 
@@ -750,7 +755,7 @@ def add_sweep_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``fuzzyctl sweep``: run, then print the counts and where the table is. Exit 1 when
     runs failed (errors); diverged and untracked runs are results, counted on the line."""
-    sweep = load_sweep(args.sweep_file)
+    sweep = load_sweep(args.sweep_file, overrides=tuple(args.overrides))
     print(f"sweep {sweep.name}: {len(sweep.runs)} runs ({', '.join(sweep.controllers)} on "
           f"{sweep.spec.backend}) -> {args.out}")
     result = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,

@@ -495,8 +495,10 @@ def sweep_path(name_or_path: str | os.PathLike) -> Path:
                       f"sweeps: {', '.join(available) or 'none'}")
 
 
-def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any]) -> Sweep:
-    """Read, validate and expand a sweep file (a path, a shipped name, or parsed data).
+def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any], *,
+               overrides: Sequence[str] = ()) -> Sweep:
+    """Read, validate and expand a sweep file (a path, a shipped name, or parsed data);
+    ``overrides`` (``fuzzyctl sweep --set``) are added after the file's own base overrides.
 
     Everything that can be checked without running is checked here: keys of the spec and
     of every axis, the base experiment with the base overrides, the controllers. A bad
@@ -510,6 +512,10 @@ def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any]) -> Sweep:
     else:
         path = sweep_path(name_or_path)
         raw = read_toml(path)  # not UTF-8, too deep, not TOML: one line each
+    if overrides:
+        if isinstance(overrides, str):
+            overrides = (overrides,)
+        raw["overrides"] = [*raw.get("overrides", []), *overrides]
     try:
         spec = from_data(SweepSpec, raw)
     except ConfigError as exc:

@@ -442,3 +442,22 @@ def test_the_cli_pool_flag_reaches_the_executor(tmp_path):
     assert code in (0, 1)  # the limit leaves runs pending
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["executor"]["kind"] == "process-pool"
+
+
+def test_sweep_set_adds_base_overrides_and_changes_the_run_ids(tmp_path, capsys):
+    from fuzzyctl.cli import main
+
+    path = tmp_path / "tiny.toml"
+    path.write_text('name = "tiny"\nexperiment = "ex1_pendulum"\nbackend = "analytic"\n'
+                    'controllers = ["afbc"]\noverrides = ["simulation.duration=4.0"]\n'
+                    '[grid]\n"afbc.steps.1.k" = [3.0, 5.0]\n')
+    plain = load_sweep(path)
+    shorter = load_sweep(path, overrides=("simulation.duration=0.5",))
+    assert shorter.spec.overrides[-1] == "simulation.duration=0.5"
+    assert {r.id for r in plain.runs}.isdisjoint(r.id for r in shorter.runs)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "0",
+                 "--set", "simulation.duration=0.5"]) == 0
+    rows = read_table(tmp_path / "out" / "sweep.csv")
+    assert [float(r["t_end"]) for r in rows] == [0.5, 0.5]
+    assert all(r["status"] == "untracked" for r in rows)  # 0.5 s: too short to judge
+    assert "not judged" in rows[0]["error"]
