@@ -95,7 +95,9 @@ __all__ = [
 #: Start method of the local worker processes (see the module docstring).
 START_METHOD = "spawn"
 #: ok: tracked (the verdict's success); untracked: reached its horizon but the verdict
-#: failed (a joint on its limit, a fallen pole...); diverged: stopped early; failed: an error.
+#: failed (a joint on its limit, a fallen pole...) or did not judge it (too short);
+#: diverged: stopped early; failed: an error. The table's ``verdict`` column has the
+#: verdict's own status (tracked, failed, not judged).
 STATUSES = ("ok", "untracked", "diverged", "failed")
 
 
@@ -680,8 +682,8 @@ def table_rows(sweep: Sweep, records: Mapping[str, dict]) -> list[dict]:
             row |= {"status": "pending", "error": ""}
         else:
             metrics = record.get("metrics") or {}
-            row |= {"status": record["status"], "error": record.get("error", ""),
-                    "wall_time_s": record.get("wall_time_s")}
+            row |= {"status": record["status"], "verdict": metrics.get("status"),
+                    "error": record.get("error", ""), "wall_time_s": record.get("wall_time_s")}
             row |= {m: metrics.get(m) for m in METRICS} | {
                 m: v for m, v in totals(metrics).items() if m in METRICS}
             joints = metrics.get("joints") or {}

@@ -63,7 +63,7 @@ METRICS = ("iae", "iae_sum", "max_error_after_transient", "max_control", "t_end"
 JOINT_METRICS = ("iae", "max_control", "tracked")
 #: The table's columns before the axis columns, and after them.
 FIXED_COLUMNS = ("run", "id", "controller")
-RESULT_COLUMNS = ("status", "error", *METRICS, "wall_time_s")
+RESULT_COLUMNS = ("status", "verdict", "error", *METRICS, "wall_time_s")
 _RESERVED = {*FIXED_COLUMNS, *RESULT_COLUMNS}  # no axis may take a column's name
 
 

@@ -460,4 +460,5 @@ def test_sweep_set_adds_base_overrides_and_changes_the_run_ids(tmp_path, capsys)
     rows = read_table(tmp_path / "out" / "sweep.csv")
     assert [float(r["t_end"]) for r in rows] == [0.5, 0.5]
     assert all(r["status"] == "untracked" for r in rows)  # 0.5 s: too short to judge
+    assert [r["verdict"] for r in rows] == ["not judged"] * 2  # the verdict's own status
     assert "not judged" in rows[0]["error"]
