@@ -35,6 +35,8 @@ from fuzzyctl.verdict import actuator_ctrl_limits
 
 DEMAND_SAMPLES = 241
 """Reference samples (evenly over the horizon) at which the demand is evaluated."""
+SINGULAR_CONDITION = 1e10
+"""H_LL with a larger condition number cannot steer the listed joints independently."""
 AUTHORITY_MARGIN = 0.8
 """``fuzzyctl check`` warns when the reference needs more than this share of the
 command range the actuator gives: the rest is what the feedback has to correct errors."""
@@ -144,7 +146,7 @@ def reference_demand(model: mujoco.MjModel, plants: Sequence[Any],
             mujoco.mj_solveM(model, data, solved, np.ascontiguousarray(columns.T))
             h = solved[:, dofs].T  # h[row joint, column actuator]
             gains[k] = np.diag(h)
-            if abs(np.linalg.det(h)) > 1e-12 * max(1.0, float(np.max(np.abs(h)))) ** n:
+            if np.linalg.cond(h) < SINGULAR_CONDITION:
                 needed[k] = np.linalg.solve(h, np.array([d[2] for d in derivs]) - drift)
                 hold[k] = np.linalg.solve(h, -rest)
     out = []

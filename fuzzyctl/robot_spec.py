@@ -103,6 +103,7 @@ from fuzzyctl.sim.analytic import SimulationSettings, reference_order, whole_ste
 from fuzzyctl.sim.callback import callbacks_suspended
 from fuzzyctl.verdict import (
     CHATTER_AMPLITUDE,
+    CHATTER_AUTHORITY_FLOOR,
     TRACKING_FRACTION,
     actuator_ctrl_limits,
     model_bounds,
@@ -139,6 +140,8 @@ DESIGN_LOOP_GAIN = 0.5
 and phi at its largest, 2 (:func:`scaled_step`): at a typical phi of 1.5 about 0.3, and
 thetahat can grow by sqrt(2) before a period overshoots (:data:`CHATTER_LOOP_GAIN`)."""
 ACTUATING_STEP = 1
+"""The step whose output drives the joint's acceleration (u without a motor, the torque
+alpha_2 with one): the one carried over to the joint's input gain."""
 LOOP_SEPARATION = 5.0
 """The inner (z_2) loop's rate over the outer (z_1) loop's, k_1 (:func:`outer_gain`)."""
 MAX_OUTER_GAIN = 40.0
@@ -151,8 +154,6 @@ FEEDFORWARD = True
 """Derived designs add y_m' to alpha_1 = -k_1 z_1 (x_2 = q' is exact kinematics, so the
 reference's speed is known; the paper drops it, open point 8): without it a joint lags a
 moving reference by about y_m' / k_1, a quarter of a minimum-jerk move's swing."""
-"""The step whose output drives the joint's acceleration (u without a motor, the torque
-alpha_2 with one): the one carried over to the joint's input gain."""
 
 CHATTER_LOOP_GAIN = 1.0
 """``fuzzyctl check`` warns when the loop gain of one control period (:func:`loop_gain`)
@@ -1048,15 +1049,18 @@ def noise_warning(name: str, moved: float, demand: JointDemand) -> str | None:
     amplitude share of the largest command the reference needs: the command will be
     made of noise (``chattering``). Without a motor only (with one, u is a voltage and the
     demand a torque)."""
-    if demand.needed is None or not demand.needed > 0:
+    limits = [abs(v) for lim in demand.limits.values() for v in lim]
+    floor = CHATTER_AUTHORITY_FLOOR * min(limits) if limits else 0.0
+    scale = max(demand.needed or 0.0, demand.hold or 0.0, floor)
+    if not moved > 0 or (scale > 0 and moved <= CHATTER_AMPLITUDE * scale):
         return None
-    if moved <= CHATTER_AMPLITUDE * demand.needed:
-        return None
-    return (f"{name}each measurement noise sample moves u by about {moved:.3g}, "
-            f"{100 * moved / demand.needed:.0f} % of the largest command the reference "
-            f"needs ({demand.needed:.3g}): the command will switch with the noise (the "
-            f"verdict's chattering fails above {100 * CHATTER_AMPLITUDE:.0f} % of max |u|); "
-            "lower simulation.noise_variance, or filter the output, or lower k_1")
+    share = f"{100 * moved / scale:.0f} %" if scale > 0 else "all"
+    return (f"{name}each measurement noise sample moves u by about {moved:.3g}, {share} of "
+            f"the command's scale ({scale:.3g}: the largest the reference needs, at least "
+            f"{100 * CHATTER_AUTHORITY_FLOOR:.0f} % of the actuator's limit): the command "
+            f"will switch with the noise (the verdict's chattering fails above "
+            f"{100 * CHATTER_AMPLITUDE:.0f} %); lower simulation.noise_variance, or filter "
+            "the output, or lower k_1")
 
 
 TYPICAL_PHI = 1.5

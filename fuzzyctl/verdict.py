@@ -15,7 +15,7 @@ Criteria (each reported with the time ``t`` at which it first failed):
 ======================  ===============================================================
 criterion               fails when
 ======================  ===============================================================
-``non_finite``          a state (x, or any qpos) is NaN or inf
+``non_finite``          a state (x, or any qpos), u or an adapted parameter is NaN or inf
 ``stopped_early``       the run stopped before its horizon (``traj.success`` False), at
                         its last sample; a hard stop that names its criterion in
                         ``traj.meta["stop"]`` ({criterion, t, detail}) is reported as that
@@ -463,13 +463,18 @@ def control_effort(traj: Trajectory) -> tuple[float, float]:
     """(max |u|, integral of u^2 dt); NaN counted as 0 (no command), inf as the largest
     float."""
     u = np.nan_to_num(np.asarray(traj.u, dtype=float), nan=0.0)
-    return (float(np.max(np.abs(u))) if len(u) else 0.0), trapezoid(u * u, traj.t)
+    with np.errstate(over="ignore"):
+        return (float(np.max(np.abs(u))) if len(u) else 0.0), trapezoid(u * u, traj.t)
 
 
 TRACKING_FRACTION = 0.25
 """``lost_tracking`` fails when, after the transient, the rms tracking error exceeds this
 share of the reference's own rms variation: a quarter of the signal missed is not tracking
 (the paper's runs stay under 15 %). Only for a reference that moves."""
+REGULATION_SCALE = 1e-3
+"""A reference whose rms swing is below this (rad, m) holds still: its run is judged
+against the initial error (at least this) instead, so a joint that never reaches a fixed
+target fails too."""
 DEFAULT_TRANSIENT = 1.0
 """The transient (s) of a run whose trajectory carries no derived one (``meta["judging"]``:
 :func:`fuzzyctl.judging.judging`), e.g. an episode recorded outside the runner."""
@@ -486,6 +491,10 @@ CHATTER_AMPLITUDE = 0.05
 """... with the part of u faster than :data:`CHATTER_SMOOTHING` (rms of u less its moving
 average) above this share of the command's largest |u| over the window: a command made of
 switching, not a smooth one with a small dither (on an oversized actuator too)."""
+CHATTER_AUTHORITY_FLOOR = 0.1
+"""... where |u| counts as at least this share of the actuator's authority (half its tightest
+limit): a dither of a thousandth of what the actuator gives is not switching, whatever the
+command's own size."""
 CHATTER_SMOOTHING = 0.02
 """The moving average (s) whose residual is the switching part of u (at least 3 samples)."""
 COMMAND_GROWTH = 3.0
@@ -553,19 +562,24 @@ def _judging(traj: Trajectory, transient: float | None) -> tuple[float, float, d
 
 def _tracking_criterion(traj: Trajectory, late: np.ndarray, transient: float,
                         fraction: float) -> dict[str, Any] | None:
-    """rms(e) over t >= transient against ``fraction`` of rms(y_m - mean y_m)."""
+    """rms(e) over t >= transient against ``fraction`` of rms(y_m - mean y_m); for a
+    reference that (nearly) holds still, against ``fraction`` of the larger of the initial
+    error and :data:`REGULATION_SCALE`: a regulation run must settle too."""
     y_m = np.asarray(traj.y_m, dtype=float)[late]
     swing = float(np.sqrt(np.mean((y_m - y_m.mean()) ** 2)))
-    if not swing > 1e-9:
-        return None  # regulation: the bounds judge it
-    e = np.asarray(traj.error, dtype=float)[late]
-    rms = float(np.sqrt(np.mean(e * e)))
-    if not rms > fraction * swing:
+    e = np.asarray(traj.error, dtype=float)
+    rms = float(np.sqrt(np.mean(e[late] ** 2)))
+    if swing >= REGULATION_SCALE:
+        scale, what = swing, f"the reference's rms swing {swing:.3g}"
+    else:
+        scale = max(abs(float(e[0])), REGULATION_SCALE) if len(e) else REGULATION_SCALE
+        what = (f"the larger of the initial error and {REGULATION_SCALE:g} ({scale:.3g}: a "
+                "reference that holds still)")
+    if not rms > fraction * scale:
         return None
     return _failure("lost_tracking", float(traj.t[late][0]),
                     f"rms error after t = {transient:g} s is {rms:.3g}, "
-                    f"{100 * rms / swing:.0f} % of the reference's rms swing {swing:.3g} "
-                    f"(more than {100 * fraction:.0f} %)")
+                    f"{100 * rms / scale:.0f} % of {what} (more than {100 * fraction:.0f} %)")
 
 
 def _authority(limits: list[tuple[str, float, float]], u: np.ndarray) -> float:
@@ -604,27 +618,30 @@ def _actuation_criteria(traj: Trajectory, late: np.ndarray, limits: list, th: Ma
     rate = chattering_hz(_window(traj, late))
     finite = np.abs(u[np.isfinite(u)])
     largest = float(np.max(finite)) if finite.size else 0.0
-    amplitude = switching_amplitude(u, _step(t)) / largest if largest > 0 else 0.0
+    authority = _authority(limits, u)
+    scale = max(largest, CHATTER_AUTHORITY_FLOOR * authority)
+    amplitude = switching_amplitude(u, _step(t)) / scale if scale > 0 else 0.0
     figures |= {"judged_chattering_hz": rate, "switching_amplitude": amplitude}
     if rate > th["chatter_rate"] / period and amplitude > th["chatter_amplitude"]:
         failed.append(_failure(
             "chattering", start, f"u changes sign {rate:.3g} times per second (the control "
             f"rate is {1 / period:.4g}/s) and its part faster than {CHATTER_SMOOTHING:g} s "
-            f"is {100 * amplitude:.0f} % of its largest |u| ({largest:.3g}): a switching "
+            f"is {100 * amplitude:.0f} % of its largest |u| ({scale:.3g}): a switching "
             "command (a gain too high for the sampling, or measurement noise through the "
             "law's gain), not a smooth one"))
-    authority = _authority(limits, u)
     thirds = t >= start + 2 * (float(t[-1]) - start) / 3
     mag = np.abs(np.nan_to_num(u, nan=0.0))
     early, last = (float(np.max(mag[~thirds])) if np.any(~thirds) else 0.0,
                    float(np.max(mag[thirds])) if np.any(thirds) else 0.0)
+    demand_grows = _reference_activity(traj, late, thirds)
     if early > 0 and last > th["command_growth"] * early and (
-            last > th["chatter_amplitude"] * authority):
+            last > th["chatter_amplitude"] * authority) and not demand_grows:
         k = int(np.flatnonzero(thirds)[0])
         failed.append(_failure(
             "growing_command", float(t[k]), f"max |u| grows from {early:.3g} (t < "
-            f"{t[k]:.3g} s) to {last:.3g} over the last third of the run (more than "
-            f"{th['command_growth']:g} x): the loop winds up"))
+            f"{t[k]:.3g} s) to {last:.3g} over the last third of the judged window (more "
+            f"than {th['command_growth']:g} x) while the reference asks no more: the loop "
+            "winds up"))
     signals = _adapted_magnitudes(np.asarray(traj.adaptive, dtype=float)[late],
                                   traj.meta.get("law"))
     if signals and np.any(thirds):
@@ -647,6 +664,23 @@ def _actuation_criteria(traj: Trajectory, late: np.ndarray, limits: list, th: Ma
 #: Laws whose adapted entries are each a magnitude (the AFBC's psi_i, thetahat_i: bounds
 #: that sigma-modification holds), judged one by one by ``adaptation_growing``.
 MAGNITUDE_LAWS = ("AdaptiveFuzzyBackstepping", "DecentralisedAFBC")
+
+
+def _reference_activity(traj: Trajectory, late: np.ndarray, thirds: np.ndarray) -> bool:
+    """Whether the reference asks more in the window's last third than before it: its
+    speed or acceleration envelope (finite differences of y_m) grows by more than half.
+    Then a growing command follows the reference (a late move), not a winding loop."""
+    t = traj.t[late]
+    y = np.asarray(traj.y_m, dtype=float)[late]
+    if len(t) < 3 or not np.any(thirds) or np.all(thirds):
+        return False
+    speed = np.abs(np.gradient(y, t))
+    accel = np.abs(np.gradient(np.gradient(y, t), t))
+    for v in (speed, accel):
+        before, after = float(np.max(v[~thirds])), float(np.max(v[thirds]))
+        if after > 1.5 * before + 1e-12:
+            return True
+    return False
 
 
 def _adapted_magnitudes(adaptive: np.ndarray, law: Any) -> list[tuple[str, np.ndarray]]:
@@ -708,10 +742,15 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
         bad = ~np.all(np.isfinite(traj.x), axis=1)
         if qpos is not None:
             bad |= ~np.all(np.isfinite(qpos), axis=1)
-        k = _first(bad)
+        u_bad = ~np.isfinite(np.asarray(traj.u, dtype=float))
+        adaptive = np.asarray(traj.adaptive, dtype=float)
+        a_bad = (~np.all(np.isfinite(adaptive), axis=1) if adaptive.ndim == 2
+                 and len(adaptive) == len(t) else np.zeros(len(t), dtype=bool))
+        k = _first(bad | u_bad | a_bad)
         if k is not None:
-            failed.append(_failure("non_finite", t[k], "state " + np.array2string(
-                np.asarray(traj.x[k]), precision=4)))
+            what = ("state " + np.array2string(np.asarray(traj.x[k]), precision=4)
+                    if bad[k] else f"u = {traj.u[k]}" if u_bad[k] else "an adapted parameter")
+            failed.append(_failure("non_finite", t[k], f"{what} is not finite"))
     if not traj.success:
         stop = traj.meta.get("stop")
         if isinstance(stop, Mapping) and {"criterion", "t"} <= set(stop):

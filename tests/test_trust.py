@@ -351,3 +351,48 @@ def test_the_api_takes_one_override_as_a_string_and_a_config_runs_on_its_own_bac
     assert fuzzyctl.rollout(one).meta["backend"] == "analytic"  # it has an analytic plant
     spec = fuzzyctl.load_experiment("robots/dmc_pendulum", ["simulation.duration=0.2"])
     assert fuzzyctl.rollout(spec).meta["backend"] == "mujoco"  # a plant spec: MuJoCo only
+
+
+def test_review_cases_a_late_move_a_fixed_target_round_off_and_nan():
+    """Cases a review found: a command that grows because the reference only moves late
+    is not winding up; a joint that never reaches a fixed target has not tracked; a
+    round-off dither on a large actuator is not chattering; a NaN command is non_finite."""
+    hold_then_move = lambda t: np.where(t < 4.0, 0.0, np.sin(np.clip(t - 4.0, 0, None)))  # noqa: E731
+    late = _run(lambda t: 0.01 + np.gradient(np.gradient(hold_then_move(t), t), t),
+                bounds=ACTUATOR)
+    late.y_m = hold_then_move(late.t)
+    late.x[:, 0] = late.y_m
+    assert "growing_command" not in _criteria(late)
+    fixed = _run(lambda t: 0.0 * t)
+    fixed.y_m = np.full(len(fixed.t), 0.5)
+    assert _criteria(fixed) == {"lost_tracking"}
+    tiny = _run(lambda t: 1e-12 * np.where(np.arange(len(t)) % 2, 1.0, -1.0),
+                bounds=ACTUATOR)
+    assert "chattering" not in _criteria(tiny)
+    nan = _run(lambda t: np.where(t > 3.0, np.nan, 0.1))
+    assert "non_finite" in _criteria(nan)
+
+
+def test_the_demand_of_heavy_decoupled_joints_is_defined_however_many(tmp_path):
+    """Four identical hinges of 2000 kg m^2 (input gain 5e-4 each): H_LL is diagonal and
+    well conditioned, though its determinant is 6e-14; each joint needs I q'' by hand."""
+    bodies = "".join(
+        f'<body name="b{j}" pos="{j} 0 0"><joint name="j{j}" type="hinge" axis="0 0 1"/>'
+        '<inertial pos="0 0 0" mass="1" diaginertia="2000 2000 2000"/></body>'
+        for j in range(4))
+    motors = "".join(f'<motor name="m{j}" joint="j{j}"/>' for j in range(4))
+    (tmp_path / "heavy.xml").write_text(
+        f'<mujoco><option gravity="0 0 0" timestep="0.002"/><worldbody>{bodies}'
+        f"</worldbody><actuator>{motors}</actuator></mujoco>")
+    joints = "".join(
+        f'[[mujoco.joints]]\nname = "j{j}"\nactuator = "m{j}"\n'
+        'trajectory = { times = [0.0, 2.0], positions = [0.0, 1.0] }\n' for j in range(4))
+    (tmp_path / "heavy.toml").write_text(
+        'name = "heavy"\nx0 = [0, 0, 0, 0, 0, 0, 0, 0]\n[simulation]\nduration = 3.0\n'
+        '[mujoco]\nmodel = "heavy.xml"\ntimestep = 0.002\n' + joints)
+    cfg = fuzzyctl.load_experiment(tmp_path / "heavy.toml")
+    plant = validate_mujoco(cfg)
+    demands = reference_demand(plant.model, plant.plants, cfg.references, 3.0)
+    # minimum jerk over 1 rad in 2 s peaks at 5.77 / 4 rad/s^2: 2000 x that
+    assert [d.needed for d in demands] == pytest.approx([2000 * 5.7735 / 4] * 4, rel=1e-3)
+    assert demands[0].gain_high == pytest.approx(1 / 2000)

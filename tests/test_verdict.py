@@ -159,12 +159,13 @@ H = 0.01
 
 def _traj(duration: float = 10.0, *, x1=None, u=None, success: bool = True,
           message: str = "completed", meta: dict | None = None, **physics) -> Trajectory:
+    """A run whose reference is x_1 itself (no tracking error: the other criteria alone)."""
     t = np.arange(round(duration / H) + 1) * H
     x = np.zeros((len(t), 2))
     if x1 is not None:
         x[:, 0] = x1(t)
     u_values = np.full(len(t), 0.5) if u is None else u(t)
-    return Trajectory(t=t, x=x, y=x[:, 0].copy(), y_m=np.zeros(len(t)), u=u_values,
+    return Trajectory(t=t, x=x, y=x[:, 0].copy(), y_m=x[:, 0].copy(), u=u_values,
                       z=np.zeros((len(t), 2)), adaptive=np.zeros((len(t), 1)),
                       success=success, message=message,
                       meta={"duration": duration} | (meta or {}), **physics)
@@ -496,5 +497,11 @@ def test_a_run_that_lags_far_behind_the_reference_has_lost_tracking():
     short.meta["judging"] = {"window": 5.0}
     m = compute_metrics(short, transient=5.0)
     assert (m["status"], m["success"], m["failed"]) == ("not judged", False, [])
-    # regulation (a constant reference) is left to the bounds
+    # regulation (a constant reference) is judged against the initial error: a joint on
+    # its target tracks, one that never reaches it does not
     assert compute_metrics(_traj(x1=lambda t: 0.3 + 0 * t), transient=5.0)["success"] is True
+    stuck = _traj(x1=lambda t: 0 * t)
+    stuck.y_m = np.full(len(stuck.t), 0.5)
+    m = compute_metrics(stuck, transient=5.0)
+    assert [f["criterion"] for f in m["failed"]] == ["lost_tracking"]
+    assert "100 % of the larger of the initial error" in m["failed"][0]["detail"]
