@@ -331,9 +331,9 @@ class Scaling:
         if demand is None:
             return cls(1.0, 0.0, period)
         gain = max(abs(demand.gain_low), abs(demand.gain_high))
-        limits = [abs(v) for lim in demand.limits.values() for v in lim]
+        limits = [abs(v) for lim in demand.limits.values() for v in lim if v != 0]
         return cls(gain if gain > 0 else 1.0, demand.needed or 0.0, period,
-                   min(limits) if limits else None)
+                   min(limits) if limits else None)  # a one-sided range: its open side
 
 
 def scaled_step(step: Mapping[str, Any], scaling: Scaling) -> dict[str, Any]:
@@ -1049,7 +1049,7 @@ def noise_warning(name: str, moved: float, demand: JointDemand) -> str | None:
     amplitude share of the largest command the reference needs: the command will be
     made of noise (``chattering``). Without a motor only (with one, u is a voltage and the
     demand a torque)."""
-    limits = [abs(v) for lim in demand.limits.values() for v in lim]
+    limits = [abs(v) for lim in demand.limits.values() for v in lim if v != 0]
     floor = CHATTER_AUTHORITY_FLOOR * min(limits) if limits else 0.0
     scale = max(demand.needed or 0.0, demand.hold or 0.0, floor)
     if not moved > 0 or (scale > 0 and moved <= CHATTER_AMPLITUDE * scale):

@@ -396,3 +396,11 @@ def test_the_demand_of_heavy_decoupled_joints_is_defined_however_many(tmp_path):
     # minimum jerk over 1 rad in 2 s peaks at 5.77 / 4 rad/s^2: 2000 x that
     assert [d.needed for d in demands] == pytest.approx([2000 * 5.7735 / 4] * 4, rel=1e-3)
     assert demands[0].gain_high == pytest.approx(1 / 2000)
+
+
+def test_a_one_sided_actuator_still_sizes_the_robust_term():
+    from fuzzyctl.demand import JointDemand
+    one_sided = JointDemand("j", "m", 10.0, 10.0, 0.4, 0.2, 1.0, 0.0,
+                            {"ctrlrange": (0.0, 2.0)}, 0.2)
+    step = scaled_step(EX1_STEPS[1], Scaling.of(one_sided, 1e-3))
+    assert step["theta_nominal"] == pytest.approx(1.5 * 0.4 / 1.2, rel=1e-5)  # not 0
