@@ -53,9 +53,11 @@ def writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
     written in it; nothing is left behind by the check.
 
     Raises:
-        ResultsError: ``path`` (or a parent) is a file, or the folder is not writable; the
-            message names ``what`` (the option it came from).
+        ResultsError: ``path`` is empty, ``path`` (or a parent) is a file, or the folder is
+            not writable; the message names ``what`` (the option it came from).
     """
+    if isinstance(path, str) and not path.strip():
+        raise ResultsError(f"{what} is empty; give a folder (it is created if missing)")
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)

@@ -30,8 +30,9 @@ INCOMPLETE = "INCOMPLETE"
 
 
 def safe_name(text: str) -> str:
-    """A file-name-safe version of ``text``."""
-    return _SAFE.sub("-", text).strip("-") or "run"
+    """A file-name-safe version of ``text``: one path part, never ``.``, ``..`` or hidden
+    (leading and trailing dots and dashes go)."""
+    return _SAFE.sub("-", text).strip("-.") or "run"
 
 
 def _now() -> str:

@@ -409,3 +409,17 @@ def test_trajectory_load_names_a_missing_array(tmp_path):
     np.savez(path, header=np.array("{}"), t=np.zeros(2))
     with pytest.raises(ResultsError, match=r"not a readable trajectory .*no x, y, y_m"):
         Trajectory.load(path)
+
+
+@pytest.mark.parametrize("name", ["..", ".", "../escape", ".hidden"])
+def test_an_experiment_name_never_writes_outside_out(tmp_path, name):
+    """Issue 21: a name of dots wrote the run folder outside --out (or dropped a level)."""
+    from fuzzyctl.results import new_run_dir
+
+    out = tmp_path / "out"
+    run_dir = new_run_dir(out, name, "label")
+    assert run_dir.parent.parent == out and not run_dir.parent.name.startswith(".")
+
+
+def test_an_empty_out_is_refused(capsys):
+    refused(capsys, ["run", "ex1_pendulum", "--out", ""], r"--out is empty; give a folder")
