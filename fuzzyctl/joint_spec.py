@@ -51,6 +51,7 @@ from fuzzyctl.robot_spec import (
     SpecReport,
     actuator_limits,
     afbc_is_complete,
+    bound_text,
     check_input_gain,
     completed_afbc,
     contact_warning,
@@ -230,7 +231,7 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
                      f"{c['inertia']:.3g}")
         x1 = model_bounds(model, jid, p.actuator_id, motor=p.motor is not None,
                           held=[q.joint_id for q in plant.plants])["x1"]
-        lines.append(f"  verdict bounds of q: [{_bound(x1['low'])}, {_bound(x1['high'])}] "
+        lines.append(f"  verdict bounds of q: [{bound_text(x1['low'])}, {bound_text(x1['high'])}] "
                      f"{unit} ({x1['source']})")
         lines.append(f"  demand: {demand.describe()}")
         if sigma > 0:
@@ -299,10 +300,6 @@ def check_joints(path: Path, name: str, config: ExperimentConfig, raw: Mapping[s
     warnings += [w for _, w in others if w]
     lines.append(f"ok: run it with `fuzzyctl run {name} --backend mujoco`")
     return SpecReport(path, config, model_path(mj.model), tuple(lines), tuple(warnings))
-
-
-def _bound(value: float | None) -> str:
-    return "unbounded" if value is None else f"{value:.4g}"
 
 
 def _describe(path: Any) -> str:

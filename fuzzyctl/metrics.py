@@ -8,9 +8,9 @@ import numpy as np
 
 from fuzzyctl.trajectory import Trajectory
 from fuzzyctl.verdict import (
-    DEFAULT_TRANSIENT,
     combined_verdict,
     joint_view,
+    judged_transient,
     trapezoid,
     verdict,
 )
@@ -74,16 +74,6 @@ def compute_metrics(
         "transient": float(transient),
         "sample_period": float(sample_period),
     } | {key: judged[key] for key in VERDICT_FIELDS + JUDGED_FIELDS}
-
-
-def judged_transient(traj: Trajectory, transient: float | None) -> float:
-    """``transient``, else the run's derived one, else the verdict's default."""
-    if transient is not None:
-        return float(transient)
-    judging = traj.meta.get("judging")
-    if isinstance(judging, dict) and "transient" in judging:
-        return float(judging["transient"])
-    return DEFAULT_TRANSIENT
 
 
 def _joint_metrics(traj: Trajectory, *, transient: float | None, sample_period: float

@@ -748,7 +748,7 @@ def check_spec(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str
         f"x_{j + 1} {r.describe()}" for j, r in enumerate(ranges)))
     bounds = model_bounds(model, plant.joint, plant.actuator, motor=plant.motor is not None)
     x1 = bounds["x1"]
-    lines.append(f"verdict bounds of x_1: [{_bound(x1['low'])}, {_bound(x1['high'])}] "
+    lines.append(f"verdict bounds of x_1: [{bound_text(x1['low'])}, {bound_text(x1['high'])}] "
                  f"{pos_unit} ({x1['source']}); angles in the model file are in "
                  f"{'degrees' if degree else 'radians'}")
     others = dof_lines(model, bounds, degree)
@@ -785,7 +785,8 @@ def check_spec(path: Path, name: str, config: ExperimentConfig, raw: Mapping[str
     return SpecReport(path, config, model_path(mj.model), tuple(lines), tuple(warnings))
 
 
-def _bound(value: float | None) -> str:
+def bound_text(value: float | None) -> str:
+    """A bound for messages: the number, or "unbounded" for None."""
     return "unbounded" if value is None else f"{value:.4g}"
 
 
@@ -933,11 +934,11 @@ def _range_warnings(config: ExperimentConfig, plant: MujocoPlant, bounds: Mappin
     high = math.inf if x1["high"] is None else x1["high"]
     if not low <= x0 <= high:
         out.append(f"x0[0] = {x0:g} is outside the verdict's bounds of x_1 "
-                   f"[{_bound(x1['low'])}, {_bound(x1['high'])}] ({x1['source']}): the run "
+                   f"[{bound_text(x1['low'])}, {bound_text(x1['high'])}] ({x1['source']}): the run "
                    "fails at t = 0")
     if y.min() < low or y.max() > high:
         out.append(f"the reference spans [{y.min():.3g}, {y.max():.3g}], beyond the "
-                   f"verdict's bounds of x_1 [{_bound(x1['low'])}, {_bound(x1['high'])}] "
+                   f"verdict's bounds of x_1 [{bound_text(x1['low'])}, {bound_text(x1['high'])}] "
                    f"({x1['source']}): tracking it fails the run")
     return out
 

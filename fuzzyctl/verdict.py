@@ -546,13 +546,24 @@ class VerdictConfig:
                 if k not in ("transient", "window")}
 
 
+def _meta_judging(traj: Trajectory) -> Mapping[str, Any]:
+    judging = traj.meta.get("judging")
+    return judging if isinstance(judging, Mapping) else {}
+
+
+def judged_transient(traj: Trajectory, transient: float | None = None) -> float:
+    """``transient``, else the run's derived one (``meta["judging"]``), else
+    :data:`DEFAULT_TRANSIENT`."""
+    if transient is not None:
+        return float(transient)
+    return float(_meta_judging(traj).get("transient", DEFAULT_TRANSIENT))
+
+
 def _judging(traj: Trajectory, transient: float | None) -> tuple[float, float, dict, float]:
     """(transient, window, thresholds, control period) of ``traj``: its
     ``meta["judging"]`` where given, else the defaults."""
-    judging = traj.meta.get("judging")
-    judging = judging if isinstance(judging, Mapping) else {}
-    if transient is None:
-        transient = float(judging.get("transient", DEFAULT_TRANSIENT))
+    judging = _meta_judging(traj)
+    transient = judged_transient(traj, transient)
     window = float(judging.get("window", MIN_WINDOW))
     thresholds = VerdictConfig().thresholds() | dict(judging.get("thresholds") or {})
     period = judging.get("control_period")
