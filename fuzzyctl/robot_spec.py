@@ -1125,10 +1125,11 @@ def demand_warning(demand: JointDemand) -> str | None:
     if demand.feasible is False:
         return (f"joint {demand.joint!r}: the reference needs |u| up to {demand.needed:.4g} "
                 f"at t = {demand.needed_t:.3g} s, {100 * demand.share:.0f} % of what actuator "
-                f"{demand.actuator!r} gives (more than {100 * AUTHORITY_MARGIN:.0f} %): it "
-                "will saturate and lose the reference; slow the reference (the trajectory's "
-                "times, mujoco.reference_speed) or give the actuator more (its gear, "
-                "ctrlrange, forcerange)")
+                f"{demand.actuator!r} gives (more than {100 * AUTHORITY_MARGIN:.0f} %): "
+                + ("it will saturate and lose the reference" if demand.share > 1 else
+                   "little is left to correct errors, it may saturate")
+                + "; slow the reference (the trajectory's times, mujoco.reference_speed) or "
+                "give the actuator more (its gear, ctrlrange, forcerange)")
     return None
 
 
