@@ -2,7 +2,7 @@
 # under results/) and `make test`. Each builds the virtual environment it needs:
 # `reproduce` the runtime lock only (what `pip install fuzzyctl` needs to run), `test` the
 # runtime lock and the dev lock (pytest, ruff, python-control and scipy for the benchmarks
-# and the LQR example, dask for distributed sweeps, Gymnasium for fuzzyctl.gym_env).
+# and the LQR example, dask for distributed sweeps, Gymnasium for fuzzyctl.envs.gym).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -34,7 +34,7 @@ reproduce: $(STAMP)
 
 # The warm-up compiles numba's kernels on every core first (skipped when already warm).
 test: $(DEV_STAMP)
-	MUJOCO_GL=egl $(BIN)/python -m fuzzyctl.warmup --engines analytic,compiled,callback
+	MUJOCO_GL=egl $(BIN)/python -m fuzzyctl.studies.warmup --engines analytic,compiled,callback
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q
 	$(BIN)/ruff check $(RUFF_PATHS)
 

@@ -260,9 +260,9 @@ def analytic(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
 def analytic_one(label, name, model_name, phi, quick, repeats) -> dict:
     import control
 
+    from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.runner import compiled_model
     from fuzzyctl.sim.analytic import simulate
-    from fuzzyctl.spec import load_experiment
 
     cfg = load_experiment(name)
     # noise off on both sides: python-control's continuous solver cannot take a sampled
@@ -365,8 +365,8 @@ def mujoco_loop(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
 
 
 def mujoco_one(label, name, controller, quick, repeats) -> dict:
+    from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.runner import compiled_model, rollout_mujoco
-    from fuzzyctl.spec import load_experiment
 
     cfg = load_experiment(name)
     law = cfg.build_controller(controller)
@@ -419,7 +419,7 @@ def shipped_sweep():
     ``engine = "auto"`` (older spelling; every law now runs on the compiled engine), with
     engine "compiled" and a note saying so."""
     from fuzzyctl.errors import ConfigError
-    from fuzzyctl.sweep import load_sweep
+    from fuzzyctl.sweep.spec import load_sweep
 
     try:
         return load_sweep(SWEEP_FILE), None
@@ -434,9 +434,9 @@ def shipped_sweep():
 
 
 def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], None]) -> dict:
+    from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.runner import compiled_model
-    from fuzzyctl.spec import load_experiment
-    from fuzzyctl.sweep import run_sweep
+    from fuzzyctl.sweep.run import run_sweep
 
     sweep, note = shipped_sweep()
     limit = 12 if quick else None
@@ -527,7 +527,7 @@ _COLD_CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
 import dataclasses
-from fuzzyctl.spec import load_experiment
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.sim.analytic import simulate
 from fuzzyctl.runner import rollout_mujoco
 sys.path.insert(0, sys.argv[1])
@@ -569,7 +569,7 @@ print(json.dumps({"import_s": t1 - t0, "runs_s": time.perf_counter() - t1,
 _WARM_CHILD = r"""
 import time
 t0 = time.perf_counter()
-from fuzzyctl.spec import load_experiment
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.runner import rollout_mujoco
 t1 = time.perf_counter()
 cfg = load_experiment("ex1_pendulum")
@@ -644,18 +644,18 @@ import json, os, sys, tempfile, time
 from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
-from fuzzyctl.render import render_video
+from fuzzyctl.outputs.render import render_video
 p = json.loads(sys.argv[1])
 try:  # a real 20 s cart-pole run (Ex. 1 on MuJoCo)
-    from fuzzyctl.spec import load_experiment
-    from fuzzyctl.mujoco_plant import configured_model
+    from fuzzyctl.config.spec import load_experiment
+    from fuzzyctl.plants.mujoco.plant import configured_model
     from fuzzyctl.runner import rollout
     cfg = load_experiment("ex1_pendulum")
     traj = rollout(cfg, backend="mujoco")  # the default engine
     model, joint, source = configured_model(cfg.mujoco), cfg.mujoco.joint, "ex1_pendulum"
 except Exception as error:  # the API moved: a synthetic swing of the same length
-    from fuzzyctl.models import load_model
-    from fuzzyctl.trajectory import Trajectory
+    from fuzzyctl.plants.mujoco.models import load_model
+    from fuzzyctl.sim.trajectory import Trajectory
     t = np.arange(2001) * 0.01
     x1 = 0.4 * np.exp(-t / 5) * np.cos(2 * t)
     x = np.stack([x1, np.gradient(x1, 0.01)], axis=1)
@@ -681,7 +681,7 @@ print(json.dumps({"seconds": seconds, "same_mp4": same, "source": source,
 
 
 def bench_video(quick: bool = False, workers: int | None = None) -> dict:
-    """A 20 s video (fuzzyctl.render.render_video, default look) rendered in one process
+    """A 20 s video (fuzzyctl.outputs.render.render_video, default look) rendered in one process
     (workers=1) and split over ``workers`` processes (default: every CPU), interleaved;
     and, in its own process, with Mesa's llvmpipe held to one thread (LP_NUM_THREADS=1:
     the renderer on one core). Ratios of the best times."""
@@ -702,7 +702,7 @@ def bench_video(quick: bool = False, workers: int | None = None) -> dict:
     best = {k: min(v) for k, v in main_run["seconds"].items()}
     one_core_s = min(one_core["seconds"]["1"])
     return {
-        "what": "fuzzyctl.render.render_video of a cart-pole run (ghost, overlay, plot), "
+        "what": "fuzzyctl.outputs.render.render_video of a cart-pole run (ghost, overlay, plot), "
                 "H.264 encoded, wall time from call to file",
         "trajectory": main_run["source"], "video_seconds": main_run["duration"],
         **params, "frames_height": height + 2 * round(3 * height / 16), "workers": workers,

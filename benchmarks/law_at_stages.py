@@ -21,9 +21,9 @@ import time
 
 import numpy as np
 
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.runner import rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.spec import load_experiment
 
 CASES = (
     ("Ex. 1 cart-pole", "ex1_pendulum", 0.01, ()),

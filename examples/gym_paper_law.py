@@ -19,7 +19,7 @@ import argparse
 import gymnasium as gym
 
 import fuzzyctl
-import fuzzyctl.gym_env  # registers the ids: fuzzyctl/Ex1Pendulum-v0, ...
+import fuzzyctl.envs.gym  # registers the ids: fuzzyctl/Ex1Pendulum-v0, ...
 
 
 def main() -> None:
@@ -29,7 +29,7 @@ def main() -> None:
                         help="a shipped experiment with a [mujoco] table")
     args = parser.parse_args()
     overrides = (f"simulation.duration={3.0 if args.quick else 20.0}",)
-    env = gym.make(fuzzyctl.gym_env.env_id(args.experiment), overrides=overrides)
+    env = gym.make(fuzzyctl.envs.gym.env_id(args.experiment), overrides=overrides)
     config = env.unwrapped.config
     law = config.build_controller("afbc")
     n, period = law.order, env.unwrapped.period

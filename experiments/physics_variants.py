@@ -14,7 +14,7 @@ import argparse
 import sys
 
 from fuzzyctl.studies.physics import QUICK_HORIZON, format_physics_table, write_physics_table
-from fuzzyctl.sweep import POOLS
+from fuzzyctl.sweep.spec import POOLS
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,7 +17,7 @@ Names are imported on first use (PEP 562), so ``import fuzzyctl`` loads neither 
 numba and changes no environment variable. To render videos from your own script, select
 MuJoCo's off-screen backend before anything imports ``mujoco`` (``MUJOCO_GL=egl`` in the
 environment, or :func:`fuzzyctl.ensure_gl_backend` first); the ``fuzzyctl`` command and
-:mod:`fuzzyctl.render` do it themselves.
+:mod:`fuzzyctl.outputs.render` do it themselves.
 """
 
 from __future__ import annotations
@@ -28,17 +28,17 @@ from typing import Any
 __version__ = "0.1.0"
 
 #: Every public name, by the module that defines it (each documented there). A name that is
-#: also a submodule's (``fuzzyctl.verdict``, ``fuzzyctl.mujoco_plant``) is left out: importing
-#: the submodule would replace it. The verdict comes with :func:`compute_metrics`.
+#: also a subpackage's (``fuzzyctl.config``, ``fuzzyctl.sweep``) is left out: importing the
+#: subpackage would replace it. The verdict comes with :func:`compute_metrics`.
 _EXPORTS = {
     # experiments and plant specs
-    "load_experiment": "fuzzyctl.spec",
-    "available_experiments": "fuzzyctl.experiment",
-    "experiments_dir": "fuzzyctl.experiment",
-    "ExperimentConfig": "fuzzyctl.experiment",
-    "check_spec": "fuzzyctl.spec",
-    "available_models": "fuzzyctl.models",
-    "load_model": "fuzzyctl.models",
+    "load_experiment": "fuzzyctl.config.spec",
+    "available_experiments": "fuzzyctl.config.experiment",
+    "experiments_dir": "fuzzyctl.config.experiment",
+    "ExperimentConfig": "fuzzyctl.config.experiment",
+    "check_spec": "fuzzyctl.config.spec",
+    "available_models": "fuzzyctl.plants.mujoco.models",
+    "load_model": "fuzzyctl.plants.mujoco.models",
     # running: a config end to end, or its pieces
     "run_experiment": "fuzzyctl.runner",
     "RunRecord": "fuzzyctl.runner",
@@ -50,9 +50,9 @@ _EXPORTS = {
     "SimulationSettings": "fuzzyctl.sim.analytic",
     "simulate_mujoco": "fuzzyctl.sim.mujoco",
     "MujocoSettings": "fuzzyctl.sim.mujoco",
-    "run_sweep": "fuzzyctl.sweep",
-    "tune": "fuzzyctl.tuning",
-    "RobustnessSet": "fuzzyctl.tuning",
+    "run_sweep": "fuzzyctl.sweep.run",
+    "tune": "fuzzyctl.studies.tuning",
+    "RobustnessSet": "fuzzyctl.studies.tuning",
     # control laws
     "CONTROLLERS": "fuzzyctl.laws",
     "ControlLaw": "fuzzyctl.laws.protocol",
@@ -62,27 +62,27 @@ _EXPORTS = {
     "IdealBackstepping": "fuzzyctl.laws.ideal",
     "CompiledLaw": "fuzzyctl.laws.kernel",
     # Gymnasium (the gym extra)
-    "FuzzyctlEnv": "fuzzyctl.gym_env",
+    "FuzzyctlEnv": "fuzzyctl.envs.gym",
     "SineSum": "fuzzyctl.core.reference",
     # results
-    "Trajectory": "fuzzyctl.trajectory",
-    "compute_metrics": "fuzzyctl.metrics",
-    "model_bounds": "fuzzyctl.verdict",
-    "plot_paper_figure": "fuzzyctl.plots",
-    "plot_comparison": "fuzzyctl.plots",
-    "plot_survival": "fuzzyctl.plots",
-    "save_figure": "fuzzyctl.plots",
-    "render_video": "fuzzyctl.render",
-    "render_frames": "fuzzyctl.render",
-    "ensure_gl_backend": "fuzzyctl.gl",
+    "Trajectory": "fuzzyctl.sim.trajectory",
+    "compute_metrics": "fuzzyctl.analysis.metrics",
+    "model_bounds": "fuzzyctl.plants.mujoco.bounds",
+    "plot_paper_figure": "fuzzyctl.outputs.plots",
+    "plot_comparison": "fuzzyctl.outputs.plots",
+    "plot_survival": "fuzzyctl.outputs.plots",
+    "save_figure": "fuzzyctl.outputs.plots",
+    "render_video": "fuzzyctl.outputs.render",
+    "render_frames": "fuzzyctl.outputs.render",
+    "ensure_gl_backend": "fuzzyctl.outputs.gl",
     # saved runs: read back, data out, side by side, replay, the report
-    "load_run": "fuzzyctl.results",
-    "SavedRun": "fuzzyctl.results",
-    "write_trajectory": "fuzzyctl.export",
-    "trajectory_columns": "fuzzyctl.export",
-    "compare_runs": "fuzzyctl.compare",
-    "view_run": "fuzzyctl.viewer",
-    "write_report": "fuzzyctl.report",
+    "load_run": "fuzzyctl.outputs.results",
+    "SavedRun": "fuzzyctl.outputs.results",
+    "write_trajectory": "fuzzyctl.outputs.export",
+    "trajectory_columns": "fuzzyctl.outputs.export",
+    "compare_runs": "fuzzyctl.outputs.compare",
+    "view_run": "fuzzyctl.outputs.viewer",
+    "write_report": "fuzzyctl.outputs.report",
     # errors
     "FuzzyctlError": "fuzzyctl.errors",
     "ConfigError": "fuzzyctl.errors",

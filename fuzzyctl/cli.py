@@ -2,7 +2,7 @@
 tune.
 
 Every subcommand has ``--help``. Runs write ``results/<experiment>/<run-id>/`` (see
-:mod:`fuzzyctl.results`); ``reproduce`` is what the README's main command runs.
+:mod:`fuzzyctl.outputs.results`); ``reproduce`` is what the README's main command runs.
 
 ``-q`` silences progress (bars and log lines) and keeps each command's result lines;
 ``-v`` adds detail (a run's engine, settings and files). Both, like ``--debug``, go before
@@ -24,10 +24,10 @@ import time
 import traceback
 from pathlib import Path
 
+from fuzzyctl.core.progress import set_quiet
 from fuzzyctl.errors import FuzzyctlError
-from fuzzyctl.gl import RenderingUnavailableError, ensure_gl_backend
 from fuzzyctl.laws import CONTROLLERS
-from fuzzyctl.progress import set_quiet
+from fuzzyctl.outputs.gl import RenderingUnavailableError, ensure_gl_backend
 
 # The command renders videos: choose MuJoCo's off-screen backend before mujoco is imported.
 with contextlib.suppress(RenderingUnavailableError):
@@ -178,10 +178,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--once", action="store_true", help="play once instead of looping")
     p.set_defaults(func=cmd_view)
 
-    from fuzzyctl.sweep import add_sweep_parser
+    from fuzzyctl.sweep.run import add_sweep_parser
 
     add_sweep_parser(sub)  # `fuzzyctl sweep FILE ...`; sets its own func
-    from fuzzyctl.tuning import add_tune_parser
+    from fuzzyctl.studies.tuning import add_tune_parser
 
     add_tune_parser(sub)  # `fuzzyctl tune SPEC ...`; sets its own func (Optuna: lazily)
     return parser
@@ -198,9 +198,13 @@ def _video_options(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from fuzzyctl.experiment import available_experiments, experiments_dir, read_experiment_data
-    from fuzzyctl.models import available_models
-    from fuzzyctl.spec import load_experiment
+    from fuzzyctl.config.experiment import (
+        available_experiments,
+        experiments_dir,
+        read_experiment_data,
+    )
+    from fuzzyctl.config.spec import load_experiment
+    from fuzzyctl.plants.mujoco.models import available_models
 
     print("experiments:")
     for name in available_experiments():
@@ -215,8 +219,8 @@ def cmd_list(args: argparse.Namespace) -> int:
             name = f"robots/{path.stem}"
             description = read_experiment_data(path).get("description", "")
             print(f"  {name:22s} [mujoco] {description}")
-    from fuzzyctl.config import read_toml
-    from fuzzyctl.sweep_spec import sweeps_dir
+    from fuzzyctl.config.toml import read_toml
+    from fuzzyctl.sweep.spec import sweeps_dir
 
     sweeps = sorted(sweeps_dir().glob("*.toml"))
     if sweeps:
@@ -231,9 +235,9 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from fuzzyctl.metrics import numbers_text
+    from fuzzyctl.analysis.metrics import numbers_text
+    from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.runner import run_experiment, with_cli_settings
-    from fuzzyctl.spec import load_experiment
 
     overrides = tuple(args.overrides) + ((f"verdict.transient={args.transient}",)
                                          if args.transient is not None else ())
@@ -275,15 +279,15 @@ def engine_text(meta: dict) -> str:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from fuzzyctl.spec import check_spec
+    from fuzzyctl.config.spec import check_spec
 
     print(check_spec(args.experiment, tuple(args.overrides)).text())
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from fuzzyctl.io import writable_dir
-    from fuzzyctl.reproduce import reproduce_all
+    from fuzzyctl.core.io import writable_dir
+    from fuzzyctl.studies.reproduce import reproduce_all
 
     writable_dir(args.out)  # before anything runs
     started = time.perf_counter()
@@ -294,7 +298,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from fuzzyctl.reproduce import render_run
+    from fuzzyctl.studies.reproduce import render_run
 
     path = render_run(args.run_dir, fps=args.fps, width=args.width, height=args.height,
                       output=args.output)
@@ -303,7 +307,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from fuzzyctl.compare import compare_runs
+    from fuzzyctl.outputs.compare import compare_runs
 
     result = compare_runs(args.runs, out=args.out, title=args.title)
     print(result.text, end="")
@@ -312,7 +316,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from fuzzyctl.viewer import view_run
+    from fuzzyctl.outputs.viewer import view_run
 
     view_run(args.run_dir, speed=args.speed, loop=not args.once)
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from fuzzyctl.trajectory import Trajectory
+    from fuzzyctl.sim.trajectory import Trajectory
 
 
 class FuzzyctlError(Exception):

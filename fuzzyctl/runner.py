@@ -13,37 +13,33 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from fuzzyctl import controllers
-from fuzzyctl.config import to_data
-from fuzzyctl.controllers import Controller
-from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.export import write_trajectory
-from fuzzyctl.io import write_json
-from fuzzyctl.judging import judging
-from fuzzyctl.laws.protocol import ControlLaw
-from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.model_cache import (  # noqa: F401 (compiled_model, clear_model_cache: API)
+from fuzzyctl.analysis.judging import judging
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.analysis.units import Units, analytic_units, mujoco_units
+from fuzzyctl.config.experiment import ExperimentConfig
+from fuzzyctl.config.model_cache import (  # noqa: F401 (compiled_model, clear_model_cache: API)
     cached_model,
     clear_model_cache,
     compiled_model,
     mujoco_plant,
     mujoco_table,
 )
-from fuzzyctl.provenance import run_metadata
-from fuzzyctl.results import run_folder
+from fuzzyctl.config.spec import check_run
+from fuzzyctl.core.data import to_data
+from fuzzyctl.core.io import write_json
+from fuzzyctl.errors import ConfigError, DivergenceError
+from fuzzyctl.laws import controllers
+from fuzzyctl.laws.controllers import Controller
+from fuzzyctl.laws.protocol import ControlLaw
+from fuzzyctl.outputs.export import write_trajectory
+from fuzzyctl.outputs.provenance import run_metadata
+from fuzzyctl.outputs.results import run_folder
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.sim.mujoco import MujocoSettings, StepObserver, simulate_mujoco
-from fuzzyctl.spec import check_run
-from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.units import Units, analytic_units, mujoco_units
+from fuzzyctl.sim.mujoco import ENGINES, MujocoSettings, StepObserver, simulate_mujoco
+from fuzzyctl.sim.trajectory import Trajectory
 
 Backend = Literal["analytic", "mujoco"]
 BACKENDS = ("analytic", "mujoco")
-#: MuJoCo engines (:mod:`fuzzyctl.sim.mujoco`): the compiled loop ("compiled"), or the
-#: controller inside mjcb_control ("callback"): the same numbers. None: compiled where it
-#: can run; the trajectory's meta["engine"] says which ran.
-ENGINES = ("compiled", "callback")
 
 
 @dataclass
@@ -65,8 +61,9 @@ def rollout(
     it diverged, with ``success = False``) instead of raising.
 
     ``controller``: a built-in name, a law of your own (a ``"module:factory"`` spec, or a
-    law object: :mod:`fuzzyctl.controllers`); default the experiment's. ``engine``: see
-    :data:`ENGINES` (MuJoCo only; the analytic backend runs a law with a kernel compiled,
+    law object: :mod:`fuzzyctl.laws.controllers`); default the experiment's. ``engine``: see
+    :data:`fuzzyctl.sim.mujoco.ENGINES` (MuJoCo only; the analytic backend runs a law with a kernel
+    compiled,
     one without in Python). ``meta["engine"]`` says which ran, on both backends."""
     if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
@@ -107,7 +104,7 @@ def controller_name(config: ExperimentConfig, controller: Controller = None) -> 
 
 
 def run_units(config: ExperimentConfig, backend: str) -> Units:
-    """The units of the run's output, control and other joints (:mod:`fuzzyctl.units`)."""
+    """The units of the run's output, control and other joints (:mod:`fuzzyctl.analysis.units`)."""
     if backend == "analytic":
         return analytic_units(config.plant)
     mj = mujoco_table(config)
@@ -136,9 +133,9 @@ def run_experiment(
     """Run, then write ``out/<experiment>/<run-id>/`` with every artefact of the run.
 
     Everything that can be checked before the run is checked before its folder exists
-    (:func:`fuzzyctl.spec.check_run`, the video's ``fps``, ``width`` and ``height``,
+    (:func:`fuzzyctl.config.spec.check_run`, the video's ``fps``, ``width`` and ``height``,
     then the output folder); the folder is marked incomplete until its manifest is written
-    (:func:`fuzzyctl.results.run_folder`). Besides the trajectory (``trajectory.npz``) the
+    (:func:`fuzzyctl.outputs.results.run_folder`). Besides the trajectory (``trajectory.npz``) the
     folder holds it as ``trajectory.csv`` (and ``.parquet`` when pyarrow is installed).
     ``controller``: as for :func:`rollout` (a law object is recorded by its class name:
     such a run cannot be run again from its folder alone).
@@ -149,7 +146,7 @@ def run_experiment(
     check_run(config, backend, law)
     video = video and backend == "mujoco"
     if video:
-        from fuzzyctl.render import check_video_options
+        from fuzzyctl.outputs.render import check_video_options
 
         check_video_options(fps=fps, width=width, height=height)
     label = f"{backend}-{controllers.label(controller or config.controller)}-seed" \
@@ -178,8 +175,8 @@ def run_experiment(
         write_json(run_dir / "metrics.json", metrics)
         files += _write_plots(run_dir, config, controllers.label(name), traj, metrics)
         if video and len(traj) > 1:
-            from fuzzyctl.mujoco_plant import configured_model
-            from fuzzyctl.render import render_video
+            from fuzzyctl.outputs.render import render_video
+            from fuzzyctl.plants.mujoco.plant import configured_model
 
             joint = (config.mujoco.joints[0].name if config.multi else config.mujoco.joint)
             render_video(traj, configured_model(config.mujoco), joint=joint,
@@ -195,8 +192,13 @@ def _write_plots(run_dir: Path, config: ExperimentConfig, controller: str,
                  traj: Trajectory, metrics: dict) -> list[str]:
     """response.png (and .svg), titled with the verdict when the run did not track (a
     multi-joint run: one row per joint)."""
-    from fuzzyctl.plots import figure_files, plot_joints, plot_paper_figure, save_figure
-    from fuzzyctl.studies.figures import adaptive_panels
+    from fuzzyctl.outputs.plots import (
+        adaptive_panels,
+        figure_files,
+        plot_joints,
+        plot_paper_figure,
+        save_figure,
+    )
 
     if traj.joints is not None:
         status = "" if metrics["success"] else f" — {metrics['summary']}"

@@ -16,7 +16,7 @@
   N = 20, so the joint torque is 20 ctrl; the motor torque is limited to +-2 N m
   (forcerange: MuJoCo clamps the actuator force, here the motor torque, before the gear),
   i.e. +-40 N m at the joint. A spec with a Python DC motor writes the motor
-  torque x_3 to ctrl (see fuzzyctl.mujoco_plant).
+  torque x_3 to ctrl (see fuzzyctl.plants.mujoco.plant).
 
   Contacts: no moving geom collides (contype = conaffinity = 0).
 -->

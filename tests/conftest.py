@@ -5,7 +5,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from fuzzyctl.gl import ensure_gl_backend
+from fuzzyctl.outputs.gl import ensure_gl_backend
 
 ensure_gl_backend()
 

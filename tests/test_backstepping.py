@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from reference.afbc import ReferenceAFBC
 
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.core import taylor
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, DisturbanceBound, StepDesign
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.spec import load_experiment
 
 ONE = GaussianMemberships(centres=(0.0,), widths=(1.0,))  # a single rule: xi = 1
 

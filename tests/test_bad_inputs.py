@@ -21,9 +21,9 @@ import pytest
 
 from fuzzyctl.cli import main
 from fuzzyctl.errors import ModelError, ResultsError
-from fuzzyctl.mujoco_plant import MujocoPlant
-from fuzzyctl.results import INCOMPLETE
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.outputs.results import INCOMPLETE
+from fuzzyctl.plants.mujoco.plant import MujocoPlant
+from fuzzyctl.sim.trajectory import Trajectory
 
 
 def refused(capsys: pytest.CaptureFixture[str], argv: list[str], pattern: str) -> str:
@@ -320,12 +320,12 @@ def test_ctrl_c_says_interrupted_exits_130_and_leaves_the_folder_marked(tmp_path
 
 def test_ctrl_c_in_a_sweep_leaves_its_folder_marked(capsys, tmp_path, sweep_file,
                                                     monkeypatch):
-    import fuzzyctl.sweep
+    import fuzzyctl.sweep.run
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(fuzzyctl.sweep, "execute", interrupted)
+    monkeypatch.setattr(fuzzyctl.sweep.run, "execute", interrupted)
     out = tmp_path / "sweep"
     assert main(["sweep", str(sweep_file), "--out", str(out), "--workers", "0"]) == 130
     assert capsys.readouterr().err == "fuzzyctl: interrupted\n"
@@ -414,7 +414,7 @@ def test_trajectory_load_names_a_missing_array(tmp_path):
 @pytest.mark.parametrize("name", ["..", ".", "../escape", ".hidden"])
 def test_an_experiment_name_never_writes_outside_out(tmp_path, name):
     """Issue 21: a name of dots wrote the run folder outside --out (or dropped a level)."""
-    from fuzzyctl.results import new_run_dir
+    from fuzzyctl.outputs.results import new_run_dir
 
     out = tmp_path / "out"
     run_dir = new_run_dir(out, name, "label")

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.spec import load_experiment
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.studies.baselines import baselines_table, run_controller, with_payload
 
 

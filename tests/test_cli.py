@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fuzzyctl.cli import main
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 
 def test_help_explains_every_subcommand(capsys):
@@ -129,7 +129,7 @@ def test_reproduce_quick_makes_every_promised_artefact(tmp_path, capsys):
 
 
 def test_reproduce_keeps_the_previous_summaries(tmp_path):
-    from fuzzyctl.reproduce import keep_previous
+    from fuzzyctl.studies.reproduce import keep_previous
 
     (tmp_path / "paper").mkdir()
     (tmp_path / "paper" / "fig3.png").write_bytes(b"old")
@@ -147,7 +147,7 @@ def test_a_run_that_breaks_midway_is_one_line_and_its_folder_stays_marked(
     the reason, and render refuses it."""
     import fuzzyctl.runner as runner
     from fuzzyctl.errors import ResultsError
-    from fuzzyctl.results import require_complete
+    from fuzzyctl.outputs.results import require_complete
 
     def broken_rollout(*args, **kwargs):
         raise RuntimeError("boom")
@@ -168,16 +168,16 @@ def test_a_run_that_breaks_midway_is_one_line_and_its_folder_stays_marked(
 def test_a_completed_run_that_did_not_track_is_no_success(tmp_path, capsys, monkeypatch):
     """The verdict, not "completed", decides metrics.json's and the manifest's success, the
     printed line and the exit status."""
-    import fuzzyctl.metrics
+    import fuzzyctl.analysis.metrics
 
-    real = fuzzyctl.metrics.verdict
+    real = fuzzyctl.analysis.metrics.verdict
 
     def did_not_track(traj, *args, **kwargs):
         return real(traj, *args, **kwargs) | {
             "success": False, "status": "failed",
             "summary": "failed: on_limit at t = 0.500 s", "warnings": ["a warning"]}
 
-    monkeypatch.setattr(fuzzyctl.metrics, "verdict", did_not_track)
+    monkeypatch.setattr(fuzzyctl.analysis.metrics, "verdict", did_not_track)
     assert main(["run", "ex2_regulation", "--duration", "1", "--out", str(tmp_path)]) == 1
     out = capsys.readouterr().out
     assert "ex2_regulation: failed: on_limit at t = 0.500 s (completed)" in out
@@ -190,8 +190,8 @@ def test_a_completed_run_that_did_not_track_is_no_success(tmp_path, capsys, monk
 
 
 def test_seed_sets_the_noise_and_the_iafc_initial_parameters():
+    from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.runner import with_cli_settings
-    from fuzzyctl.spec import load_experiment
 
     cfg = with_cli_settings(load_experiment("ex1_pendulum"), seed=3)
     assert cfg.simulation.seed == 3 and cfg.iafc.seed == 3

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.sim.analytic import SimulationSettings, simulate
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 # The largest steps at which the paper's gains stay bounded with the output noise (the
 # printed 0.01 s diverges for Ex. 2 and 3; see the IAE table), noise held 0.01 s as printed.

@@ -2,10 +2,11 @@
 
 import pytest
 
-from fuzzyctl.config import apply_overrides, from_data, parse_override, to_data
+from fuzzyctl.config.experiment import ExperimentConfig, available_experiments, read_experiment_data
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.config.toml import apply_overrides, parse_override
+from fuzzyctl.core.data import from_data, to_data
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import ExperimentConfig, available_experiments, read_experiment_data
-from fuzzyctl.spec import load_experiment
 
 
 @pytest.mark.parametrize("name", available_experiments())

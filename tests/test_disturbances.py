@@ -12,9 +12,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from fuzzyctl.config.spec import check_run, load_experiment
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.models import model_path
 from fuzzyctl.plants.analytic import CartPole
+from fuzzyctl.plants.mujoco.models import model_path
 from fuzzyctl.runner import rollout, rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
 from fuzzyctl.sim.disturbance import (
@@ -27,8 +28,7 @@ from fuzzyctl.sim.disturbance import (
     pack,
     total,
 )
-from fuzzyctl.spec import check_run, load_experiment
-from fuzzyctl.sweep_spec import load_sweep
+from fuzzyctl.sweep.spec import load_sweep
 
 H = 0.01
 STEPS = 40_000  # samples for the statistics: 4 sigma of a mean is 0.02 std

@@ -65,7 +65,8 @@ def test_every_export_is_the_object_of_its_module():
         p.name for p in (ROOT / "fuzzyctl").iterdir() if p.is_dir()}
     assert sorted(set(fuzzyctl.__all__) & submodules) == []
     # what the CLI runs (fuzzyctl/cli.py's cmd_run, cmd_list, cmd_check)
-    from fuzzyctl import runner, spec
+    from fuzzyctl import runner
+    from fuzzyctl.config import spec
 
     assert fuzzyctl.run_experiment is runner.run_experiment
     assert fuzzyctl.load_experiment is spec.load_experiment

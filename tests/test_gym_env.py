@@ -1,4 +1,4 @@
-"""The Gymnasium environment (fuzzyctl.gym_env): Gymnasium's own checker, the observation
+"""The Gymnasium environment (fuzzyctl.envs.gym): Gymnasium's own checker, the observation
 against hand-computed values, rewards that add up to minus the IAE, stops, the control
 limit, rendering, and the paper's law through the environment giving the run's IAE."""
 
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import fuzzyctl.gym_env as gym_env
+import fuzzyctl.envs.gym as gym_env
+from fuzzyctl.analysis.metrics import compute_metrics
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.metrics import compute_metrics
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = ("simulation.duration=0.5",)

@@ -10,11 +10,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.spec import check_run, check_spec, load_experiment
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.laws.decentralised import DecentralisedAFBC
-from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.runner import compiled_model, rollout
-from fuzzyctl.spec import check_run, check_spec, load_experiment
 
 ARM = textwrap.dedent("""\
     <mujoco><compiler angle="radian"/><option timestep="0.002"/>
@@ -161,7 +161,7 @@ def test_the_shipped_robots_stay_bounded_with_a_verdict_per_joint(spec, duration
 
 
 def test_a_multi_joint_run_writes_per_joint_metrics_plots_and_a_video(tmp_path):
-    from fuzzyctl.io import read_json
+    from fuzzyctl.core.io import read_json
     from fuzzyctl.runner import run_experiment
 
     cfg = load_experiment("robots/two_link_arm", ("simulation.duration=0.5",))

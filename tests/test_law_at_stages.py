@@ -21,15 +21,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from fuzzyctl.config import from_data, to_data
+from fuzzyctl.config.experiment import ExperimentConfig
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.core.data import from_data, to_data
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.protocol import LawWrapper
 from fuzzyctl.runner import mujoco_plant, mujoco_settings, rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
 from fuzzyctl.sim.mujoco import simulate_mujoco
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.sweep_spec import load_sweep
+from fuzzyctl.sweep.spec import load_sweep
 
 DURATION = 2.0
 C = (0.0, 0.5, 0.5, 1.0)  # classical RK4's stage offsets

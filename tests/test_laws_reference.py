@@ -23,13 +23,13 @@ from reference.iafc import ReferenceIAFC
 from reference.ideal import ReferenceIdeal
 from reference.plants import reference_plant
 
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.core import taylor
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, DisturbanceBound, StepDesign
 from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
 from fuzzyctl.laws.ideal import IdealBackstepping
 from fuzzyctl.plants.analytic import CartPole, OneLinkArm, SecondOrderSystem
-from fuzzyctl.spec import load_experiment
 
 # Library and reference compute the same real numbers along different floating-point paths
 # (factorised vs rule-grid ||xi||^2, compiled vs numpy jets): values agree to a few ulp

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ModelError
-from fuzzyctl.models import (
+from fuzzyctl.plants.analytic import CartPole, OneLinkArm
+from fuzzyctl.plants.mujoco.models import (
     actuator_id,
     available_models,
     joint_id,
@@ -20,7 +21,6 @@ from fuzzyctl.models import (
     load_spec,
     model_path,
 )
-from fuzzyctl.plants.analytic import CartPole, OneLinkArm
 
 RTOL = 1e-12
 ATOL = 1e-12

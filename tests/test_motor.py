@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.models import actuator_id, joint_id, load_model, load_spec
 from fuzzyctl.plants.analytic import OneLinkArm
 from fuzzyctl.plants.motor import DCMotor, add_dcmotor
+from fuzzyctl.plants.mujoco.models import actuator_id, joint_id, load_model, load_spec
 
 X0 = (0.4, 0.2, -0.2)  # Example 3's x(0) = (q, q', tau)
 STEPS = 2000
@@ -248,7 +248,7 @@ def test_a_drive_delivers_at_most_its_voltage_and_torque_by_hand():
 def _limited_arm(integrator: str):
     import dataclasses
 
-    from fuzzyctl.spec import load_experiment
+    from fuzzyctl.config.spec import load_experiment
 
     cfg = load_experiment("ex3_arm_tracking", ("simulation.noise_variance=0.0",))
     motor = dataclasses.replace(cfg.mujoco.motor, voltage_limit=40.0, torque_limit=6.0)
@@ -262,7 +262,7 @@ def test_the_arm_with_a_limited_drive_saturates_in_the_motor_state(integrator):
     measures) stays within +-6 N m, every step follows a hand integration of the motor
     with the voltage clipped (RK4: each stage torque clipped too), the law's u is not
     clipped, both engines give the same run, and the verdict counts the saturation."""
-    from fuzzyctl.metrics import compute_metrics
+    from fuzzyctl.analysis.metrics import compute_metrics
     from fuzzyctl.runner import rollout_mujoco
 
     cfg = _limited_arm(integrator)
@@ -304,8 +304,8 @@ def test_the_arm_with_a_limited_drive_saturates_in_the_motor_state(integrator):
 def test_the_motor_state_stays_inside_the_actuators_force_range():
     """The geared arm's motor (forcerange +-2 N m at the motor shaft): x_3, the torque the
     law measures, never exceeds what MuJoCo applies."""
+    from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.runner import rollout_mujoco
-    from fuzzyctl.spec import load_experiment
 
     cfg = load_experiment("robots/geared_arm", ("simulation.duration=3.0",))
     traj = rollout_mujoco(cfg, cfg.build_controller())

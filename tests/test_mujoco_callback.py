@@ -17,17 +17,17 @@ import mujoco
 import numpy as np
 import pytest
 
-import fuzzyctl.mujoco_plant
+import fuzzyctl.plants.mujoco.plant
 import fuzzyctl.runner
+from fuzzyctl.config.experiment import ExperimentConfig
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.errors import DivergenceError, ModelError
-from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.protocol import LawOutput, LawWrapper
-from fuzzyctl.models import load_model
 from fuzzyctl.plants.motor import DCMotor
+from fuzzyctl.plants.mujoco.callback import control_callback
+from fuzzyctl.plants.mujoco.models import load_model
 from fuzzyctl.runner import rollout_mujoco as _rollout_mujoco
-from fuzzyctl.sim.callback import control_callback
 from fuzzyctl.sim.mujoco import CallbackNotCalledError
-from fuzzyctl.spec import load_experiment
 
 # These tests protect the controller inside mjcb_control: the callback engine.
 rollout_mujoco = functools.partial(_rollout_mujoco, engine="callback")
@@ -248,13 +248,13 @@ def test_law_runs_once_per_control_period_with_rk4_stages():
 
 def test_our_code_compiles_only_with_no_callback_installed(monkeypatch):
     seen = []
-    real = fuzzyctl.mujoco_plant.compile_spec  # every compile of a run's model (model_cache)
+    real = fuzzyctl.plants.mujoco.plant.compile_spec  # every compile of a run's model (model_cache)
 
     def spy(spec):
         seen.append(mujoco.get_mjcb_control())
         return real(spec)
 
-    monkeypatch.setattr(fuzzyctl.mujoco_plant, "compile_spec", spy)
+    monkeypatch.setattr(fuzzyctl.plants.mujoco.plant, "compile_spec", spy)
     fuzzyctl.runner.clear_model_cache()  # a rollout compiles its model once per process
     with control_callback(Sentinel()):  # even inside somebody else's callback context
         rollout_mujoco(_cartpole(), _cartpole().build_controller(), duration=0.1)

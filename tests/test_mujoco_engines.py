@@ -16,15 +16,15 @@ import mujoco
 import numpy as np
 import pytest
 
+from fuzzyctl.config.experiment import ExperimentConfig
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.afbc import DisturbanceBound
 from fuzzyctl.laws.protocol import LawOutput
-from fuzzyctl.models import load_model
+from fuzzyctl.plants.mujoco.callback import control_callback
+from fuzzyctl.plants.mujoco.models import load_model
 from fuzzyctl.runner import compiled_model, rollout_mujoco
 from fuzzyctl.sim import mujoco as engines
-from fuzzyctl.sim.callback import control_callback
-from fuzzyctl.spec import load_experiment
 
 DURATION = 2.0
 ARRAYS = ("t", "x", "y", "y_m", "u", "z", "adaptive", "qpos", "contacts", "limits",
@@ -246,8 +246,8 @@ def test_runner_engines_give_the_same_trajectory():
 
 
 def test_a_sweep_run_records_the_same_numbers_on_both_engines():
-    from fuzzyctl.experiment import read_experiment_data
-    from fuzzyctl.sweep import execute_run
+    from fuzzyctl.config.experiment import read_experiment_data
+    from fuzzyctl.sweep.run import execute_run
 
     payload = {"id": "x", "experiment_data": read_experiment_data("ex1_pendulum"),
                "backend": "mujoco", "controller": "afbc", "transient": 0.5,
@@ -279,7 +279,7 @@ def test_the_same_source_runs_as_plain_python_for_debugging():
 
     script = (
         "import json, numpy as np\n"
-        "from fuzzyctl.spec import load_experiment\n"
+        "from fuzzyctl.config.spec import load_experiment\n"
         "from fuzzyctl.sim.analytic import simulate\n"
         "from fuzzyctl.runner import rollout_mujoco\n"
         "c = load_experiment('ex1_pendulum', ('simulation.duration=0.2',))\n"
@@ -305,9 +305,9 @@ def test_the_same_source_runs_as_plain_python_for_debugging():
 def test_a_joint_leaving_the_model_bounds_stops_both_engines_where_it_left():
     """A hard stop on qpos outside the bounds (here a 1 cm rail for the cart): both engines
     stop after the step that left them, at the sample an unbounded run first exceeds it."""
+    from fuzzyctl.plants.mujoco.bounds import model_bounds
     from fuzzyctl.runner import mujoco_plant, mujoco_settings
     from fuzzyctl.sim.mujoco import simulate_mujoco
-    from fuzzyctl.verdict import model_bounds
 
     cfg = load_experiment("ex1_pendulum")
     plant = mujoco_plant(cfg)
@@ -327,7 +327,7 @@ def test_a_joint_leaving_the_model_bounds_stops_both_engines_where_it_left():
     _same_partial(*errors)
     assert len(errors[0].trajectory) == first  # samples 0..first-1; x at `first` left
     np.testing.assert_array_equal(errors[0].trajectory.x, free.x[:first])
-    from fuzzyctl.metrics import compute_metrics
+    from fuzzyctl.analysis.metrics import compute_metrics
 
     stop = errors[0].trajectory.meta["stop"]
     assert stop["criterion"] == "outside_bounds" and stop["t"] == pytest.approx(first * 0.01)

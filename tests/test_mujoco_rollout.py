@@ -29,17 +29,17 @@ import mujoco
 import numpy as np
 import pytest
 
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.experiment import ExperimentConfig
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.errors import ConfigError, DivergenceError, ModelError
-from fuzzyctl.experiment import ExperimentConfig
 from fuzzyctl.laws.protocol import LawOutput
-from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.models import load_model, load_spec
-from fuzzyctl.mujoco_plant import MujocoPlant
 from fuzzyctl.plants.motor import DCMotor, add_dcmotor
+from fuzzyctl.plants.mujoco.models import load_model, load_spec
+from fuzzyctl.plants.mujoco.plant import MujocoPlant
 from fuzzyctl.runner import rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 DURATION = 3.0
 

@@ -18,19 +18,19 @@ import mujoco
 import numpy as np
 import pytest
 
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.core.reference import SineSum
 from fuzzyctl.errors import ConfigError, DivergenceError, ModelError
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
 from fuzzyctl.laws.decentralised import DecentralisedAFBC
-from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.models import load_model
-from fuzzyctl.mujoco_plant import JointsPlant
 from fuzzyctl.plants.motor import DCMotor
+from fuzzyctl.plants.mujoco.models import load_model
+from fuzzyctl.plants.mujoco.plant import JointsPlant
 from fuzzyctl.runner import mujoco_plant, mujoco_settings, rollout_mujoco
 from fuzzyctl.sim.mujoco import MujocoSettings, simulate_mujoco
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 ARRAYS = ("t", "x", "y", "y_m", "u", "z", "adaptive", "qpos", "contacts", "limits",
           "actuator_force")
@@ -131,7 +131,7 @@ _REFS = [SineSum((0.4,), (1.0,), (0.0,), 0.2), SineSum((0.3,), (2.0,), (0.5,), -
 
 
 def test_each_joint_of_two_decoupled_pendulums_is_that_pendulum_alone():
-    from fuzzyctl.mujoco_plant import MujocoPlant
+    from fuzzyctl.plants.mujoco.plant import MujocoPlant
 
     model = mujoco.MjModel.from_xml_string(_TWO_PENDULUMS)
     plant = JointsPlant(model, joints=["qa", "qb"], actuators=["ma", "mb"])

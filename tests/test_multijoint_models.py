@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from fuzzyctl.core.reference import Waypoints
-from fuzzyctl.models import load_model
-from fuzzyctl.mujoco_plant import JointsPlant
+from fuzzyctl.plants.mujoco.models import load_model
+from fuzzyctl.plants.mujoco.plant import JointsPlant
 from fuzzyctl.plants.two_link import TwoLinkArm
 
 

@@ -10,11 +10,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from fuzzyctl.analysis.metrics import totals
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.core.reference import SineSum, Waypoints
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.metrics import totals
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 
 def test_a_faster_trajectory_reaches_its_waypoints_sooner_with_its_derivatives_by_hand():
@@ -77,7 +77,7 @@ def test_reference_speed_scales_every_joint_of_a_spec_and_bad_speeds_are_refused
     with pytest.raises(ConfigError, match="reference_speed scales the joint references of a "
                                           "multi-joint spec"):
         load_experiment("robots/dmc_cartpole", ("mujoco.reference_speed=2.0",))
-    from fuzzyctl.spec import check_spec
+    from fuzzyctl.config.spec import check_spec
 
     text = check_spec("robots/two_link_arm", ("mujoco.reference_speed=2.0",
                                               "mujoco.joints.1.trajectory.speed=1.5")).text()
@@ -100,7 +100,7 @@ def test_totals_sum_the_iae_and_take_the_worst_joint():
     one = _metrics(0.5, 50.0, 0.3, 0.1, 4.0)
     assert totals(one) == one  # one joint: its own
     # what `fuzzyctl run` prints and the report shows
-    from fuzzyctl.metrics import numbers_text
+    from fuzzyctl.analysis.metrics import numbers_text
 
     assert numbers_text({"joints": joints}) == (
         "over 2 joints: IAE = 0.75, sum|e_k| = 75, max|u| = 9; IAE per joint: a 0.5, b 0.25")
@@ -119,7 +119,7 @@ def _two_joint_trajectory() -> Trajectory:
 
 
 def test_a_multi_joint_trajectory_exports_one_column_per_joint_bit_for_bit(tmp_path):
-    from fuzzyctl.export import parquet_available, read_table, write_trajectory
+    from fuzzyctl.outputs.export import parquet_available, read_table, write_trajectory
 
     traj = _two_joint_trajectory()
     files = write_trajectory(traj, tmp_path / "t.csv")
@@ -136,7 +136,7 @@ def test_a_multi_joint_trajectory_exports_one_column_per_joint_bit_for_bit(tmp_p
 
 
 def test_compare_draws_multi_joint_runs_per_joint_and_refuses_other_joints(tmp_path):
-    from fuzzyctl.compare import compare_runs
+    from fuzzyctl.outputs.compare import compare_runs
     from fuzzyctl.runner import run_experiment
 
     cfg = load_experiment("robots/two_link_arm", ("simulation.duration=0.2",))
@@ -145,7 +145,7 @@ def test_compare_draws_multi_joint_runs_per_joint_and_refuses_other_joints(tmp_p
                 cfg.mujoco, reference_speed=2.0)))]
     result = compare_runs(runs, out=tmp_path)
     for row in result.rows:  # the summed IAE of each run's joints
-        from fuzzyctl.io import read_json
+        from fuzzyctl.core.io import read_json
 
         metrics = read_json(runs[result.rows.index(row)] / "metrics.json")
         assert row["iae"] == pytest.approx(sum(metrics["iae"]), rel=1e-12)
@@ -160,10 +160,10 @@ def test_a_sweep_over_payload_and_speed_on_the_two_link_arm(tmp_path):
     """The JACO sweep's axes on the two-link arm (0.3 s runs): a bad payload is recorded as
     failed and the others go on; the table shows the summed IAE and each joint's; a push
     (a dynamics disturbance on a link) is an axis too; the heat map is written."""
-    from fuzzyctl.export import read_table
-    from fuzzyctl.io import read_json
-    from fuzzyctl.sweep import run_sweep
-    from fuzzyctl.sweep_spec import load_sweep
+    from fuzzyctl.core.io import read_json
+    from fuzzyctl.outputs.export import read_table
+    from fuzzyctl.sweep.run import run_sweep
+    from fuzzyctl.sweep.spec import load_sweep
 
     sweep = load_sweep({
         "name": "arm", "experiment": "robots/two_link_arm", "backend": "mujoco",

@@ -27,13 +27,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from fuzzyctl.config import to_data
-from fuzzyctl.io import write_json
-from fuzzyctl.models import load_model
-from fuzzyctl.plots import plot_comparison, plot_paper_figure, save_figure
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.units import Units, analytic_units, label, mujoco_units, readable_key
+from fuzzyctl.analysis.units import Units, analytic_units, label, mujoco_units, readable_key
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.core.data import to_data
+from fuzzyctl.core.io import write_json
+from fuzzyctl.outputs.plots import plot_comparison, plot_paper_figure, save_figure
+from fuzzyctl.plants.mujoco.models import load_model
+from fuzzyctl.sim.trajectory import Trajectory
 
 
 def _traj(units: Units, *, qpos: bool = False, k: int = 201, seed: int = 0) -> Trajectory:
@@ -142,7 +142,7 @@ def test_figure_titles_say_what_the_step_check_means():
 
 
 def _sweep(tmp_path):
-    from fuzzyctl.sweep_spec import load_sweep
+    from fuzzyctl.sweep.spec import load_sweep
 
     spec = tmp_path / "s.toml"
     spec.write_text(
@@ -154,7 +154,7 @@ def _sweep(tmp_path):
 
 
 def test_sweep_heatmap_shares_one_scale_and_never_colours_a_diverged_cell(tmp_path):
-    from fuzzyctl.sweep_plots import plot_heatmap
+    from fuzzyctl.sweep.plots import plot_heatmap
 
     sweep = _sweep(tmp_path)
     mass, length = "mujoco.overrides.bodies.0.mass_scale", "mujoco.overrides.bodies.0.length_scale"
@@ -208,7 +208,7 @@ def test_physics_table_never_colours_a_diverged_run():
 
 def _limited(traj: Trajectory, *, ctrlrange=None, over_gain=None, control_limit=None,
              command: str = "u", motor=None) -> Trajectory:
-    """``traj`` with the actuator bounds a MuJoCo run records (verdict.model_bounds)."""
+    """``traj`` with the actuator bounds a MuJoCo run records (bounds.model_bounds)."""
     bounds = {"actuator": {"name": "a", "command": command, "ctrlrange": ctrlrange,
                            "forcerange_over_gain": over_gain}}
     if motor is not None:
@@ -255,7 +255,7 @@ def test_a_motor_run_gets_its_voltage_limit_on_u_and_its_torque_panel():
 
 
 def test_each_joint_row_draws_its_own_actuators_limits():
-    from fuzzyctl.plots import plot_joints
+    from fuzzyctl.outputs.plots import plot_joints
 
     t = np.arange(101) * 0.01
     u = np.stack([3 * np.sin(5 * t), 0.5 * np.cos(5 * t)], axis=1)
@@ -281,7 +281,7 @@ def test_each_joint_row_draws_its_own_actuators_limits():
 def test_the_applied_command_is_what_mujoco_applied():
     """On a MuJoCo run whose elbow sits at its ctrlrange, u clipped to the recorded limits
     is the actuator force MuJoCo reports (a motor of gain 1)."""
-    from fuzzyctl.plots import applied_command
+    from fuzzyctl.outputs.plots import applied_command
     from fuzzyctl.runner import rollout
 
     config = load_experiment("robots/two_link_arm", (
@@ -296,7 +296,7 @@ def test_the_applied_command_is_what_mujoco_applied():
 
 
 def test_ghost_is_behind_the_robot_and_leaves_its_pixels_alone():
-    from fuzzyctl.render import render_frames
+    from fuzzyctl.outputs.render import render_frames
 
     model = load_model("cartpole")
     t = np.arange(0, 0.1001, 0.01)
@@ -317,7 +317,7 @@ def test_ghost_is_behind_the_robot_and_leaves_its_pixels_alone():
 
 
 def test_video_readout_has_u_and_the_cart_and_the_strip_is_not_clipped():
-    from fuzzyctl import render
+    from fuzzyctl.outputs import render
 
     overlay = render._Overlay(unit="rad", control_unit="V", joints=(("cart_slide", "m"),),
                               width=640, height=480, ghost=True)
@@ -344,7 +344,7 @@ def test_run_refuses_an_odd_video_size_before_anything_is_written(tmp_path):
 
 
 def test_trajectory_csv_reads_back_bit_for_bit_and_parquet_matches(tmp_path):
-    from fuzzyctl.export import read_table, write_trajectory
+    from fuzzyctl.outputs.export import read_table, write_trajectory
 
     traj = _traj(CARTPOLE, qpos=True)
     traj.contacts = np.arange(len(traj.t)) % 3
@@ -366,7 +366,7 @@ def test_trajectory_csv_reads_back_bit_for_bit_and_parquet_matches(tmp_path):
 
 def test_tables_with_text_and_empty_cells_go_to_parquet(tmp_path):
     pytest.importorskip("pyarrow")
-    from fuzzyctl.export import read_table, write_csv
+    from fuzzyctl.outputs.export import read_table, write_csv
 
     files = write_csv(tmp_path / "t.csv", "run,status,iae,error\n0,ok,0.5,\n1,failed,,boom\n")
     table = read_table(files[1])
@@ -404,7 +404,7 @@ def test_compare_overlays_saved_runs_in_one_figure_and_one_table(tmp_path, capsy
 
 def test_view_without_a_display_says_so(tmp_path, monkeypatch, capsys):
     from fuzzyctl.cli import main
-    from fuzzyctl.viewer import display_available
+    from fuzzyctl.outputs.viewer import display_available
 
     assert not display_available({}, "linux")
     assert display_available({"DISPLAY": ":0"}, "linux")
@@ -439,7 +439,7 @@ def test_view_replays_a_run_on_a_virtual_display(tmp_path):
 
 
 def test_replay_shows_the_recorded_poses_in_time_order():
-    from fuzzyctl.viewer import replay, replay_poses
+    from fuzzyctl.outputs.viewer import replay, replay_poses
 
     model = load_model("cartpole")
     data = mujoco.MjData(model)

@@ -1,4 +1,4 @@
-"""A controller of your own (fuzzyctl.controllers, the law protocol): a PD law with a
+"""A controller of your own (fuzzyctl.laws.controllers, the law protocol): a PD law with a
 compiled kernel and the same law without one, on both simulators and every engine, named
 by a spec in an experiment, on the command line and in a sweep, with the verdict, a
 results folder and a video; and every refusal a bad law gets.
@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fuzzyctl import controllers
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.errors import ConfigError
+from fuzzyctl.laws import controllers
 from fuzzyctl.laws.kernel import CompiledLaw
 from fuzzyctl.laws.protocol import LawOutput
-from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.runner import rollout, run_experiment
-from fuzzyctl.spec import load_experiment
 from tests.reference.plants import reference_plant
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -142,8 +142,8 @@ def test_the_command_line_names_the_engine(tmp_path, capsys):
 
 
 def test_a_sweep_takes_specs_as_controllers(tmp_path):
-    from fuzzyctl.sweep import run_sweep
-    from fuzzyctl.sweep_spec import load_sweep
+    from fuzzyctl.sweep.run import run_sweep
+    from fuzzyctl.sweep.spec import load_sweep
 
     sweep = load_sweep({"experiment": "ex1_pendulum", "backend": "analytic",
                         "controllers": ["afbc", PD_SPEC], "transient": 0.5,

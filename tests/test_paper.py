@@ -1,4 +1,4 @@
-"""The paper reproduction (fuzzyctl.studies, fuzzyctl.plots): files, tables, figures, step
+"""The paper reproduction (fuzzyctl.studies, fuzzyctl.outputs.plots): files, tables, figures, step
 choice and the IAFC survival study, end to end on short horizons (quick=True)."""
 
 from __future__ import annotations
@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from matplotlib._pylab_helpers import Gcf
 
-from fuzzyctl.plots import plot_paper_figure
-from fuzzyctl.provenance import run_metadata
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.outputs.plots import plot_paper_figure
+from fuzzyctl.outputs.provenance import run_metadata
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.spec import load_experiment
+from fuzzyctl.sim.trajectory import Trajectory
 from fuzzyctl.studies.figures import EXPERIMENTS
 from fuzzyctl.studies.paper import (
     QUICK_HORIZON,
@@ -37,7 +38,6 @@ from fuzzyctl.studies.steps import (
     run_once,
     step_ladder,
 )
-from fuzzyctl.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = [f"fig{n}.png" for n in range(3, 9)]

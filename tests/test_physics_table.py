@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.mujoco_plant import build_variant_model
+from fuzzyctl.plants.mujoco.plant import build_variant_model
+from fuzzyctl.plants.mujoco.variants import parse_overrides
 from fuzzyctl.runner import rollout_mujoco
 from fuzzyctl.studies.physics import run_variant, write_physics_table
 from fuzzyctl.studies.physics_variants import QUICK_HORIZON, VARIANTS, Variant, quick_variants
-from fuzzyctl.variants import parse_overrides
 
 ROOT = Path(__file__).resolve().parent.parent
 

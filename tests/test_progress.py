@@ -1,11 +1,11 @@
-"""Progress in a log: plain lines, throttled, silent for short work (fuzzyctl.progress)."""
+"""Progress in a log: plain lines, throttled, silent for short work (fuzzyctl.core.progress)."""
 
 from __future__ import annotations
 
 import io
 
-from fuzzyctl import progress
-from fuzzyctl.progress import LogProgress
+from fuzzyctl.core import progress
+from fuzzyctl.core.progress import LogProgress
 
 
 class Clock:

@@ -20,16 +20,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fuzzyctl import io as fio
-from fuzzyctl import results
+from fuzzyctl.config.experiment import ExperimentConfig, experiments_dir
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.core import io as fio
 from fuzzyctl.core.reference import SineSum
-from fuzzyctl.experiment import ExperimentConfig, experiments_dir
 from fuzzyctl.laws.afbc import DisturbanceBound
 from fuzzyctl.laws.protocol import LawOutput
+from fuzzyctl.outputs import results
 from fuzzyctl.runner import rollout_mujoco
 from fuzzyctl.sim.analytic import simulate
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 PI = math.pi
 
@@ -379,7 +379,7 @@ def test_a_derived_k1_is_a_fifth_of_the_sampled_inner_loops_rate(name, joint, pa
 def test_a_derived_step_is_the_printed_one_carried_over_by_the_input_gain(name, joint, paper):
     """alpha_n / G: with G = printed k / derived k, every other constant is the printed one
     times (or, for delta, over) the same G; lambda and thetahat^0 only grow, from the
-    robot's needed command (fuzzyctl.robot_spec.scaled_step)."""
+    robot's needed command (fuzzyctl.config.robot_spec.scaled_step)."""
     cfg = load_experiment(name)
     afbc = cfg.afbc if joint is None else cfg.mujoco.joints[joint].afbc
     step = afbc.steps[1]

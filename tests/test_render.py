@@ -10,7 +10,7 @@ What these protect:
 * frames on several processes (``workers``): the same pixels (and MP4 bytes) as in-process,
   short videos stay in-process, a worker's error or death is raised here, and closing or
   interrupting the frames stops the workers;
-* fuzzyctl.gl: EGL is chosen before mujoco loads, and a too-late or invalid choice is
+* fuzzyctl.outputs.gl: EGL is chosen before mujoco loads, and a too-late or invalid choice is
   explained;
 * multi-joint videos: the readout lists every joint's q, y_m, error and u; the default
   camera frames the whole arm (the JACO: every geom inside MuJoCo's own view frustum, above
@@ -24,7 +24,7 @@ Sizes are 160 x 120 (the models' offscreen buffers allow 1280 x 720) to keep thi
 
 from __future__ import annotations
 
-from fuzzyctl.gl import check_rendering, ensure_gl_backend
+from fuzzyctl.outputs.gl import check_rendering, ensure_gl_backend
 
 ensure_gl_backend()  # before anything imports mujoco (tests/conftest.py does it too)
 
@@ -41,16 +41,16 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from fuzzyctl import render  # noqa: E402
 from fuzzyctl.errors import ConfigError, ModelError  # noqa: E402
-from fuzzyctl.models import load_model  # noqa: E402
-from fuzzyctl.render import (  # noqa: E402
+from fuzzyctl.outputs import render  # noqa: E402
+from fuzzyctl.outputs.render import (  # noqa: E402
     frame_samples,
     plot_height,
     render_frames,
     render_video,
 )
-from fuzzyctl.trajectory import Trajectory  # noqa: E402
+from fuzzyctl.plants.mujoco.models import load_model  # noqa: E402
+from fuzzyctl.sim.trajectory import Trajectory  # noqa: E402
 
 W, H, FPS = 160, 120, 10
 N_FRAMES = 11  # 1 s at 10 fps: floor(1.0 * 10) + 1
@@ -356,7 +356,7 @@ def test_dead_worker_and_interrupt_stop_the_pool(monkeypatch, cartpole, pole_swi
     assert no_children_left()
 
 
-# The OpenGL backend (fuzzyctl.gl)
+# The OpenGL backend (fuzzyctl.outputs.gl)
 
 def test_backend_is_headless_and_renders():
     backend = ensure_gl_backend()
@@ -372,7 +372,7 @@ def _python(code: str, **env: str | None) -> subprocess.CompletedProcess:
 
 
 def test_backend_chosen_too_late_is_explained():
-    done = _python("import mujoco\nfrom fuzzyctl.gl import ensure_gl_backend\n"
+    done = _python("import mujoco\nfrom fuzzyctl.outputs.gl import ensure_gl_backend\n"
                    "ensure_gl_backend()")
     assert done.returncode != 0
     assert "RenderingUnavailableError" in done.stderr
@@ -381,7 +381,8 @@ def test_backend_chosen_too_late_is_explained():
 
 
 def test_unset_backend_becomes_egl_and_invalid_is_refused():
-    code = "import os\nfrom fuzzyctl.gl import ensure_gl_backend\nprint(ensure_gl_backend())"
+    code = ("import os\nfrom fuzzyctl.outputs.gl import ensure_gl_backend\n"
+            "print(ensure_gl_backend())")
     unset = _python(code)
     assert unset.returncode == 0 and unset.stdout.strip() == "egl", unset.stderr
     bogus = _python(code, MUJOCO_GL="vulkan")
@@ -395,9 +396,9 @@ def test_unset_backend_becomes_egl_and_invalid_is_refused():
 @pytest.fixture(scope="module")
 def jaco_run():
     """0.2 s of the shipped JACO spec (6 joints) and its model."""
-    from fuzzyctl.mujoco_plant import configured_model
+    from fuzzyctl.config.spec import load_experiment
+    from fuzzyctl.plants.mujoco.plant import configured_model
     from fuzzyctl.runner import rollout
-    from fuzzyctl.spec import load_experiment
 
     config = load_experiment("robots/jaco_arm", ("simulation.duration=0.2",))
     return rollout(config, backend="mujoco"), configured_model(config.mujoco)
@@ -464,7 +465,7 @@ def test_a_multi_joint_video_frames_the_whole_arm(jaco_run):
 
 
 def test_a_spec_camera_is_used_and_a_wrong_name_lists_the_models_cameras(cartpole):
-    from fuzzyctl.camera import VideoConfig, model_cameras
+    from fuzzyctl.config.camera import VideoConfig, model_cameras
 
     names = model_cameras(cartpole)
     assert names and render.resolve_camera(cartpole, VideoConfig(camera=names[0])) == names[0]
@@ -482,7 +483,7 @@ def test_a_spec_camera_is_used_and_a_wrong_name_lists_the_models_cameras(cartpol
 
 
 def test_a_free_camera_renders_where_it_is_told(cartpole, pole_swing):
-    from fuzzyctl.camera import VideoConfig
+    from fuzzyctl.config.camera import VideoConfig
 
     near, far = (render_frames(pole_swing, cartpole, joint="pole_hinge", fps=FPS, width=W,
                                height=H, camera=VideoConfig(
@@ -499,8 +500,8 @@ def test_a_free_camera_renders_where_it_is_told(cartpole, pole_swing):
     ({"fov": 45}, "unknown key video.fov"),
 ])
 def test_bad_video_tables_are_refused(table, match):
-    from fuzzyctl.camera import VideoConfig
-    from fuzzyctl.config import from_data
+    from fuzzyctl.config.camera import VideoConfig
+    from fuzzyctl.core.data import from_data
 
     with pytest.raises(ConfigError, match=match):
         from_data(VideoConfig, table, where="video")
@@ -510,11 +511,11 @@ def test_a_specs_video_table_reaches_the_video_and_a_wrong_camera_is_refused_bef
         tmp_path):
     """[video] in a spec: typed into config.video, kept in config.json, checked against the
     model before the run (a wrong name lists the model's cameras), and used by the run."""
-    from fuzzyctl.camera import VideoConfig
-    from fuzzyctl.mujoco_plant import configured_model
-    from fuzzyctl.results import load_run
+    from fuzzyctl.config.camera import VideoConfig
+    from fuzzyctl.config.spec import check_run, load_experiment
+    from fuzzyctl.outputs.results import load_run
+    from fuzzyctl.plants.mujoco.plant import configured_model
     from fuzzyctl.runner import run_experiment
-    from fuzzyctl.spec import check_run, load_experiment
 
     spec = "robots/two_link_arm"
     free = load_experiment(spec, ("video.azimuth=45.0", "video.distance=3.0",

@@ -30,9 +30,9 @@ from urllib.parse import unquote, urlparse
 import numpy as np
 import pytest
 
-from fuzzyctl.io import write_json, write_text
-from fuzzyctl.report import markdown_html, write_report
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.core.io import write_json, write_text
+from fuzzyctl.outputs.report import markdown_html, write_report
+from fuzzyctl.sim.trajectory import Trajectory
 
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -55,9 +55,9 @@ def _browser_or_skip():
 
 def _fixture_results(root: Path) -> dict[str, dict]:
     """A tiny results folder: a study (figure + SVG, table) and a MuJoCo run (video)."""
-    from fuzzyctl.models import load_model
-    from fuzzyctl.plots import new_figure, save_figure
-    from fuzzyctl.render import render_video
+    from fuzzyctl.outputs.plots import new_figure, save_figure
+    from fuzzyctl.outputs.render import render_video
+    from fuzzyctl.plants.mujoco.models import load_model
 
     paper = root / "paper"
     paper.mkdir(parents=True)

@@ -1,4 +1,4 @@
-"""Plant specs for robots of your own (fuzzyctl.robot_spec): what is derived from the model,
+"""Plant specs for robots of your own (fuzzyctl.config.robot_spec): what is derived from the model,
 what is refused and how it says so, pkg:// model paths, and end-to-end runs of models that
 are not in models/ (a temporary MJCF, dm_control's installed suite models)."""
 
@@ -13,17 +13,13 @@ import numpy as np
 import pytest
 
 from fuzzyctl.cli import main
-from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.experiment import (
+from fuzzyctl.config.experiment import (
     ExperimentConfig,
     MujocoConfig,
     experiment_path,
     read_experiment_data,
 )
-from fuzzyctl.models import load_model, model_path
-from fuzzyctl.mujoco_plant import configured_model
-from fuzzyctl.plants.motor import DCMotor
-from fuzzyctl.robot_spec import (
+from fuzzyctl.config.robot_spec import (
     EX1_STEPS,
     HINGE_RANGE,
     complete_experiment_data,
@@ -31,9 +27,13 @@ from fuzzyctl.robot_spec import (
     law_slope,
     loop_gain,
 )
+from fuzzyctl.config.spec import check_spec, designed_data, load_experiment, validate_mujoco
+from fuzzyctl.errors import ConfigError, ModelError
+from fuzzyctl.plants.motor import DCMotor
+from fuzzyctl.plants.mujoco.models import load_model, model_path
+from fuzzyctl.plants.mujoco.plant import configured_model
 from fuzzyctl.runner import rollout_mujoco
-from fuzzyctl.spec import check_spec, designed_data, load_experiment, validate_mujoco
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 ROBOT_XML = """
 <mujoco model="tmp_robot">
@@ -428,7 +428,7 @@ def test_a_mujoco_only_spec_refuses_the_analytic_backend_and_the_ideal_controlle
 
 
 def load_experiment_from(data):
-    from fuzzyctl.config import from_data
+    from fuzzyctl.core.data import from_data
 
     return from_data(ExperimentConfig, data)
 
@@ -530,8 +530,8 @@ def test_robot_specs_resolve_by_name_under_experiments():
 def test_an_unnamed_actuator_addressed_by_index_gets_its_own_limits():
     """'#k' names an unnamed actuator: its limits (not the last actuator's) and the joint
     it drives are read."""
-    from fuzzyctl.robot_spec import actuator_limits
-    from fuzzyctl.verdict import model_bounds
+    from fuzzyctl.config.robot_spec import actuator_limits
+    from fuzzyctl.plants.mujoco.bounds import model_bounds
 
     model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody>
       <body><joint name="a" type="hinge"/><geom size=".1" mass="1"/>

@@ -1,4 +1,4 @@
-"""The explicit steps from a file to a run (fuzzyctl.spec): reading compiles nothing, the
+"""The explicit steps from a file to a run (fuzzyctl.config.spec): reading compiles nothing, the
 design compiles a plant spec's model once, through the cache the run then uses, and that
 cache tells apart models that differ only in the actuators fuzzyctl adds."""
 
@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import fuzzyctl.mujoco_plant
-from fuzzyctl.config import from_data
-from fuzzyctl.experiment import ExperimentConfig, read_experiment_data
-from fuzzyctl.model_cache import cached_model, clear_model_cache, mujoco_plant
-from fuzzyctl.spec import design, load_experiment
+import fuzzyctl.plants.mujoco.plant
+from fuzzyctl.config.experiment import ExperimentConfig, read_experiment_data
+from fuzzyctl.config.model_cache import cached_model, clear_model_cache, mujoco_plant
+from fuzzyctl.config.spec import design, load_experiment
+from fuzzyctl.core.data import from_data
 
 
 @pytest.fixture
@@ -19,13 +19,13 @@ def compiles(monkeypatch):
     """The number of MJCF compilations since the fixture was made (the cache emptied)."""
     clear_model_cache()
     count = [0]
-    real = fuzzyctl.mujoco_plant.compile_spec
+    real = fuzzyctl.plants.mujoco.plant.compile_spec
 
     def counted(spec):
         count[0] += 1
         return real(spec)
 
-    monkeypatch.setattr(fuzzyctl.mujoco_plant, "compile_spec", counted)
+    monkeypatch.setattr(fuzzyctl.plants.mujoco.plant, "compile_spec", counted)
     yield count
     clear_model_cache()
 

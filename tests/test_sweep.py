@@ -16,9 +16,9 @@ import warnings
 import pytest
 
 from fuzzyctl.cli import main as cli_main
-from fuzzyctl.config import parse_override
+from fuzzyctl.config.toml import parse_override
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.sweep import (
+from fuzzyctl.sweep.run import (
     _CallbackGuard,
     _run_pool,
     _run_warnings,
@@ -26,7 +26,7 @@ from fuzzyctl.sweep import (
     execute_run,
     run_sweep,
 )
-from fuzzyctl.sweep_spec import load_sweep, sweeps_dir, toml_value
+from fuzzyctl.sweep.spec import load_sweep, sweeps_dir, toml_value
 
 SEED_AXIS = {"keys": ["simulation.seed", "iafc.seed"], "values": [0, 1]}
 
@@ -410,11 +410,11 @@ def test_the_callback_guard_keeps_exclusive_runs_alone_and_lets_shared_ones_over
 def test_a_run_that_completes_without_tracking_is_untracked_not_ok(monkeypatch):
     """The verdict decides: a run that reached its horizon but failed a criterion is
     'untracked', with the verdict's summary as its error."""
-    import fuzzyctl.metrics
-    from fuzzyctl.experiment import read_experiment_data
-    from fuzzyctl.sweep import execute_run
+    import fuzzyctl.analysis.metrics
+    from fuzzyctl.config.experiment import read_experiment_data
+    from fuzzyctl.sweep.run import execute_run
 
-    real = fuzzyctl.metrics.compute_metrics
+    real = fuzzyctl.analysis.metrics.compute_metrics
 
     def failing(traj, **kwargs):
         return real(traj, **kwargs) | {"success": False,
@@ -424,7 +424,7 @@ def test_a_run_that_completes_without_tracking_is_untracked_not_ok(monkeypatch):
                "backend": "analytic", "controller": "afbc", "transient": 0.5,
                "overrides": ["simulation.duration=4.0"]}
     assert execute_run(payload)["status"] == "ok"
-    monkeypatch.setattr(fuzzyctl.metrics, "compute_metrics", failing)
+    monkeypatch.setattr(fuzzyctl.analysis.metrics, "compute_metrics", failing)
     record = execute_run(payload)
     assert record["status"] == "untracked"
     assert record["error"] == "failed: on_limit at t = 0.40 s"

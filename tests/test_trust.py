@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 
 import fuzzyctl
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.analysis.verdict import verdict
+from fuzzyctl.config.demand import reference_demand
+from fuzzyctl.config.robot_spec import EX1_STEPS, Scaling, scaled_step
+from fuzzyctl.config.spec import check_spec, validate_mujoco
 from fuzzyctl.core.reference import Waypoints
-from fuzzyctl.demand import reference_demand
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
-from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.plants.two_link import TwoLinkArm
-from fuzzyctl.robot_spec import EX1_STEPS, Scaling, scaled_step
-from fuzzyctl.spec import check_spec, validate_mujoco
-from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.verdict import verdict
+from fuzzyctl.sim.trajectory import Trajectory
 
 RANDOM_ARM = Path(__file__).resolve().parents[2] / "shared" / "robots" / "random_arm.py"
 
@@ -62,7 +62,7 @@ def test_the_carried_over_step_is_the_papers_law_divided_by_the_input_gain():
     scaled = scaled_step(paper, Scaling(gain=g, needed=0.0, period=1e-3))
 
     def law(step: dict) -> AdaptiveFuzzyBackstepping:
-        from fuzzyctl.config import from_data
+        from fuzzyctl.core.data import from_data
         first = StepDesign(k=8.0, fuzzy=False)
         return AdaptiveFuzzyBackstepping([first, from_data(StepDesign, step)], gamma_power=1)
 
@@ -239,7 +239,7 @@ def test_the_papers_gains_unscaled_on_a_light_joint_chatter_and_check_says_so(tm
 
 
 def test_waypoints_time_scale_is_the_longest_move():
-    from fuzzyctl.judging import _time_scale
+    from fuzzyctl.analysis.judging import _time_scale
     assert _time_scale(Waypoints(times=(0.0, 1.0, 4.0, 5.0),
                                  positions=(0.0, 1.0, 0.0, 0.0))) == pytest.approx(3.0)
 
@@ -318,7 +318,7 @@ timestep = 0.002
 
 
 def test_a_warning_about_a_joint_no_controller_sees_is_given_once():
-    from fuzzyctl.verdict import combined_verdict
+    from fuzzyctl.analysis.verdict import combined_verdict
     shared = "passive joint 'ball' moved over [0, 1] rad: nothing in the model bounds it"
     joints = {name: {"success": True, "status": "tracked", "summary": "tracked",
                      "failed": [], "saturation_fraction": 0.0, "chattering_hz": 0.0,
@@ -399,7 +399,7 @@ def test_the_demand_of_heavy_decoupled_joints_is_defined_however_many(tmp_path):
 
 
 def test_a_one_sided_actuator_still_sizes_the_robust_term():
-    from fuzzyctl.demand import JointDemand
+    from fuzzyctl.config.demand import JointDemand
     one_sided = JointDemand("j", "m", 10.0, 10.0, 0.4, 0.2, 1.0, 0.0,
                             {"ctrlrange": (0.0, 2.0)}, 0.2)
     step = scaled_step(EX1_STEPS[1], Scaling.of(one_sided, 1e-3))

@@ -1,4 +1,4 @@
-"""`fuzzyctl tune` (fuzzyctl.tuning): resumable, its tuned spec runs and carries the best
+"""`fuzzyctl tune` (fuzzyctl.studies.tuning): resumable, its tuned spec runs and carries the best
 trial's design, infeasible trials are recorded, bad inputs are refused with the fix."""
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import pytest
 pytest.importorskip("optuna")
 
 import fuzzyctl  # noqa: E402
+from fuzzyctl.analysis.metrics import compute_metrics  # noqa: E402
 from fuzzyctl.cli import main  # noqa: E402
 from fuzzyctl.errors import ConfigError  # noqa: E402
-from fuzzyctl.metrics import compute_metrics  # noqa: E402
-from fuzzyctl.tuning import RobustnessSet, tune, with_design  # noqa: E402
+from fuzzyctl.studies.tuning import RobustnessSet, tune, with_design  # noqa: E402
 
 # A one-joint arm (gear 20, a DC motor) at 1 ms: 8 s is 8000 steps, a few ms a run compiled.
 SPEC = "robots/geared_arm"
@@ -75,9 +75,9 @@ def test_the_tuned_spec_loads_runs_and_carries_the_best_trial(study) -> None:
 
 
 def test_any_trial_s_values_written_as_a_spec_are_its_design(study, tmp_path) -> None:
-    from fuzzyctl.experiment import read_experiment_data
-    from fuzzyctl.spec import design
-    from fuzzyctl.tuning_report import toml_text
+    from fuzzyctl.config.experiment import read_experiment_data
+    from fuzzyctl.config.spec import design
+    from fuzzyctl.studies.tuning_report import toml_text
 
     trial = study[2].trials[1]  # a sampled trial: its values are not the derived ones
     raw = read_experiment_data(SPEC)
@@ -139,8 +139,8 @@ def test_without_optuna_the_error_names_the_extra(tmp_path, monkeypatch) -> None
 
 
 def test_actuated_joints_are_written_out_with_their_own_keys() -> None:
-    from fuzzyctl.experiment import read_experiment_data
-    from fuzzyctl.spec import design
+    from fuzzyctl.config.experiment import read_experiment_data
+    from fuzzyctl.config.spec import design
 
     raw = read_experiment_data("robots/dmc_reacher")
     designed = design(raw)
@@ -158,9 +158,9 @@ def test_a_shipped_tuned_spec_says_how_it_was_tuned_and_tracks(robot) -> None:
     """Each tuned key is what the file says and inside the search range around the source
     spec's design as derived today (a derivation that moved further asks for a retune), and
     the nominal run tracks."""
-    from fuzzyctl.experiment import read_experiment_data
-    from fuzzyctl.spec import design
-    from fuzzyctl.tuning import search_space
+    from fuzzyctl.config.experiment import read_experiment_data
+    from fuzzyctl.config.spec import design
+    from fuzzyctl.studies.tuning import search_space
 
     name = f"robots/{robot}_tuned"
     text = fuzzyctl.experiments_dir().joinpath(f"{name}.toml").read_text()
@@ -180,8 +180,8 @@ def test_a_shipped_tuned_spec_says_how_it_was_tuned_and_tracks(robot) -> None:
 
 
 def test_reproduce_runs_the_tuned_specs_and_tables_them_beside_the_derived() -> None:
-    from fuzzyctl.reproduce import MUJOCO_RUNS
-    from fuzzyctl.tuning_report import SHIPPED, tuned_table
+    from fuzzyctl.studies.reproduce import MUJOCO_RUNS
+    from fuzzyctl.studies.tuning_report import SHIPPED, tuned_table
 
     names = [name for name, _ in MUJOCO_RUNS]
     for spec in SHIPPED:

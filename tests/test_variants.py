@@ -1,4 +1,5 @@
-"""Physics variants (fuzzyctl.variants; the physics table is tests/test_physics_table.py).
+"""Physics variants (fuzzyctl.plants.mujoco.variants; the physics table is
+tests/test_physics_table.py).
 
 What fails here: an override that does not reach the compiled MjModel (or reaches it with
 the wrong physics: a longer pole must have the inertia of a longer uniform rod, read back
@@ -16,13 +17,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.errors import ConfigError, ModelError
-from fuzzyctl.models import load_spec
-from fuzzyctl.mujoco_plant import build_variant_model, configured_model, variant_config
+from fuzzyctl.plants.mujoco.models import load_spec
+from fuzzyctl.plants.mujoco.plant import build_variant_model, configured_model, variant_config
+from fuzzyctl.plants.mujoco.variants import ModelOverrides, apply_overrides, parse_overrides
 from fuzzyctl.runner import rollout_mujoco
-from fuzzyctl.spec import load_experiment
 from fuzzyctl.studies.physics_variants import QUICK_HORIZON, VARIANTS, Variant
-from fuzzyctl.variants import ModelOverrides, apply_overrides, parse_overrides
 
 EX1 = load_experiment("ex1_pendulum")
 EX3 = load_experiment("ex3_arm_tracking")

@@ -1,4 +1,5 @@
-"""Verdicts (fuzzyctl.verdict): bounds derived from hand-written models against hand-computed
+"""Verdicts (fuzzyctl.analysis.verdict): bounds derived from hand-written models against
+hand-computed
 values, every criterion on a hand-built trajectory whose failure time is known, and real
 physics: a Gymnasium-like inverted pendulum whose cart and pole end on their limits fails,
 the paper's Examples 1 and 3 on MuJoCo track."""
@@ -12,21 +13,19 @@ import mujoco
 import numpy as np
 import pytest
 
-from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.mujoco_plant import configured_model
-from fuzzyctl.runner import rollout
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.verdict import (
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.analysis.verdict import chattering_hz, saturation_fraction, verdict
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.plants.mujoco.bounds import (
     LIMIT_TOLERANCE,
     TIP_BOUND,
     bound_arrays,
-    chattering_hz,
     model_bounds,
-    saturation_fraction,
     upright_angle,
-    verdict,
 )
+from fuzzyctl.plants.mujoco.plant import configured_model
+from fuzzyctl.runner import rollout
+from fuzzyctl.sim.trajectory import Trajectory
 
 # ------------------------------------------------------------------ models and bounds
 

@@ -1,8 +1,9 @@
 """The warm-up that compiles numba's kernels on all cores before a long job
-(fuzzyctl.warmup): what it runs, how it groups, and that a finished warm-up is remembered."""
+(fuzzyctl.studies.warmup): what it runs, how it groups, and that a finished warm-up is
+remembered."""
 
-from fuzzyctl import warmup
-from fuzzyctl.warmup import Unit
+from fuzzyctl.studies import warmup
+from fuzzyctl.studies.warmup import Unit
 
 
 def test_units_are_what_each_experiment_can_run():

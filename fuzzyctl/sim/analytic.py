@@ -44,7 +44,7 @@ from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.plants.analytic import StrictFeedbackPlant, dynamics, inertia
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.disturbance import Disturbance, generalised_force, input_value, pack
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 
 @dataclass(frozen=True)

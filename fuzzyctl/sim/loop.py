@@ -23,13 +23,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from fuzzyctl.core.progress import progress_bar
 from fuzzyctl.core.reference import Reference, reference_derivatives
 from fuzzyctl.core.taylor import INLINE
 from fuzzyctl.laws.kernel import evaluate
 from fuzzyctl.plants.motor import motor_step
-from fuzzyctl.progress import progress_bar
 from fuzzyctl.sim.disturbance import DisturbancePlan, input_value, measurement
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 # Status codes of the compiled loops.
 OK, BAD_CONTROL, BAD_STATE, BAD_ADAPTIVE, WARNED, NOT_CALLED, OUTSIDE_MODEL = 0, 1, 2, 3, 4, 5, 6

@@ -106,11 +106,12 @@ from fuzzyctl.laws.kernel import (
     uses_jet_arrays,
 )
 from fuzzyctl.laws.protocol import ControlLaw
-from fuzzyctl.mujoco_plant import JointsPlant, MujocoPlant
 from fuzzyctl.plants.motor import limited_torque, limited_voltage
+from fuzzyctl.plants.mujoco.bounds import actuator_ctrl_limits, bound_arrays, model_bounds
+from fuzzyctl.plants.mujoco.callback import callbacks_suspended, control_callback, shared_callback
+from fuzzyctl.plants.mujoco.plant import JointsPlant, MujocoPlant
 from fuzzyctl.sim import loop
 from fuzzyctl.sim.analytic import check_law_at, reference_order, whole_steps
-from fuzzyctl.sim.callback import callbacks_suspended, control_callback, shared_callback
 from fuzzyctl.sim.disturbance import (
     DYNAMICS,
     ENTRY,
@@ -124,8 +125,7 @@ from fuzzyctl.sim.disturbance import (
     stage_signal,
 )
 from fuzzyctl.sim.entry import call_entry, entry_point_for
-from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.verdict import actuator_ctrl_limits, bound_arrays, model_bounds
+from fuzzyctl.sim.trajectory import Trajectory
 
 StepObserver = Callable[[mujoco.MjModel, mujoco.MjData, int], None]
 

@@ -5,8 +5,8 @@
   :mod:`~fuzzyctl.studies.figures` and :mod:`~fuzzyctl.studies.survival` (Ex. 1's IAFC
   from random initialisations);
 * :mod:`~fuzzyctl.studies.physics`: the controllers on MuJoCo physics variants
-  (:mod:`~fuzzyctl.studies.physics_variants`), run as a sweep (:mod:`fuzzyctl.sweep`);
-* :mod:`~fuzzyctl.studies.tables`: the table cells and files they share.
+  (:mod:`~fuzzyctl.studies.physics_variants`), run as a sweep (:mod:`fuzzyctl.sweep.run`);
+* :mod:`~fuzzyctl.outputs.tables`: the table cells and files they share.
 
 Every rollout goes through :func:`fuzzyctl.runner.rollout`.
 """

@@ -6,7 +6,7 @@
   on the model of the run itself (a payload included): the best a model-based law can do;
 * **independent-joint PD**: u_j = K_p,j (q_d - q) + K_d,j (q_d' - q'), no model;
 * the paper's law on every joint (decentralised AFBC, :mod:`fuzzyctl.laws.decentralised`),
-  as derived for the robot (:mod:`fuzzyctl.robot_spec`: carried over to each joint's input
+  as derived for the robot (:mod:`fuzzyctl.config.robot_spec`: carried over to each joint's input
   gain, k_1 from the control period, the y_m' feedforward) and with the paper's Ex. 1
   constants as printed (``afbc_paper``: alpha_1 = -8 z_1, no feedforward, u's gains for the
   paper's pendulum, the derived memberships): what the derivation changes.
@@ -32,16 +32,16 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.io import write_json, write_text
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.experiment import ExperimentConfig
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.core.io import write_json, write_text
 from fuzzyctl.laws.protocol import JointShape, LawOutput
-from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.mujoco_plant import JointsPlant
+from fuzzyctl.plants.mujoco.callback import callbacks_suspended
+from fuzzyctl.plants.mujoco.plant import JointsPlant
+from fuzzyctl.plants.mujoco.variants import parse_overrides
 from fuzzyctl.runner import cached_model, mujoco_plant, rollout_mujoco
-from fuzzyctl.sim.callback import callbacks_suspended
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.trajectory import Trajectory
-from fuzzyctl.variants import parse_overrides
+from fuzzyctl.sim.trajectory import Trajectory
 
 BANDWIDTH = 10.0
 """Closed-loop natural frequency w (rad/s) of both baselines."""
@@ -139,7 +139,7 @@ def with_feedforward(config: ExperimentConfig) -> ExperimentConfig:
                                                                   joints=joints))
 
 
-# The baselines as controller factories (fuzzyctl.controllers): a sweep or ``fuzzyctl run
+# The baselines as controller factories (fuzzyctl.laws.controllers): a sweep or ``fuzzyctl run
 # --controller`` names them "fuzzyctl.studies.baselines:computed_torque" and so on.
 
 
@@ -162,9 +162,9 @@ def afbc_feedforward(config: ExperimentConfig):
 def with_paper_constants(config: ExperimentConfig) -> ExperimentConfig:
     """``config`` with every joint's design the paper's Ex. 1 as printed (alpha_1 = -8 z_1,
     no feedforward, u's constants unscaled), its memberships kept."""
-    from fuzzyctl.config import from_data
+    from fuzzyctl.config.robot_spec import EX1_STEPS
+    from fuzzyctl.core.data import from_data
     from fuzzyctl.laws.afbc import StepDesign
-    from fuzzyctl.robot_spec import EX1_STEPS
 
     def paper(afbc):
         first = dataclasses.replace(afbc.steps[0], k=EX1_STEPS[0]["k"])
@@ -245,7 +245,7 @@ def baselines_table(rows: list[dict]) -> str:
 
 def write_baselines(out: Path, *, quick: bool = False) -> dict:
     """Run the study into ``out``: baselines.md, baselines.json, baselines.png."""
-    from fuzzyctl.plots import plot_joints, save_figure
+    from fuzzyctl.outputs.plots import plot_joints, save_figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

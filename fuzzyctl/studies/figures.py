@@ -1,7 +1,8 @@
 """The paper's Figs. 3-8 re-drawn from our runs, and every controller of an experiment
 overlaid (``compare_<experiment>.png``).
 
-:func:`adaptive_panels` is also what :mod:`fuzzyctl.runner` plots for a single AFBC run.
+The estimate panels come from :func:`fuzzyctl.outputs.plots.adaptive_panels`, which
+:mod:`fuzzyctl.runner` also plots for a single AFBC run.
 """
 
 from __future__ import annotations
@@ -12,8 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.plots import AdaptivePanel, plot_comparison, plot_paper_figure, save_figure
+from fuzzyctl.outputs.plots import adaptive_panels, plot_comparison, plot_paper_figure, save_figure
 
 if TYPE_CHECKING:  # the runner imports this module: no import of the runner from here
     from fuzzyctl.studies.steps import RunResult
@@ -63,24 +63,6 @@ PAPER_FIGURES = (
     PaperFigure(8, "ex3_arm_regulation", "afbc", "split",
                 r"Fig. 8: one-link robot, AFBC, $y_m = 0$"),
 )
-
-
-def adaptive_panels(config: ExperimentConfig, layout: str) -> list[AdaptivePanel]:
-    """Columns and labels of the AFBC estimates to plot, for ``layout`` (see PaperFigure).
-
-    The adaptive state is (psi_1, thetahat_1, ..., psi_n, thetahat_n); steps with a known
-    model (``fuzzy = false``, step 1 of Ex. 1 and 3) keep theirs constant and are left out.
-    """
-    if layout == "none":
-        return []
-    fuzzy = [i for i, step in enumerate(config.afbc.steps) if step.fuzzy]
-    thetas = {2 * i + 1: rf"$\hat\theta_{i + 1}$" for i in fuzzy}
-    psis = {2 * i: rf"$\psi_{i + 1}$" for i in fuzzy}
-    if layout == "joint":
-        return [thetas | psis]
-    if layout == "split":
-        return [thetas, psis]
-    raise ValueError(f"adaptive layout must be 'none', 'joint' or 'split', got {layout!r}")
 
 
 def _figure_title(caption: str, run: RunResult) -> str:

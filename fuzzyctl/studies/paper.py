@@ -13,7 +13,7 @@ Two choices the paper leaves to us are made in the open:
 
     fig3.png ... fig8.png          the paper's figures (Fig. 3 IAFC, Figs. 4-8 AFBC)
     compare_<experiment>.png       every controller of an experiment overlaid
-    <experiment>_<controller>.npz  each trajectory (fuzzyctl.trajectory.Trajectory)
+    <experiment>_<controller>.npz  each trajectory (fuzzyctl.sim.trajectory.Trajectory)
     iae_table.md/.csv/.json        one row per experiment and controller
     iafc_survival.md/.json/.png    Ex. 1's IAFC over random initialisations, +- projection
     manifest.json                  configs, overrides, seeds, versions, git revision
@@ -27,24 +27,24 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from fuzzyctl.config import to_data
-from fuzzyctl.io import write_json, write_text
-from fuzzyctl.metrics import TRANSIENT, compute_metrics
-from fuzzyctl.progress import progress_bar
-from fuzzyctl.provenance import run_metadata
-from fuzzyctl.spec import designed_data
+from fuzzyctl.analysis.metrics import TRANSIENT, compute_metrics
+from fuzzyctl.config.experiment import build_config
+from fuzzyctl.config.spec import designed_data
+from fuzzyctl.core.data import to_data
+from fuzzyctl.core.io import write_json, write_text
+from fuzzyctl.core.progress import progress_bar
+from fuzzyctl.outputs.provenance import run_metadata
+from fuzzyctl.outputs.tables import csv_text, finite, fmt, md_cell, md_head, md_row
 from fuzzyctl.studies.figures import EXPERIMENTS, PAPER_FIGURES, write_figures
 from fuzzyctl.studies.steps import (
     ADAPTIVE_TOLERANCE,
     IAE_TOLERANCE,
     STEP_CANDIDATES,
     RunResult,
-    build_config,
     check_resolution,
     choose_step,
 )
 from fuzzyctl.studies.survival import SURVIVAL_EXPERIMENT, SURVIVAL_SEEDS, iafc_survival
-from fuzzyctl.studies.tables import csv_text, finite, fmt, md_cell, md_head, md_row
 
 #: quick=True: horizon (s) and number of IAFC seeds (for tests).
 QUICK_HORIZON = 3.0
@@ -138,7 +138,7 @@ _CSV_FIELDS = ("experiment", "figure", "controller", "status", "printed_step", "
 def write_iae_table(out: Path, rows: Sequence[Mapping]) -> list[Path]:
     """``iae_table.md``, ``.csv`` (and ``.parquet`` with pyarrow) and ``.json`` in ``out``,
     atomically."""
-    from fuzzyctl.export import write_csv
+    from fuzzyctl.outputs.export import write_csv
 
     rows_csv = [{**r, "steps_diverged": " ".join(f"{s:g}" for s in r["steps_diverged"])}
                 for r in rows]

@@ -1,7 +1,7 @@
 """What the paper never tested: its controllers on real physics (issue 3, item 5).
 
 Each (variant, controller) pair of :mod:`fuzzyctl.studies.physics_variants` is one sweep
-run (:func:`fuzzyctl.sweep.execute`: the sweep's executor, by default threads of this
+run (:func:`fuzzyctl.sweep.run.execute`: the sweep's executor, by default threads of this
 process, on the default (compiled) MuJoCo engine through :func:`fuzzyctl.runner.rollout`)
 and becomes one row: bounded or not (and when it diverged), IAE, max |e| after the
 transient, max |u|, the largest force the actuator really applied, how far the actuated
@@ -35,18 +35,20 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from fuzzyctl.config import to_data
+from fuzzyctl.analysis.metrics import TRANSIENT
+from fuzzyctl.config.experiment import ExperimentConfig, build_config
+from fuzzyctl.config.spec import designed_data
+from fuzzyctl.core.data import to_data
+from fuzzyctl.core.io import write_json, write_text
+from fuzzyctl.core.progress import progress_bar
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.export import write_csv
-from fuzzyctl.io import write_json, write_text
 from fuzzyctl.laws import CONTROLLERS
-from fuzzyctl.metrics import TRANSIENT
-from fuzzyctl.models import actuator_id
-from fuzzyctl.progress import progress_bar
-from fuzzyctl.provenance import run_metadata
+from fuzzyctl.outputs.export import write_csv
+from fuzzyctl.outputs.provenance import run_metadata
+from fuzzyctl.outputs.tables import csv_text, fmt, md_head, md_row
+from fuzzyctl.plants.mujoco.models import actuator_id
 from fuzzyctl.runner import cached_model
-from fuzzyctl.spec import designed_data
+from fuzzyctl.sim.trajectory import Trajectory
 from fuzzyctl.studies.physics_variants import (
     QUICK_HORIZON,
     ROBOTS,
@@ -54,10 +56,7 @@ from fuzzyctl.studies.physics_variants import (
     Variant,
     quick_variants,
 )
-from fuzzyctl.studies.steps import build_config
-from fuzzyctl.studies.tables import csv_text, fmt, md_head, md_row
-from fuzzyctl.sweep import execute, execute_run
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sweep.run import execute, execute_run
 
 __all__ = ["CONTROLLER_NAMES", "QUICK_HORIZON", "VARIANTS", "Variant", "format_physics_table",
            "physics_measures", "physics_payload", "physics_row", "plot_physics_table",
@@ -118,7 +117,7 @@ def _transient(duration: float) -> float:
 
 def physics_payload(variant: Variant, controller: str, *, horizon: float | None = None,
                     data: Mapping | None = None) -> dict:
-    """The sweep run (:func:`fuzzyctl.sweep.execute_run`'s plain data) of one (variant,
+    """The sweep run (:func:`fuzzyctl.sweep.run.execute_run`'s plain data) of one (variant,
     controller) pair: the experiment file's data, the variant as overrides, the default
     engine; the sum of |e_k| on the printed step's grid. ``data``: the experiment file's
     content (read when None). A variant whose config does not build still gets its run:
@@ -286,7 +285,7 @@ def plot_physics_table(rows: Sequence[Mapping], *, title: str):
     from matplotlib.colors import Normalize
     from matplotlib.patches import Rectangle
 
-    from fuzzyctl.plots import new_figure
+    from fuzzyctl.outputs.plots import new_figure
 
     robots = [r for r in ROBOTS if any(row["robot"] == r for row in rows)]
     variants = {r: list(dict.fromkeys(row["variant"] for row in rows if row["robot"] == r))
@@ -370,7 +369,7 @@ def write_physics_table(
         controllers: which controllers; each runs on the variants whose experiment has it
             (IAFC: Ex. 1 only).
         variants: the variants to run (default :data:`VARIANTS`).
-        workers, pool: the sweep executor's (:func:`fuzzyctl.sweep.execute`): default
+        workers, pool: the sweep executor's (:func:`fuzzyctl.sweep.run.execute`): default
             threads on every CPU this process may use; 0 runs in this thread.
 
     Returns:
@@ -422,7 +421,7 @@ def write_physics_table(
         *write_csv(out / "physics_table.csv", csv_text(table, _CSV_FIELDS)),  # .parquet too
         write_json(out / "physics_table.json", {"quick": quick, "rows": table}),
     ]
-    from fuzzyctl.plots import save_figure
+    from fuzzyctl.outputs.plots import save_figure
 
     png = save_figure(plot_physics_table(table, title=title), out / "physics_table.png")
     files += [png, png.with_suffix(".svg")]

@@ -1,6 +1,7 @@
 """The physical variants of the physics table: what the paper never tested.
 
-Every variant is the packaged model changed programmatically by :mod:`fuzzyctl.variants`
+Every variant is the packaged model changed programmatically by
+:mod:`fuzzyctl.plants.mujoco.variants`
 (no copied XML; ``mujoco.overrides`` in the config): dry friction and extra damping on the
 joints, the cart's rail end stops as real contacts, actuator force / torque limits, a
 drive's voltage limit (``mujoco.motor.voltage_limit``), pole and link mass and length +-30 %, and
@@ -15,12 +16,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from fuzzyctl.config.experiment import ExperimentConfig, build_config
+from fuzzyctl.config.spec import designed_data
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.spec import designed_data
-from fuzzyctl.studies.steps import build_config
-from fuzzyctl.sweep_spec import toml_value
-from fuzzyctl.variants import ModelOverrides, parse_overrides
+from fuzzyctl.plants.mujoco.variants import ModelOverrides, parse_overrides
+from fuzzyctl.sweep.spec import toml_value
 
 #: robot -> the paper example it runs.
 ROBOTS = {"cartpole": "ex1_pendulum", "arm": "ex3_arm_tracking"}
@@ -36,7 +36,7 @@ class Variant:
         robot: ``"cartpole"`` (Ex. 1) or ``"arm"`` (Ex. 3): see :data:`ROBOTS`.
         name: short identifier, unique per robot.
         changed: what changed, in words and units (the table's "what changed").
-        overrides: the model changes (:class:`fuzzyctl.variants.ModelOverrides`).
+        overrides: the model changes (:class:`fuzzyctl.plants.mujoco.variants.ModelOverrides`).
         settings: experiment overrides ``"section.key=value"`` (e.g. the noise variance).
         voltage_limit: the drive's armature voltage limit (V), inside the motor model
             (``mujoco.motor.voltage_limit``): the motor state saturates, u is not clipped.

@@ -6,8 +6,8 @@ horizontal force on a body's centre of mass for one physics step, of impulse J (
 output noise off so that the push alone is judged), each with every controller the
 experiment has (AFBC, IAFC, ideal backstepping; Ex. 3 has no IAFC).
 
-*Recovers* is the verdict's (:func:`fuzzyctl.verdict.verdict` through
-:func:`fuzzyctl.metrics.compute_metrics`) with the transient ending ``SETTLE`` s after the
+*Recovers* is the verdict's (:func:`fuzzyctl.analysis.verdict.verdict` through
+:func:`fuzzyctl.analysis.metrics.compute_metrics`) with the transient ending ``SETTLE`` s after the
 push: the run completes, stays inside the model's bounds (the pole not past horizontal),
 and tracks again (rms error over the ``TRACKING_WINDOW`` s after that within a quarter of
 the reference's rms swing). Not just "did not blow up".
@@ -33,14 +33,14 @@ from pathlib import Path
 
 import numpy as np
 
-from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.io import write_json, write_text
-from fuzzyctl.metrics import compute_metrics
-from fuzzyctl.progress import progress_bar
-from fuzzyctl.provenance import run_metadata
-from fuzzyctl.spec import load_experiment
-from fuzzyctl.studies.tables import csv_text, finite, fmt, md_head, md_row
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.experiment import ExperimentConfig
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.core.io import write_json, write_text
+from fuzzyctl.core.progress import progress_bar
+from fuzzyctl.outputs.provenance import run_metadata
+from fuzzyctl.outputs.tables import csv_text, finite, fmt, md_head, md_row
+from fuzzyctl.sim.trajectory import Trajectory
 
 PUSH_TIME = 2.0  # s: after the start's transient
 SETTLE = 2.0  # s after the push before tracking is judged again
@@ -145,7 +145,7 @@ def write_push_study(out: Path, *, quick: bool = False, video: bool = True,
                      cases: Sequence[PushCase] = CASES, workers: int = 2) -> dict:
     """The study into ``out``: pushes.md (.csv, .json), pushes.png and, for AFBC on each
     case, a video of the largest push it recovered from. Returns the JSON data."""
-    from fuzzyctl.plots import save_figure
+    from fuzzyctl.outputs.plots import save_figure
 
     started = time.perf_counter()
     steps = QUICK_BISECTION_STEPS if quick else BISECTION_STEPS
@@ -181,8 +181,8 @@ def write_push_study(out: Path, *, quick: bool = False, video: bool = True,
 
 
 def _videos(out: Path, cases: Sequence[PushCase], results: list[dict]) -> dict:
-    from fuzzyctl.mujoco_plant import configured_model
-    from fuzzyctl.render import render_video
+    from fuzzyctl.outputs.render import render_video
+    from fuzzyctl.plants.mujoco.plant import configured_model
 
     made = {}
     for case in cases:
@@ -232,7 +232,7 @@ def _table(data: dict) -> str:
 
 
 def _plot(rows: list[dict], cases: Sequence[PushCase]):
-    from fuzzyctl.plots import new_figure
+    from fuzzyctl.outputs.plots import new_figure
 
     fig, axes = new_figure(1, len(cases), width=5.5, row_height=3.6, sharex=False)
     axes = np.atleast_1d(axes).ravel()

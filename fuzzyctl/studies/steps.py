@@ -23,26 +23,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fuzzyctl.config import apply_overrides, from_data
+from fuzzyctl.analysis.metrics import compute_metrics
+from fuzzyctl.config.experiment import ExperimentConfig
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.experiment import ExperimentConfig
-from fuzzyctl.metrics import compute_metrics
 from fuzzyctl.runner import rollout
 from fuzzyctl.sim.analytic import SimulationSettings
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.sim.trajectory import Trajectory
 
 STEP_CANDIDATES = (0.01, 0.005, 0.002, 0.001)
 
 # --------------------------------------------------------------------------- step choice
-
-
-def build_config(data: Mapping, overrides: Sequence[str] = ()) -> ExperimentConfig:
-    """An experiment from already-read TOML data (as ``load_experiment`` does from a file).
-
-    :func:`reproduce_paper` reads every experiment file once, at its start, and builds all
-    its configs from that snapshot: one run never mixes two versions of a file.
-    """
-    return from_data(ExperimentConfig, apply_overrides(dict(data), tuple(overrides)))
 
 
 @dataclass(frozen=True)

@@ -14,15 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from fuzzyctl.io import write_json, write_text
+from fuzzyctl.analysis.metrics import TRANSIENT, compute_metrics
+from fuzzyctl.config.experiment import build_config
+from fuzzyctl.config.spec import designed_data
+from fuzzyctl.core.io import write_json, write_text
+from fuzzyctl.core.progress import progress_bar
 from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
-from fuzzyctl.metrics import TRANSIENT, compute_metrics
-from fuzzyctl.plots import plot_survival, save_figure
-from fuzzyctl.progress import progress_bar
-from fuzzyctl.spec import designed_data
-from fuzzyctl.studies.steps import build_config, run_once
-from fuzzyctl.studies.tables import finite, fmt, md_cell
-from fuzzyctl.trajectory import Trajectory
+from fuzzyctl.outputs.plots import plot_survival, save_figure
+from fuzzyctl.outputs.tables import finite, fmt, md_cell
+from fuzzyctl.sim.trajectory import Trajectory
+from fuzzyctl.studies.steps import run_once
 
 #: The IAFC comparison of Ex. 1: initialisation seeds 0..19.
 SURVIVAL_SEEDS = tuple(range(20))

@@ -1,0 +1,1 @@
+"""What a trajectory says: the verdict, the metrics, the judged window, the units."""

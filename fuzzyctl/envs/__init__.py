@@ -1,0 +1,1 @@
+"""Environments for reinforcement-learning libraries: Gymnasium (:mod:`~fuzzyctl.envs.gym`)."""

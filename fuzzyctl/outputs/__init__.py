@@ -1,0 +1,1 @@
+"""What a run leaves behind: run folders, data files, figures, videos, the viewer, the report."""
