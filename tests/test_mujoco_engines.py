@@ -247,7 +247,7 @@ def test_runner_engines_give_the_same_trajectory():
 
 def test_a_sweep_run_records_the_same_numbers_on_both_engines():
     from fuzzyctl.config.experiment import read_experiment_data
-    from fuzzyctl.sweep.run import execute_run
+    from fuzzyctl.sweep.execute import execute_run
 
     payload = {"id": "x", "experiment_data": read_experiment_data("ex1_pendulum"),
                "backend": "mujoco", "controller": "afbc", "transient": 0.5,

@@ -317,14 +317,15 @@ def test_ghost_is_behind_the_robot_and_leaves_its_pixels_alone():
 
 
 def test_video_readout_has_u_and_the_cart_and_the_strip_is_not_clipped():
+    from fuzzyctl.outputs import overlay as strip_overlay
     from fuzzyctl.outputs import render
 
-    overlay = render._Overlay(unit="rad", control_unit="V", joints=(("cart_slide", "m"),),
+    overlay = strip_overlay._Overlay(unit="rad", control_unit="V", joints=(("cart_slide", "m"),),
                               width=640, height=480, ghost=True)
     lines = overlay._lines(1.0, 0.1, 0.05, -123.4, [-18.5])
     assert lines[4].split() == ["u", "=", "-123", "V"]
     assert lines[5].split() == ["cart_slide", "=", "-18.500", "m"]
-    strip = render._Plot(_traj(CARTPOLE), joint="pole_hinge", unit="rad", control_unit="N",
+    strip = strip_overlay._Plot(_traj(CARTPOLE), joint="pole_hinge", unit="rad", control_unit="N",
                          width=640, height=render.plot_height(480))
     background = strip.background
     for edge in (background[:, 0], background[:, -1], background[0], background[-1]):

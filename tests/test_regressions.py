@@ -379,7 +379,7 @@ def test_a_derived_k1_is_a_fifth_of_the_sampled_inner_loops_rate(name, joint, pa
 def test_a_derived_step_is_the_printed_one_carried_over_by_the_input_gain(name, joint, paper):
     """alpha_n / G: with G = printed k / derived k, every other constant is the printed one
     times (or, for delta, over) the same G; lambda and thetahat^0 only grow, from the
-    robot's needed command (fuzzyctl.config.robot_spec.scaled_step)."""
+    robot's needed command (fuzzyctl.config.design.scaled_step)."""
     cfg = load_experiment(name)
     afbc = cfg.afbc if joint is None else cfg.mujoco.joints[joint].afbc
     step = afbc.steps[1]

@@ -42,7 +42,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from fuzzyctl.errors import ConfigError, ModelError  # noqa: E402
-from fuzzyctl.outputs import render  # noqa: E402
+from fuzzyctl.outputs import frames as frame_pool  # noqa: E402
+from fuzzyctl.outputs import framing, render  # noqa: E402
+from fuzzyctl.outputs import overlay as strip_overlay  # noqa: E402
 from fuzzyctl.outputs.render import (  # noqa: E402
     frame_samples,
     plot_height,
@@ -276,8 +278,8 @@ def test_size_beyond_the_offscreen_buffer_names_the_xml(cartpole):
 def tiny_blocks(monkeypatch):
     """Split even an 11-frame video: a pool for any length, blocks of 3 frames (so blocks
     start mid-video, on a fresh renderer)."""
-    monkeypatch.setattr(render, "MIN_FRAMES_PER_WORKER", 1)
-    monkeypatch.setattr(render, "BLOCK_FRAMES", 3)
+    monkeypatch.setattr(frame_pool, "MIN_FRAMES_PER_WORKER", 1)
+    monkeypatch.setattr(frame_pool, "BLOCK_FRAMES", 3)
 
 
 def full_frames(traj, model, **kw):
@@ -312,13 +314,13 @@ def test_video_on_workers_is_the_same_mp4(tiny_blocks, cartpole_video, cartpole,
 
 
 def test_worker_count():
-    count = render._worker_count
+    count = frame_pool._worker_count
     assert count(None, 10_000) == os.cpu_count()
     assert count(1, 10_000) == 1
     assert count(4, 10_000) == 4
-    short = 2 * render.MIN_FRAMES_PER_WORKER - 1
+    short = 2 * frame_pool.MIN_FRAMES_PER_WORKER - 1
     assert count(None, short) == count(8, short) == 1  # too short to pay for a process
-    assert count(8, 3 * render.MIN_FRAMES_PER_WORKER) == 3
+    assert count(8, 3 * frame_pool.MIN_FRAMES_PER_WORKER) == 3
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(ConfigError, match="workers must be an integer >= 1 or None"):
             count(bad, 100)
@@ -334,8 +336,8 @@ def test_worker_error_is_raised_here(tiny_blocks, cartpole, pole_swing):
 
 
 def test_dead_worker_and_interrupt_stop_the_pool(monkeypatch, cartpole, pole_swing):
-    monkeypatch.setattr(render, "MIN_FRAMES_PER_WORKER", 1)
-    monkeypatch.setattr(render, "BLOCK_FRAMES", 1)
+    monkeypatch.setattr(frame_pool, "MIN_FRAMES_PER_WORKER", 1)
+    monkeypatch.setattr(frame_pool, "BLOCK_FRAMES", 1)
     options = dict(joint="pole_hinge", fps=FPS, width=W, height=H, camera=None,
                    reflection=False, progress=False, workers=2, **VIEW_ONLY)
     # A worker killed (as by the OOM killer): a clear error, the other worker stopped.
@@ -406,7 +408,7 @@ def jaco_run():
 
 def test_the_readout_of_a_multi_joint_run_lists_every_joint_and_its_error():
     joints = (("shoulder", "rad", "N m"), ("elbow", "rad", "N m"), ("slider", "m", "N"))
-    overlay = render._Overlay(unit="rad", control_unit="N m", joints=(), width=640,
+    overlay = strip_overlay._Overlay(unit="rad", control_unit="N m", joints=(), width=640,
                               height=480, ghost=True, tracked=joints)
     q, y_m, u = [0.5, -1.25, 0.02], [0.25, -1.0, 0.05], [3.0, -4.0, 7.5]
     lines = overlay._table_lines(2.0, q, y_m, u, [])
@@ -432,11 +434,11 @@ def test_a_multi_joint_video_frames_the_whole_arm(jaco_run):
     video = render._Video(traj, model, joint="joint_1", fps=FPS, width=320, height=240,
                           camera=None, ghost=True, overlay=True, plot=False,
                           reflection=False)
-    camera = render._camera_object(video._camera)
+    camera = framing._camera_object(video._camera)
     assert isinstance(camera, mujoco.MjvCamera)
     data, scene = mujoco.MjData(model), mujoco.MjvScene(model, 2000)
-    bodies = render._arm_bodies(model, video._ghost_bodies)
-    geoms = render._visible_geoms(model, bodies)
+    bodies = framing._arm_bodies(model, video._ghost_bodies)
+    geoms = framing._visible_geoms(model, bodies)
     assert len({int(model.geom_bodyid[g]) for g in geoms}) >= 7  # base and six links
     window = video._text.top / 240
     tops = []
@@ -451,7 +453,7 @@ def test_a_multi_joint_video_frames_the_whole_arm(jaco_run):
         half_h = (gl.frustum_top - gl.frustum_bottom) / 2 / gl.frustum_near
         for g in geoms:
             centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
-            corners = centre + half * render._CORNERS
+            corners = centre + half * framing._CORNERS
             world = data.geom_xpos[g] + corners @ data.geom_xmat[g].reshape(3, 3).T
             rel = world - eye
             depth = rel @ forward
@@ -468,18 +470,18 @@ def test_a_spec_camera_is_used_and_a_wrong_name_lists_the_models_cameras(cartpol
     from fuzzyctl.config.camera import VideoConfig, model_cameras
 
     names = model_cameras(cartpole)
-    assert names and render.resolve_camera(cartpole, VideoConfig(camera=names[0])) == names[0]
+    assert names and framing.resolve_camera(cartpole, VideoConfig(camera=names[0])) == names[0]
     with pytest.raises(ConfigError, match=r"no camera 'nope' in the model \(the model's "
                        rf"cameras: {', '.join(names)}\)"):
-        render.resolve_camera(cartpole, VideoConfig(camera="nope"))
+        framing.resolve_camera(cartpole, VideoConfig(camera="nope"))
     with pytest.raises(ConfigError, match="not a camera id"):
-        render.resolve_camera(cartpole, cartpole.ncam)
+        framing.resolve_camera(cartpole, cartpole.ncam)
     # a free camera: what is given is kept, the rest fitted
-    lookat, distance, azimuth, elevation = render.resolve_camera(
+    lookat, distance, azimuth, elevation = framing.resolve_camera(
         cartpole, VideoConfig(azimuth=30.0, distance=4.0))
     assert (distance, azimuth) == (4.0, 30.0) and -90 <= elevation <= 0
     fixed = VideoConfig(lookat=(0.0, 0.0, 1.0), distance=2.0, azimuth=90.0, elevation=-10.0)
-    assert render.resolve_camera(cartpole, fixed) == ((0.0, 0.0, 1.0), 2.0, 90.0, -10.0)
+    assert framing.resolve_camera(cartpole, fixed) == ((0.0, 0.0, 1.0), 2.0, 90.0, -10.0)
 
 
 def test_a_free_camera_renders_where_it_is_told(cartpole, pole_swing):

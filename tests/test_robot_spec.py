@@ -13,20 +13,15 @@ import numpy as np
 import pytest
 
 from fuzzyctl.cli import main
+from fuzzyctl.config.design import EX1_STEPS, HINGE_RANGE, default_afbc
 from fuzzyctl.config.experiment import (
     ExperimentConfig,
     MujocoConfig,
     experiment_path,
     read_experiment_data,
 )
-from fuzzyctl.config.robot_spec import (
-    EX1_STEPS,
-    HINGE_RANGE,
-    complete_experiment_data,
-    default_afbc,
-    law_slope,
-    loop_gain,
-)
+from fuzzyctl.config.robot_check import law_slope, loop_gain
+from fuzzyctl.config.robot_spec import complete_experiment_data
 from fuzzyctl.config.spec import check_spec, designed_data, load_experiment, validate_mujoco
 from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.plants.motor import DCMotor
@@ -530,7 +525,7 @@ def test_robot_specs_resolve_by_name_under_experiments():
 def test_an_unnamed_actuator_addressed_by_index_gets_its_own_limits():
     """'#k' names an unnamed actuator: its limits (not the last actuator's) and the joint
     it drives are read."""
-    from fuzzyctl.config.robot_spec import actuator_limits
+    from fuzzyctl.config.design import actuator_limits
     from fuzzyctl.plants.mujoco.bounds import model_bounds
 
     model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody>

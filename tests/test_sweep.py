@@ -18,14 +18,8 @@ import pytest
 from fuzzyctl.cli import main as cli_main
 from fuzzyctl.config.toml import parse_override
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.sweep.run import (
-    _CallbackGuard,
-    _run_pool,
-    _run_warnings,
-    execute,
-    execute_run,
-    run_sweep,
-)
+from fuzzyctl.sweep.execute import _CallbackGuard, _run_pool, _run_warnings, execute, execute_run
+from fuzzyctl.sweep.run import run_sweep
 from fuzzyctl.sweep.spec import load_sweep, sweeps_dir, toml_value
 
 SEED_AXIS = {"keys": ["simulation.seed", "iafc.seed"], "values": [0, 1]}
@@ -412,7 +406,7 @@ def test_a_run_that_completes_without_tracking_is_untracked_not_ok(monkeypatch):
     'untracked', with the verdict's summary as its error."""
     import fuzzyctl.analysis.metrics
     from fuzzyctl.config.experiment import read_experiment_data
-    from fuzzyctl.sweep.run import execute_run
+    from fuzzyctl.sweep.execute import execute_run
 
     real = fuzzyctl.analysis.metrics.compute_metrics
 

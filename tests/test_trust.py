@@ -15,7 +15,7 @@ import fuzzyctl
 from fuzzyctl.analysis.metrics import compute_metrics
 from fuzzyctl.analysis.verdict import verdict
 from fuzzyctl.config.demand import reference_demand
-from fuzzyctl.config.robot_spec import EX1_STEPS, Scaling, scaled_step
+from fuzzyctl.config.design import EX1_STEPS, Scaling, scaled_step
 from fuzzyctl.config.spec import check_spec, validate_mujoco
 from fuzzyctl.core.reference import Waypoints
 from fuzzyctl.errors import ConfigError

@@ -8,7 +8,7 @@ Either a camera of the model, by name::
 or a free camera (MuJoCo's ``mjCAMERA_FREE``: it looks at ``lookat`` from ``distance``
 metres, turned ``azimuth`` degrees about the vertical and ``elevation`` degrees up from
 the horizontal, negative looking down); any of the four left out is fitted to the robot
-(:func:`fuzzyctl.outputs.render.fit_camera`)::
+(:func:`fuzzyctl.outputs.framing.fit_camera`)::
 
     [video]
     azimuth = 90
@@ -18,7 +18,7 @@ With no ``[video]`` table a multi-joint run's video frames the whole arm (a fitt
 camera) and a one-joint run's uses the model's ``side`` camera (MuJoCo's default free
 camera without one). This module compiles nothing; the camera's name is checked against
 the model by :func:`check_camera` (when the video is rendered:
-:func:`fuzzyctl.outputs.render.resolve_camera`).
+:func:`fuzzyctl.outputs.framing.resolve_camera`).
 """
 
 from __future__ import annotations

@@ -39,20 +39,19 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from fuzzyctl.config.design import (
+    CHATTER_LOOP_GAIN,
+    actuator_limits,
+    control_period,
+    design_demand,
+    state_ranges,
+)
 from fuzzyctl.config.experiment import ACTUATED, ExperimentConfig, MujocoConfig
 from fuzzyctl.config.model_cache import model_for, plant_on
-from fuzzyctl.config.robot_spec import (
-    CHATTER_LOOP_GAIN,
-    SpecReport,
-    actuator_limits,
-    afbc_is_complete,
+from fuzzyctl.config.robot_check import (
     bound_text,
-    check_input_gain,
-    completed_afbc,
     contact_warning,
-    control_period,
     demand_warning,
-    design_demand,
     dof_lines,
     error_line,
     error_warning,
@@ -62,10 +61,15 @@ from fuzzyctl.config.robot_spec import (
     joint_loop_gain,
     noise_warning,
     range_text,
-    simulation_of,
     slope_of,
-    state_ranges,
     step_line,
+)
+from fuzzyctl.config.robot_spec import (
+    SpecReport,
+    afbc_is_complete,
+    check_input_gain,
+    completed_afbc,
+    simulation_of,
 )
 from fuzzyctl.core.data import from_data
 from fuzzyctl.core.reference import SineSum

@@ -29,13 +29,13 @@ from fuzzyctl.config.camera import check_camera
 from fuzzyctl.config.experiment import ExperimentConfig, experiment_path, read_experiment_data
 from fuzzyctl.config.joint_spec import check_joints, complete_joints, validate_joints
 from fuzzyctl.config.model_cache import mujoco_plant
+from fuzzyctl.config.robot_check import check_spec as check_joint_spec
 from fuzzyctl.config.robot_spec import (
     SpecReport,
     check_timing,
     complete_experiment_data,
     validate_joint,
 )
-from fuzzyctl.config.robot_spec import check_spec as check_joint_spec
 from fuzzyctl.config.toml import apply_overrides
 from fuzzyctl.core.data import from_data
 from fuzzyctl.errors import ConfigError

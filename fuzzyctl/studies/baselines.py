@@ -162,7 +162,7 @@ def afbc_feedforward(config: ExperimentConfig):
 def with_paper_constants(config: ExperimentConfig) -> ExperimentConfig:
     """``config`` with every joint's design the paper's Ex. 1 as printed (alpha_1 = -8 z_1,
     no feedforward, u's constants unscaled), its memberships kept."""
-    from fuzzyctl.config.robot_spec import EX1_STEPS
+    from fuzzyctl.config.design import EX1_STEPS
     from fuzzyctl.core.data import from_data
     from fuzzyctl.laws.afbc import StepDesign
 

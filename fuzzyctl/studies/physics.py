@@ -1,7 +1,7 @@
 """What the paper never tested: its controllers on real physics (issue 3, item 5).
 
 Each (variant, controller) pair of :mod:`fuzzyctl.studies.physics_variants` is one sweep
-run (:func:`fuzzyctl.sweep.run.execute`: the sweep's executor, by default threads of this
+run (:func:`fuzzyctl.sweep.execute.execute`: the sweep's executor, by default threads of this
 process, on the default (compiled) MuJoCo engine through :func:`fuzzyctl.runner.rollout`)
 and becomes one row: bounded or not (and when it diverged), IAE, max |e| after the
 transient, max |u|, the largest force the actuator really applied, how far the actuated
@@ -56,7 +56,7 @@ from fuzzyctl.studies.physics_variants import (
     Variant,
     quick_variants,
 )
-from fuzzyctl.sweep.run import execute, execute_run
+from fuzzyctl.sweep.execute import execute, execute_run
 
 __all__ = ["CONTROLLER_NAMES", "QUICK_HORIZON", "VARIANTS", "Variant", "format_physics_table",
            "physics_measures", "physics_payload", "physics_row", "plot_physics_table",
@@ -117,7 +117,7 @@ def _transient(duration: float) -> float:
 
 def physics_payload(variant: Variant, controller: str, *, horizon: float | None = None,
                     data: Mapping | None = None) -> dict:
-    """The sweep run (:func:`fuzzyctl.sweep.run.execute_run`'s plain data) of one (variant,
+    """The sweep run (:func:`fuzzyctl.sweep.execute.execute_run`'s plain data) of one (variant,
     controller) pair: the experiment file's data, the variant as overrides, the default
     engine; the sum of |e_k| on the printed step's grid. ``data``: the experiment file's
     content (read when None). A variant whose config does not build still gets its run:
@@ -369,7 +369,7 @@ def write_physics_table(
         controllers: which controllers; each runs on the variants whose experiment has it
             (IAFC: Ex. 1 only).
         variants: the variants to run (default :data:`VARIANTS`).
-        workers, pool: the sweep executor's (:func:`fuzzyctl.sweep.run.execute`): default
+        workers, pool: the sweep executor's (:func:`fuzzyctl.sweep.execute.execute`): default
             threads on every CPU this process may use; 0 runs in this thread.
 
     Returns:

@@ -199,7 +199,7 @@ class RandomSamples:
         return cls(n, seed, tuple(axes))
 
 
-#: Local executors of a sweep (:func:`fuzzyctl.sweep.run.execute`).
+#: Local executors of a sweep (:func:`fuzzyctl.sweep.execute.execute`).
 Pool = Literal["threads", "processes"]
 POOLS: tuple[str, ...] = get_args(Pool)
 
