@@ -63,8 +63,7 @@ def rollout(
     ``controller``: a built-in name, a law of your own (a ``"module:factory"`` spec, or a
     law object: :mod:`fuzzyctl.laws.controllers`); default the experiment's. ``engine``: see
     :data:`fuzzyctl.sim.mujoco.ENGINES` (MuJoCo only; the analytic backend runs a law with a kernel
-    compiled,
-    one without in Python). ``meta["engine"]`` says which ran, on both backends."""
+    compiled, one without in Python). ``meta["engine"]`` says which ran, on both backends."""
     if engine is not None and engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; available: {', '.join(ENGINES)}")
     backend = backend or config.default_backend

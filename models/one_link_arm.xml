@@ -7,8 +7,8 @@
   counter-clockwise as seen from the `side` camera (tip swings towards +x). q is the
   paper's x_1 and q' its x_2, with no sign change. Actuator `joint_torque` (gear 1) applies
   ctrl = tau (N m) about the same axis, so ctrl is the paper's x_3 (motor torque); the
-  motor's electrical dynamics M tau' + H tau = u - K_m q' live in fuzzyctl.motor (Python
-  layer, or a built-in dcmotor actuator made by fuzzyctl.motor.add_dcmotor).
+  motor's electrical dynamics M tau' + H tau = u - K_m q' live in fuzzyctl.plants.motor (Python
+  layer, or a built-in dcmotor actuator made by fuzzyctl.plants.motor.add_dcmotor).
 
   Mass properties: a 1 m link made of a uniform rod (mass m_r, pivoted at its end) and a
   tip ball (point mass m_b), with g = 9.81:

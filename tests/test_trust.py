@@ -318,7 +318,7 @@ timestep = 0.002
 
 
 def test_a_warning_about_a_joint_no_controller_sees_is_given_once():
-    from fuzzyctl.analysis.verdict import combined_verdict
+    from fuzzyctl.analysis.joints import combined_verdict
     shared = "passive joint 'ball' moved over [0, 1] rad: nothing in the model bounds it"
     joints = {name: {"success": True, "status": "tracked", "summary": "tracked",
                      "failed": [], "saturation_fraction": 0.0, "chattering_hz": 0.0,

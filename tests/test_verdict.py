@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from fuzzyctl.analysis.metrics import compute_metrics
-from fuzzyctl.analysis.verdict import chattering_hz, saturation_fraction, verdict
+from fuzzyctl.analysis.signals import chattering_hz, saturation_fraction
+from fuzzyctl.analysis.verdict import verdict
 from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.plants.mujoco.bounds import (
     LIMIT_TOLERANCE,

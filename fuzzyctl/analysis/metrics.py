@@ -6,13 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from fuzzyctl.analysis.verdict import (
-    combined_verdict,
-    joint_view,
-    judged_transient,
-    trapezoid,
-    verdict,
-)
+from fuzzyctl.analysis.joints import combined_verdict, joint_view
+from fuzzyctl.analysis.signals import trapezoid
+from fuzzyctl.analysis.verdict import judged_transient, verdict
 from fuzzyctl.sim.trajectory import Trajectory
 
 #: The paper tables' transient (s): their max |e| column is taken after it.
@@ -46,8 +42,8 @@ def compute_metrics(
       ``chattering_hz`` and ``warnings``.
 
     A multi-joint run (``traj.joints``) gets these per joint under ``joints`` (name ->
-    metrics of :func:`fuzzyctl.analysis.verdict.joint_view`), the verdict's fields of
-    :func:`fuzzyctl.analysis.verdict.combined_verdict`, and ``iae`` / ``max_control`` as one list
+    metrics of :func:`fuzzyctl.analysis.joints.joint_view`), the verdict's fields of
+    :func:`fuzzyctl.analysis.joints.combined_verdict`, and ``iae`` / ``max_control`` as one list
     entry per joint, in ``joint_order`` (the spec's; a JSON file's ``joints`` table may be
     written with sorted keys).
     """

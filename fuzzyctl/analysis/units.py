@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-#: (output, control) units of the analytic plants (:data:`fuzzyctl.plants.PLANTS`).
+#: (output, control) units of the analytic plants (:data:`fuzzyctl.plants.analytic.PLANTS`).
 ANALYTIC_UNITS = {
     "cartpole": ("rad", "N"),
     "second_order": ("", ""),

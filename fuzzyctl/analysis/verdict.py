@@ -20,17 +20,15 @@ criterion               fails when
 ``stopped_early``       the run stopped before its horizon (``traj.success`` False), at
                         its last sample; a hard stop that names its criterion in
                         ``traj.meta["stop"]`` ({criterion, t, detail}) is reported as that
-``outside_bounds``      x_1 outside the model-derived bounds of the controlled joint:
-                        its range (widened by
-                        :data:`~fuzzyctl.plants.mujoco.bounds.LIMIT_TOLERANCE` of its width for
-                        MuJoCo's soft limits) if limited, and for a hinge that gravity
-                        tips the upright +- :data:`~fuzzyctl.plants.mujoco.bounds.TIP_BOUND` (past
-                        horizontal: fallen)
+``outside_bounds``      x_1 outside the model-derived bounds of the controlled joint: its
+                        range (widened by :data:`~fuzzyctl.plants.mujoco.bounds.LIMIT_TOLERANCE`
+                        of its width for MuJoCo's soft limits) if limited, and for a hinge
+                        that gravity tips the upright +-
+                        :data:`~fuzzyctl.plants.mujoco.bounds.TIP_BOUND` (past horizontal: fallen)
 ``passive_outside_limits``  a joint other than the controlled one (the cart of a
                         cart-pole, a passive shoulder) outside its bounds: its range (+
                         tolerance), and upright +- :data:`~fuzzyctl.plants.mujoco.bounds.TIP_BOUND`
-                        for a hinge that
-                        gravity tips (an acrobot's shoulder that fell)
+                        for a hinge that gravity tips (an acrobot's shoulder that fell)
 ``on_limit``            joint-limit constraints active (``traj.limits > 0``, else qpos
                         at a range end) for more than :data:`LIMIT_FRACTION` of the run
 ``contact``             more contacts than at t = 0 (``traj.contacts``: an end stop, the
@@ -42,7 +40,7 @@ criterion               fails when
                         :data:`SATURATION_FRACTION` of the judged samples
 ``chattering``          after the transient, u changes sign more than
                         :data:`CHATTER_RATE_FRACTION` of the control rate and its part
-                        faster than :data:`CHATTER_SMOOTHING` is above
+                        faster than :data:`~fuzzyctl.analysis.signals.CHATTER_SMOOTHING` is above
                         :data:`CHATTER_AMPLITUDE` of its largest |u|
 ``growing_command``     max |u| over the judged window's last third above
                         :data:`COMMAND_GROWTH` times its max before
@@ -77,6 +75,14 @@ from typing import Any
 
 import numpy as np
 
+from fuzzyctl.analysis.signals import (
+    CHATTER_SMOOTHING,
+    chattering_hz,
+    command_limits,
+    control_effort,
+    saturation_fraction,
+    switching_amplitude,
+)
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.plants.mujoco.bounds import finite_or_none, none_to_inf
 from fuzzyctl.sim.trajectory import Trajectory
@@ -88,22 +94,13 @@ default 0.02 s); longer is resting on it."""
 CONTACT_FRACTION = 0.02
 """``contact`` fails when there are more contacts than at t = 0 for more than this share
 of the horizon (as for limits)."""
-SATURATION_TOLERANCE = 1e-6
-"""A command within this share of its limit's width (or of the limit) counts as at it."""
+
+
 SATURATION_WARNING = 0.5
 """A warning when the command is at a limit for more than this share of the samples."""
 CHATTER_WARNING_HZ = 10.0
 """A warning above this many sign changes of u per second (a sinusoidal reference of a
 few rad/s gives about one)."""
-
-# --------------------------------------------------------------------------- the verdict
-
-
-def trapezoid(values: np.ndarray, t: np.ndarray) -> float:
-    """Integral of ``values`` over ``t`` by the trapezoid rule (0 for fewer than 2 samples)."""
-    if len(t) < 2:
-        return 0.0
-    return float(np.sum((values[1:] + values[:-1]) * np.diff(t)) / 2)
 
 
 def _failure(criterion: str, t: float, detail: str) -> dict[str, Any]:
@@ -137,7 +134,7 @@ def _dwell(traj: Trajectory, active: np.ndarray, fraction: float
     return first, over, float(spent[-1]) if len(spent) else 0.0
 
 
-def _qpos(traj: Trajectory) -> np.ndarray | None:
+def qpos_of(traj: Trajectory) -> np.ndarray | None:
     q = traj.qpos
     return None if q is None or len(q) != len(traj.t) else np.asarray(q, dtype=float)
 
@@ -148,7 +145,7 @@ def _outside(values: np.ndarray, low: float | None, high: float | None) -> np.nd
         return (values < lo) | (values > hi)
 
 
-def _at_range_end(qpos: np.ndarray, joints: Sequence[Mapping[str, Any]]
+def at_range_end(qpos: np.ndarray, joints: Sequence[Mapping[str, Any]]
                   ) -> tuple[np.ndarray, list[tuple[str, np.ndarray]]]:
     """Per sample: some limited joint at or past an end of its range (MuJoCo activates a
     limit when the distance to it is below the joint's margin)."""
@@ -175,7 +172,7 @@ def _limits_criterion(traj: Trajectory, bounds: Mapping[str, Any] | None,
     limits = getattr(traj, "limits", None)
     per_joint: list[tuple[str, np.ndarray]] = []
     if qpos is not None and bounds is not None:
-        from_qpos, per_joint = _at_range_end(qpos, bounds["joints"])
+        from_qpos, per_joint = at_range_end(qpos, bounds["joints"])
     if limits is not None and len(limits) == len(traj.t):
         active, how = np.asarray(limits) > 0, "joint-limit constraints active"
     elif per_joint:
@@ -208,65 +205,6 @@ def _contact_criterion(traj: Trajectory, fraction: float) -> dict[str, Any] | No
                     f"horizon; first at t = {_fmt_t(traj.t[first])} s")
 
 
-def _command_limits(bounds: Mapping[str, Any] | None, control_limit: float | None
-                    ) -> list[tuple[str, float, float]]:
-    """(which signal, low, high) of every limit a command can sit at."""
-    out = []
-    act = bounds.get("actuator") if bounds is not None else None
-    if act:
-        for key in ("ctrlrange", "forcerange_over_gain"):
-            if act.get(key) is not None:
-                out.append((act["command"], *act[key]))
-    if control_limit is not None and math.isfinite(control_limit):
-        out.append(("u", -float(control_limit), float(control_limit)))
-    motor = bounds.get("motor") if bounds is not None else None
-    if motor:  # the drive's voltage limit on u, its torque range on x_3 (both finite)
-        if motor.get("voltage_limit") is not None:
-            out.append(("u", -float(motor["voltage_limit"]), float(motor["voltage_limit"])))
-        low, high = motor.get("torque_range") or (None, None)
-        if low is not None and high is not None:
-            out.append(("x_3", float(low), float(high)))
-    return out
-
-
-def saturation_fraction(traj: Trajectory, bounds: Mapping[str, Any] | None = None,
-                        control_limit: float | None = None, *,
-                        limits: list[tuple[str, float, float]] | None = None) -> float | None:
-    """Share of samples whose applied command (u, or the motor torque x_3 when the
-    actuator's ctrl is x_3) is at a limit: the actuator's ctrlrange, its forcerange / gain,
-    ``control_limit`` on u, a motor's voltage limit (u) or torque range (x_3). None when
-    the run has no such limit. ``limits``: (signal, low, high) in place of the bounds'."""
-    if limits is None:
-        limits = _command_limits(bounds, control_limit)
-    if not limits or not len(traj.t):
-        return None
-    at = np.zeros(len(traj.t), dtype=bool)
-    for signal, lo, hi in limits:
-        v = np.asarray(traj.u if signal == "u" else traj.x[:, 2], dtype=float)
-        tol = SATURATION_TOLERANCE * max(hi - lo, abs(lo), abs(hi))
-        with np.errstate(invalid="ignore"):
-            at |= (v <= lo + tol) | (v >= hi - tol)
-    return float(np.mean(at))
-
-
-def chattering_hz(traj: Trajectory) -> float:
-    """Sign changes of u per second (zeros and non-finite samples skipped)."""
-    u = np.asarray(traj.u, dtype=float)
-    s = np.sign(u[np.isfinite(u) & (u != 0.0)])
-    span = float(traj.t[-1] - traj.t[0]) if len(traj.t) > 1 else 0.0
-    if span <= 0.0 or s.size < 2:
-        return 0.0
-    return float(np.count_nonzero(s[1:] != s[:-1]) / span)
-
-
-def control_effort(traj: Trajectory) -> tuple[float, float]:
-    """(max |u|, integral of u^2 dt); NaN counted as 0 (no command), inf as the largest
-    float."""
-    u = np.nan_to_num(np.asarray(traj.u, dtype=float), nan=0.0)
-    with np.errstate(over="ignore"):
-        return (float(np.max(np.abs(u))) if len(u) else 0.0), trapezoid(u * u, traj.t)
-
-
 TRACKING_FRACTION = 0.25
 """``lost_tracking`` fails when, after the transient, the rms tracking error exceeds this
 share of the reference's own rms variation: a quarter of the signal missed is not tracking
@@ -288,15 +226,15 @@ CHATTER_RATE_FRACTION = 0.1
 """``chattering`` needs u to change sign more than this share of the control rate (100 per
 second at a 1 kHz control rate; a sinusoidal reference of a few rad/s gives about one) ..."""
 CHATTER_AMPLITUDE = 0.05
-"""... with the part of u faster than :data:`CHATTER_SMOOTHING` (rms of u less its moving
-average) above this share of the command's largest |u| over the window: a command made of
-switching, not a smooth one with a small dither (on an oversized actuator too)."""
+"""... with the part of u faster than :data:`~fuzzyctl.analysis.signals.CHATTER_SMOOTHING` (rms of u
+less its moving average) above this share of the command's largest |u| over the window: a command
+made of switching, not a smooth one with a small dither (on an oversized actuator too)."""
 CHATTER_AUTHORITY_FLOOR = 0.1
 """... where |u| counts as at least this share of the actuator's authority (half its tightest
 limit): a dither of a thousandth of what the actuator gives is not switching, whatever the
 command's own size."""
-CHATTER_SMOOTHING = 0.02
-"""The moving average (s) whose residual is the switching part of u (at least 3 samples)."""
+
+
 COMMAND_GROWTH = 3.0
 """``growing_command`` fails when max |u| over the last third of the judged window exceeds
 this many times max |u| over its first two thirds (and is not negligible): an envelope that
@@ -400,17 +338,6 @@ def _authority(limits: list[tuple[str, float, float]], u: np.ndarray) -> float:
         return min(widths)
     finite = u[np.isfinite(u)]
     return float(np.max(np.abs(finite))) if finite.size else 0.0
-
-
-def switching_amplitude(u: np.ndarray, dt: float) -> float:
-    """rms of u less its moving average over :data:`CHATTER_SMOOTHING` (>= 3 samples)."""
-    u = np.nan_to_num(np.asarray(u, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
-    m = max(3, int(round(CHATTER_SMOOTHING / dt)) if dt > 0 else 3) | 1
-    if u.size < m:
-        return 0.0
-    smooth = np.convolve(u, np.ones(m) / m, mode="valid")
-    rest = u[m // 2: m // 2 + smooth.size] - smooth
-    return float(np.sqrt(np.mean(rest * rest)))
 
 
 def _actuation_criteria(traj: Trajectory, late: np.ndarray, limits: list, th: Mapping,
@@ -524,8 +451,8 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
         traj: the run (``traj.qpos``, ``traj.limits``, ``traj.contacts`` used when present;
             ``meta["judging"]``: the derived transient, window and thresholds).
         bounds: :func:`~fuzzyctl.plants.mujoco.bounds.model_bounds` data; default
-        ``traj.meta["bounds"]`` (None for an
-            analytic run: only ``non_finite`` and ``stopped_early`` apply).
+            ``traj.meta["bounds"]`` (None for an analytic run: only ``non_finite`` and
+            ``stopped_early`` apply).
         control_limit: the loop's clip of u; default ``traj.meta["control_limit"]``.
         transient: judge tracking and actuation from this time (s) on; default the
             trajectory's derived one (:data:`DEFAULT_TRANSIENT` without one).
@@ -546,7 +473,7 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
     if control_limit is None:
         control_limit = traj.meta.get("control_limit")
     transient, window, th, period = _judging(traj, transient)
-    qpos = _qpos(traj)
+    qpos = qpos_of(traj)
     failed: list[dict[str, Any]] = []
     checked = ["non_finite", "stopped_early"]
     t = traj.t
@@ -609,7 +536,7 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
         contact = _contact_criterion(traj, contact_fraction)
         if contact is not None:
             failed.append(contact)
-    limits = _command_limits(bounds, control_limit)
+    limits = command_limits(bounds, control_limit)
     late = t >= transient - 1e-9 if len(t) else np.zeros(0, dtype=bool)
     end = float(t[-1]) if len(t) else 0.0
     judged = bool(traj.success and late.sum() >= 2 and end - transient >= window - 1e-9)
@@ -660,78 +587,3 @@ def verdict(traj: Trajectory, bounds: Mapping[str, Any] | None = None, *,
         "saturation_fraction": sat, "chattering_hz": chatter, "max_control": max_u,
         "control_energy": energy, "passive_ranges": passive_ranges, "warnings": warnings,
     } | figures
-
-
-def joint_view(traj: Trajectory, which: int | str) -> Trajectory:
-    """Joint ``which`` of a multi-joint run as the verdict judges it: the
-    :meth:`~fuzzyctl.sim.trajectory.Trajectory.joint` view with bounds that leave out the other
-    listed joints (each is judged in its own view; the joints no controller sees stay in
-    every view) and, for ``on_limit``, this joint's own range ends (from qpos) in place of
-    the model-wide count of active limits."""
-    view = traj.joint(which)
-    bounds = view.meta.get("bounds")
-    if not isinstance(bounds, Mapping):
-        return view
-    listed = {j["joint"] for j in traj.joints or ()} - {view.meta["joint"]}
-    bounds = dict(bounds) | {"joints": [j for j in bounds["joints"]
-                                        if j["name"] not in listed]}
-    view.meta = view.meta | {"bounds": bounds}
-    qpos = _qpos(view)
-    if view.limits is not None and qpos is not None:
-        own = [j for j in bounds["joints"] if j["name"] == view.meta["joint"]]
-        active, _ = _at_range_end(qpos, own)
-        view.limits = active.astype(np.int32)
-    return view
-
-
-def joint_verdicts(traj: Trajectory, *, transient: float | None = None
-                   ) -> dict[str, dict[str, Any]]:
-    """A multi-joint run's verdict per joint: :func:`verdict` of each :func:`joint_view`
-    against that joint's own bounds."""
-    return {j["joint"]: verdict(joint_view(traj, i), transient=transient)
-            for i, j in enumerate(traj.joints or ())}
-
-
-def combined_verdict(per_joint: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """The run's verdict from its joints' (:func:`joint_verdicts`, or metrics carrying the
-    verdict's fields): tracked only if every joint tracked, failed if any failed, else not
-    judged; ``failed`` lists each joint's failures (criterion, t, detail, joint), earliest
-    first; the summary names the joint that failed first."""
-    failed = sorted(({**f, "joint": name} for name, v in per_joint.items()
-                     for f in v["failed"]), key=lambda f: f["t"])
-    statuses = [v.get("status", "tracked" if v["success"] else "failed")
-                for v in per_joint.values()]
-    if all(s == "tracked" for s in statuses):
-        status, summary = "tracked", "tracked"
-    elif failed or "failed" in statuses:
-        status = "failed"
-        f = failed[0] if failed else {"criterion": "failed", "t": 0.0, "joint": "?"}
-        others = sorted({g["joint"] for g in failed} - {f["joint"]})
-        more = f" (also: {', '.join(others)})" if others else ""
-        summary = f"failed: joint {f['joint']!r}: {f['criterion']} at t = {f['t']:.3f} s{more}"
-    else:
-        status = "not judged"
-        summary = next(v["summary"] for v in per_joint.values()
-                       if v.get("status") == "not judged")
-    saturation = [v["saturation_fraction"] for v in per_joint.values()
-                  if v.get("saturation_fraction") is not None]
-    return {
-        "success": status == "tracked", "status": status,
-        "summary": summary, "failed": failed,
-        "saturation_fraction": max(saturation) if saturation else None,
-        "chattering_hz": max((v["chattering_hz"] for v in per_joint.values()), default=0.0),
-        "warnings": _joint_warnings(per_joint),
-    }
-
-
-def _joint_warnings(per_joint: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    """Every joint's warnings with its name; one about a joint outside every controller's
-    state (the same in every joint's view) once, without a name."""
-    out: list[str] = []
-    for name, v in per_joint.items():
-        for w in v["warnings"]:
-            shared = w.startswith(("passive joint ", "driven joint "))
-            line = w if shared else f"joint {name!r}: {w}"
-            if line not in out:
-                out.append(line)
-    return out

@@ -250,7 +250,7 @@ class MujocoConfig:
 class ExperimentConfig:
     """One experiment: plant, reference, initial state, simulation and controllers.
 
-    ``plant`` names the analytic plant (:data:`fuzzyctl.plants.PLANTS`); None makes a
+    ``plant`` names the analytic plant (:data:`fuzzyctl.plants.analytic.PLANTS`); None makes a
     MuJoCo-only experiment (a plant spec for a model of your own), which needs a
     ``[mujoco]`` table and has no analytic backend and no ``ideal`` controller.
     ``controller`` is a built-in law or a law of your own (``"module:factory"``,
@@ -489,7 +489,6 @@ def build_config(data: Mapping, overrides: Sequence[str] = ()) -> ExperimentConf
     """An experiment from already-read TOML data (as ``load_experiment`` does from a file).
 
     :func:`fuzzyctl.studies.paper.reproduce_paper` reads every experiment file once, at its start,
-    and builds all
-    its configs from that snapshot: one run never mixes two versions of a file.
+    and builds all its configs from that snapshot: one run never mixes two versions of a file.
     """
     return from_data(ExperimentConfig, apply_overrides(dict(data), tuple(overrides)))

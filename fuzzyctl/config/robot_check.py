@@ -4,8 +4,7 @@ What :func:`check_spec` reports beside (warnings, not refusals): every degree of
 outside the controller's state (driven by its actuator, like a cart, or passive), what
 drives it and what bounds it (its range, contacts, or nothing); the verdict's bounds of
 x_1 (:func:`fuzzyctl.plants.mujoco.bounds.model_bounds`); an x0, a reference or another joint's
-start
-outside a joint's range, with the unit the model file used (MJCF ranges are degrees unless
+start outside a joint's range, with the unit the model file used (MJCF ranges are degrees unless
 ``<compiler angle="radian">``; the compiled model is radians); the loop gain of one
 control period (:func:`loop_gain`), warned about when it is large enough to chatter; and,
 with output noise, how far one noise sample moves u (:func:`law_slope`).

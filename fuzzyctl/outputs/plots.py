@@ -133,11 +133,11 @@ def command_limits(traj: Trajectory, signal: str = "u") -> tuple[float, float] |
     """(low, high) where ``signal`` ("u", or "x_3": a motor run's actuator ctrl) saturates:
     the intersection of every limit the verdict knows (``traj.meta``'s bounds: the
     actuator's ctrlrange and forcerange / gain, a motor's voltage and torque ranges, the
-    loop's control limit; :func:`fuzzyctl.analysis.verdict.saturation_fraction`). None:
+    loop's control limit; :func:`fuzzyctl.analysis.signals.saturation_fraction`). None:
     unlimited."""
-    from fuzzyctl.analysis.verdict import _command_limits
+    from fuzzyctl.analysis.signals import command_limits
 
-    limits = [(lo, hi) for which, lo, hi in _command_limits(
+    limits = [(lo, hi) for which, lo, hi in command_limits(
         traj.meta.get("bounds"), traj.meta.get("control_limit")) if which == signal]
     if not limits:
         return None

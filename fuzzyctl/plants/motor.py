@@ -5,7 +5,7 @@ Paper (Section 6, Example 3), with tau the motor torque and u the armature volta
     M tau' + H tau = u - K_m q'        (M = 0.05, H = 0.5, K_m = 10)
 
 :class:`DCMotor` is the Python layer: ``torque_rate`` is exactly the plant's x_3'
-(:class:`fuzzyctl.plants.OneLinkArm`, the equation the analytic simulator integrates), and
+(:class:`fuzzyctl.plants.analytic.OneLinkArm`, the equation the analytic simulator integrates), and
 ``step`` advances tau over one physics step of length h holding u and q' at their
 start-of-step values, exactly (no truncation error for that held input):
 

@@ -1,12 +1,11 @@
 """The physical variants of the physics table: what the paper never tested.
 
 Every variant is the packaged model changed programmatically by
-:mod:`fuzzyctl.plants.mujoco.variants`
-(no copied XML; ``mujoco.overrides`` in the config): dry friction and extra damping on the
-joints, the cart's rail end stops as real contacts, actuator force / torque limits, a
-drive's voltage limit (``mujoco.motor.voltage_limit``), pole and link mass and length +-30 %, and
-more sensor noise. :meth:`Variant.config_overrides` turns one into the override strings a
-sweep run carries.
+:mod:`fuzzyctl.plants.mujoco.variants` (no copied XML; ``mujoco.overrides`` in the config): dry
+friction and extra damping on the joints, the cart's rail end stops as real contacts, actuator force
+/ torque limits, a drive's voltage limit (``mujoco.motor.voltage_limit``), pole and link mass and
+length +-30 %, and more sensor noise. :meth:`Variant.config_overrides` turns one into the override
+strings a sweep run carries.
 """
 
 from __future__ import annotations

@@ -22,11 +22,9 @@ from typing import Any
 from fuzzyctl.config.toml import apply_overrides
 from fuzzyctl.core.data import from_data
 from fuzzyctl.errors import ConfigError, FuzzyctlError
-from fuzzyctl.sweep.spec import (
-    POOLS,
-)
+from fuzzyctl.sweep.spec import POOLS
 
-#: Start method of the local worker processes (see the module docstring).
+#: Start method of the local worker processes (see :mod:`fuzzyctl.sweep.run`).
 START_METHOD = "spawn"
 #: ok: tracked (the verdict's success); untracked: reached its horizon but the verdict
 #: failed (a joint on its limit, a fallen pole...) or did not judge it (too short);

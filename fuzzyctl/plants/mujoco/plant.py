@@ -5,8 +5,7 @@ that joint, or on a joint of a parent body (the cart-pole's force acts on the ca
 and reaches the pole's hinge through the cart). With a motor it must be on the joint
 itself, whose velocity is the motor's back-EMF velocity. Names are resolved once, at
 construction (:func:`fuzzyctl.plants.mujoco.models.joint_id`, ``actuator_id``), and every access
-goes
-through them: nothing here writes ``qpos[1]``.
+goes through them: nothing here writes ``qpos[1]``.
 
 =====  ================================  =========================================
 state  without a motor (Ex. 1 cart-pole)  with ``motor`` (Ex. 3 arm)
