@@ -15,6 +15,8 @@ from numba.extending import overload
 
 from fuzzyctl.core.taylor import JIT, private_space
 from fuzzyctl.errors import ConfigError
+from fuzzyctl.laws import abi
+from fuzzyctl.laws.abi import LawCall, call_law
 from fuzzyctl.laws.afbc import AFBCKernel, afbc
 from fuzzyctl.laws.iafc import IAFCKernel, iafc
 from fuzzyctl.laws.ideal import IdealKernel, ideal
@@ -93,6 +95,8 @@ def evaluate(law, t, x, adaptive, ref, rate, z, alphas):
         return law.function(law.params, t, x, adaptive, ref, rate, z)
     if isinstance(law, CommandKernel):
         return law.command[0]
+    if isinstance(law, LawCall):
+        raise ConfigError("a LawCall runs in compiled code only")
     return law.evaluate(t, x, adaptive, ref, rate, z)
 
 
@@ -112,6 +116,9 @@ def _evaluate(law, t, x, adaptive, ref, rate, z, alphas):
             law.params, t, x, adaptive, ref, rate, z)
     if cls is CommandKernel:
         return lambda law, t, x, adaptive, ref, rate, z, alphas: law.command[0]
+    if cls is LawCall:
+        return lambda law, t, x, adaptive, ref, rate, z, alphas: call_law(
+            law, t, x, adaptive, ref, rate, z)
     return None
 
 
@@ -166,3 +173,18 @@ def uses_jet_arrays(kernel) -> bool:
         return True  # ideal: its jets span (x, y_m, ..) and it allocates at any order
     seed = getattr(kernel, "seed", None)
     return seed is not None and seed.ndim > 1
+
+
+def law_call(kernel, alphas: np.ndarray | None = None) -> LawCall:
+    """What the compiled loops run for a compiled ``kernel``: the address of its entry,
+    compiled once per kernel structure and cached on disk (:mod:`fuzzyctl.laws.abi`), and
+    its parameters in a buffer of their own (``alphas``: the AFBC's work buffer,
+    :func:`alpha_buffer`). A :class:`CommandKernel`'s buffer holds the address of its
+    ``command`` array (written from outside between calls)."""
+    if isinstance(kernel, CommandKernel):
+        return LawCall(abi.command_entry().address, abi.command_params(kernel.command))
+    if isinstance(kernel, CompiledLaw):
+        return LawCall(abi.user_entry(kernel.function, kernel.params).address,
+                       abi.flatten(kernel.params))
+    value = (kernel, alpha_buffer(kernel) if alphas is None else alphas)
+    return LawCall(abi.builtin_entry(value, evaluate).address, abi.flatten(value))

@@ -35,11 +35,12 @@ from typing import Literal, NamedTuple
 
 import numba
 import numpy as np
+from numba import njit
 
 from fuzzyctl.core.reference import SineSum, Waypoints
-from fuzzyctl.core.taylor import compile_twice
+from fuzzyctl.core.taylor import NO_REFCOUNT
 from fuzzyctl.errors import ConfigError, DivergenceError
-from fuzzyctl.laws.kernel import PythonLaw, alpha_buffer, evaluate, runnable, uses_jet_arrays
+from fuzzyctl.laws.kernel import PythonLaw, alpha_buffer, evaluate, law_call, runnable
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.plants.analytic import StrictFeedbackPlant, dynamics, inertia
 from fuzzyctl.sim import loop
@@ -245,7 +246,9 @@ def _simulate(plant, law, plan, st, log, mode, x, k0, k1, work):
     return loop.RUNNING, min(k1, plan.steps + 1) - 1
 
 
-_SIMULATE = compile_twice(_simulate)  # (laws on floats, laws on jets)
+#: one loop for every law: it reaches the law through its entry (fuzzyctl.laws.abi), whose
+#: jets allocate in their own compiled code, so the loop runs without reference counting
+_SIMULATE = njit(**NO_REFCOUNT)(_simulate)
 
 
 class AnalyticRun:
@@ -279,8 +282,9 @@ class AnalyticRun:
         h, steps = settings.step, settings.n_steps
         substeps = settings.substeps if settings.mode == "zoh" else 1
         noise_steps = settings.noise_steps
-        self.bound = np.ascontiguousarray(
-            np.broadcast_to(np.asarray(settings.state_bound, dtype=float), (n,)))
+        # a writable copy: a read-only array is another numba type (another compilation)
+        self.bound = np.array(np.broadcast_to(np.asarray(settings.state_bound, dtype=float),
+                                              (n,)))
         disturbances = pack(settings.disturbances, h=float(h), steps=steps,
                             seed=settings.seed, order=n,
                             noise_variance=settings.noise_variance, noise_steps=noise_steps)
@@ -291,13 +295,15 @@ class AnalyticRun:
             motor=np.zeros(0),
             control_limit=settings.limit)
         self.st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(self.kernel))
+        if compiled:
+            self.kernel = law_call(self.kernel, self.st.alphas)
         self.log = loop.new_log(steps, n, a0.shape[0])
         self.x = x0.copy()
         self.mode = RK4 if settings.mode == "rk4" else ZOH
         self.plant, self.plant_kernel = plant, plant.kernel()
         p = a0.shape[0]
         self.work = RK4Work(np.zeros((4, n)), np.zeros(n), loop.stage_work(p))
-        self.run = _SIMULATE[uses_jet_arrays(self.kernel)] if compiled else _simulate
+        self.run = _SIMULATE if compiled else _simulate
         self.meta = dict(meta or {}) | {"engine": "compiled" if compiled else "python"}
         self.k, self.status, self.last = 0, loop.RUNNING, -1
 

@@ -82,7 +82,6 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
-from functools import cache
 from typing import NamedTuple
 
 import llvmlite.binding as llvm
@@ -90,20 +89,20 @@ import mujoco
 import numba
 import numpy as np
 from numba import cfunc, njit, types
-from numba._dispatcher import compute_fingerprint
-from numba.extending import overload
 
 from fuzzyctl.core.reference import Signal, SineSum, Waypoints, signal_value
-from fuzzyctl.core.taylor import INLINE, JIT, compile_twice
+from fuzzyctl.core.taylor import INLINE, JIT, NO_REFCOUNT
 from fuzzyctl.errors import ConfigError, DivergenceError, FuzzyctlError
+from fuzzyctl.laws import abi
+from fuzzyctl.laws.abi import LawCall
 from fuzzyctl.laws.decentralised import DecentralisedAFBC
 from fuzzyctl.laws.kernel import (
     PythonLaw,
     alpha_buffer,
     compiled_kernel,
     evaluate,
+    law_call,
     require_kernel,
-    uses_jet_arrays,
 )
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.plants.motor import limited_torque, limited_voltage
@@ -175,11 +174,10 @@ class _ClosedLoop:
         self.work = work  # law_at = "stages": the adaptive state's RK4 stages, else None
         self.qpos = qpos  # every joint at each sample, for videos
         kernel = joints.kernels[0]
-        jets = kernel is not None and uses_jet_arrays(kernel)
-        self.sample = _SAMPLE[jets] if kernel is not None else None
+        self.sample = _SAMPLE if kernel is not None else None
         self.multi = isinstance(getattr(law, "laws", None), tuple)  # a law of N joints
         self.python = PythonLaw(law) if kernel is None and not self.multi else None
-        self.law_stage = _LAW_STAGE[jets]
+        self.law_stage = _LAW_STAGE
         self.call = None if work is None or kernel is None else StageCall(
             data.qpos, data.qvel, data.ctrl, context, int(joints.jq[0]), int(joints.jv[0]),
             int(joints.ic[0]), kernel, self.plan, self.st, work)
@@ -310,7 +308,8 @@ def _sample(k, qpos, qvel, jq, jv, law, plan, st, log):
     return _sample_step(k, qpos, qvel, jq, jv, law, plan, st, log)
 
 
-_SAMPLE = compile_twice(_sample)  # (laws on floats, laws on jets): both engines call it
+#: both engines call it; one compilation for every law (a LawCall: fuzzyctl.laws.abi)
+_SAMPLE = njit(**NO_REFCOUNT)(_sample)
 
 
 @njit(**JIT)
@@ -531,7 +530,7 @@ def _law_stage(call, now):
         call.ctrl[call.ic] = command
 
 
-_LAW_STAGE = compile_twice(_law_stage)  # the callback engine's (laws on floats, on jets)
+_LAW_STAGE = njit(**NO_REFCOUNT)(_law_stage)  # the callback engine's
 _law_stage_entry = entry_point_for(_law_stage)  # the compiled engine's
 
 
@@ -877,153 +876,167 @@ def _staged_callback(m, d):
     _mj_set_state(m, d, buf[1 + nv:].ctypes.data, _MJ_STATE_CTRL | _MJ_STATE_USERDATA)
 
 
-# ------------------------------------------------- the joints' phases of a physics step
+# ------------------------------------------------- the joints of a physics step
 #
-# The compiled loop runs each phase of a step once per joint, on that joint's kernel,
-# plan, state and log, which it gets as tuples (one entry per joint). Indexing a tuple
-# with a joint number known only at run time makes numba copy the whole entry (a kernel:
-# ~2 KB) through a switch at every use, which cost more than the six laws on the JACO;
-# so each phase is written out once per joint with the joint as a constant (the tuples'
-# length is part of their numba type): ``laws[2]`` is then a plain field access. The
-# text of a phase is its one implementation; the generated function runs as Python too.
+# The compiled loop runs each phase of a step once per joint, on that joint's law, plan,
+# state and log. It gets them as tables with one row per joint (each row a buffer of
+# :func:`fuzzyctl.laws.abi.pack_rows`, whose views the Python side holds) and rebuilds
+# joint j's from row j: the number of joints is data, so one compiled loop serves any
+# robot. The structures of a plan, a state and a log are fixed (:func:`_structures`).
 
 
-#: a phase is compiled on its own and inlined by LLVM, not by numba's own inliner
-#: (``inline="always"``), which here silently dropped the caller's actuator-force loop
-#: (dead-code elimination, as in numba issue 9778); without reference counting, like
-#: the loop on floats it serves (it allocates nothing; the loop on jets lends it its
-#: arrays), except the sample phase of laws on jets, which allocate
-_PHASE_OPTIONS = {"nogil": True, "forceinline": True, "_nrt": False}
+def _structures() -> tuple[tuple, tuple, tuple]:
+    """The structures (:func:`fuzzyctl.laws.abi.structure`) of one joint's plan, loop state
+    and log, from a small instance of each built as a run builds them."""
+    plan = loop.LoopPlan(
+        h=0.1, steps=1, substeps=1, noise_steps=1, control_bound=1.0,
+        state_bound=np.ones(2), reference=SineSum().reference_kernel(),
+        disturbances=pack((), h=0.1, steps=1, seed=0, order=2), motor=np.zeros(0),
+        control_limit=np.inf)
+    state = loop.loop_state(np.zeros(2), 2, 3, np.zeros(1))
+    return (abi.structure(plan), abi.structure(state),
+            abi.structure(loop.new_log(1, 2, 2)))
 
 
-def _joint_phase(name: str, args: str, head: str, body: str, tail: str,
-                 scope: dict, options: dict = _PHASE_OPTIONS) -> Callable:
-    """A function ``name(args)`` that runs ``body`` for every joint (``{j}`` the joint,
-    a constant), between ``head`` and ``tail``; in compiled code an overload (the text
-    generated for the number of entries of ``plans``) that LLVM inlines into its caller."""
-    def source(n: int) -> str:
-        lines = [f"def phase({args}):", *head.splitlines()]
-        for j in range(n):
-            lines += [line.replace("{j}", str(j)) for line in body.splitlines()]
-        return "\n".join([*lines, *tail.splitlines()]) + "\n"
-
-    @cache
-    def implementation(n: int) -> Callable:
-        local = dict(scope)
-        exec(source(n), local)  # noqa: S102  (our own text: one phase, n joints)
-        return local["phase"]
-
-    names = [a.strip() for a in args.split(",")]
-    index = names.index("plans")
-    exec(f"def {name}({args}):\n"  # noqa: S102  (the Python entry: n from the call)
-         f"    return implementation(len(plans))({args})\n", local := {
-             "implementation": implementation})
-    python = local[name]
-    python.__module__ = __name__
-
-    def typer(*types_):
-        return implementation(len(types_[index]))
-
-    local["typer"] = typer
-    exec(f"def typer_({args}):\n    return typer({args})\n", local)  # noqa: S102
-    overload(python, jit_options=options)(local["typer_"])
-    return python
+_PLAN_SHAPE, _STATE_SHAPE, _LOG_SHAPE = _structures()
+_plan_row = abi.unpacker(_PLAN_SHAPE)
+_state_row = abi.unpacker(_STATE_SHAPE)
+_log_row = abi.unpacker(_LOG_SHAPE)
 
 
-_SAMPLE_BODY = """\
-    status = sample(k, qpos, qvel, jq[{j}], jv[{j}], laws[{j}], plans[{j}], sts[{j}], logs[{j}])
-    if status != OK and bad == OK:
-        bad, culprit = status, {j}"""
+class JointTables(NamedTuple):
+    """Every joint's law (its entry's address and parameters), plan, state and log, one
+    row per joint (module comment above)."""
+
+    addresses: np.ndarray
+    laws: np.ndarray
+    plans: np.ndarray
+    states: np.ndarray
+    logs: np.ndarray
 
 
-def _sampler(sample, options: dict) -> Callable:
-    """Every joint's sample step at physics step k (all sample and log before a failure
-    stops the run): (OK, 0), or the first failing joint's (status, joint)."""
-    return _joint_phase(
-        "sample_joints", "k, qpos, qvel, jq, jv, laws, plans, sts, logs",
-        "    bad, culprit = OK, 0", _SAMPLE_BODY, "    return bad, culprit",
-        {"sample": sample, "OK": loop.OK}, options)
+def joint_tables(laws, plans, sts, logs) -> tuple[JointTables, tuple, tuple, tuple]:
+    """The tables of a run's joints, and their plans, states and logs as views into them
+    (what the Python side then reads and writes).
+
+    Raises:
+        ConfigError: a plan, state or log of another structure than the loop's.
+    """
+    for what, items, shape in (("plan", plans, _PLAN_SHAPE), ("state", sts, _STATE_SHAPE),
+                               ("log", logs, _LOG_SHAPE)):
+        for item in items:
+            if abi.structure(item) != shape:
+                raise ConfigError(f"a joint's loop {what} of another layout than the "
+                                  "compiled loop's")
+    law_table = np.zeros((len(laws), max(law.params.shape[0] for law in laws)))
+    for j, law in enumerate(laws):  # each row the law's own buffer (abi.flatten), as it is
+        law_table[j, :law.params.shape[0]] = law.params
+    plan_table, plan_views = abi.pack_rows(list(plans))
+    state_table, state_views = abi.pack_rows(list(sts))
+    log_table, log_views = abi.pack_rows(list(logs))
+    addresses = np.array([law.address for law in laws], dtype=np.int64)
+    return (JointTables(addresses, law_table, plan_table, state_table, log_table),
+            tuple(plan_views), tuple(state_views), tuple(log_views))
 
 
-_sample_joints = _sampler(_SAMPLE[0], _PHASE_OPTIONS)
-_sample_joints_jets = _sampler(_SAMPLE[1], _PHASE_OPTIONS | {"_nrt": True})
-# every joint's actuator command for the step from sample k
-_actuate_joints = _joint_phase(
-    "actuate_joints", "k, qvel, ctrl, jv, ic, plans, sts", "",
-    "    ctrl[ic[{j}]] = actuation(k, qvel[jv[{j}]], plans[{j}], sts[{j}])", "    return",
-    {"actuation": loop.actuation})
-# every joint's dynamics pushes (xfrc_applied) for the step from sample k
-_push_joints = _joint_phase(
-    "push_joints", "k, xfrc, plans", "",
-    "    apply_wrenches(plans[{j}].disturbances, k, k * plans[{j}].h, xfrc)", "    return",
-    {"apply_wrenches": apply_wrenches})
-# after the step: every joint's state in its bounds and adaptive state finite, else the
-# first failing (status, joint)
-_check_joints = _joint_phase(
-    "check_joints", "qpos, qvel, jq, jv, plans, sts", "",
-    "    st = sts[{j}]\n"
-    "    status = after_step(state(qpos, qvel, jq[{j}], jv[{j}], st, st.held[TORQUE_NEXT]),"
-    " plans[{j}], st)\n"
-    "    if status != OK:\n"
-    "        return status, {j}",
-    "    return OK, 0",
-    {"after_step": loop.after_step, "state": _state, "OK": loop.OK,
-     "TORQUE_NEXT": loop.TORQUE_NEXT})
+#: a joint's phase of a step: compiled on its own and inlined by LLVM, not by numba's own
+#: inliner (``inline="always"``), which here silently dropped writes of its caller (dead
+#: code elimination, as in numba issue 9778); without reference counting like its loop
+_PHASE = {**JIT, "forceinline": True, "_nrt": False}
+
+
+@njit(**_PHASE)
+def _joint_sample(k, qpos, qvel, j, jq, jv, tables):
+    """Joint j's sample step at physics step k (:func:`_sample_step`) on its rows."""
+    return _SAMPLE(k, qpos, qvel, jq[j], jv[j], LawCall(tables.addresses[j], tables.laws[j]),
+                   _plan_row(tables.plans[j]), _state_row(tables.states[j]),
+                   _log_row(tables.logs[j]))
+
+
+@njit(**_PHASE)
+def _joint_actuate(k, qvel, ctrl, xfrc, j, jv, ic, tables):
+    """Joint j's actuator command and dynamics pushes for the step from sample k."""
+    plan = _plan_row(tables.plans[j])
+    ctrl[ic[j]] = loop.actuation(k, qvel[jv[j]], plan, _state_row(tables.states[j]))
+    apply_wrenches(plan.disturbances, k, k * plan.h, xfrc)  # held over the step
+
+
+@njit(**_PHASE)
+def _joint_check(qpos, qvel, j, jq, jv, tables):
+    """After the step: joint j's state in its bounds and adaptive state finite, or the
+    failing status."""
+    st = _state_row(tables.states[j])
+    x = _state(qpos, qvel, jq[j], jv[j], st, st.held[loop.TORQUE_NEXT])
+    return loop.after_step(x, _plan_row(tables.plans[j]), st)
+
+
+@njit(**_PHASE)
+def _first_joint(tables):
+    """Joint 0's plan and state (the run's steps; the staged joint)."""
+    return _plan_row(tables.plans[0]), _state_row(tables.states[0])
 
 
 def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, force, jq, jv,
-              ic, actuators, mode, laws, plans, sts, logs, phys, low, high, k0, k1, work):
+              ic, actuators, mode, tables, phys, low, high, k0, k1, work):
     """Physics steps k0..k1 - 1 of the compiled engine, every joint j's sample step on
-    (laws[j], plans[j], sts[j], logs[j]). Returns (status, k, j): RUNNING at the end of
-    the chunk, OK at the horizon, else the failing step and joint. ``work``: None, or
-    the law at RK4's stages (law_at = "stages", one joint; its entry in userdata until the
-    caller clears it, :func:`clear_entry`)."""
-    warned = sts[0].warned
+    its row of ``tables`` (:class:`JointTables`). Returns (status, k, j): RUNNING at the
+    end of the chunk, OK at the horizon, else the failing step and joint. ``work``: None,
+    or the law at RK4's stages (law_at = "stages", one joint; its entry in userdata until
+    the caller clears it, :func:`clear_entry`)."""
+    n = jq.shape[0]
+    first_plan, first_st = _first_joint(tables)
+    warned = first_st.warned
     loop.copy_into(warned, warnings)
     end = userdata.shape[0]
-    last = plans[0].steps
+    last = first_plan.steps
     if work is not None:
         entry, value = _law_stage_entry(StageCall(
-            qpos, qvel, ctrl, userdata, jq[0], jv[0], ic[0], laws[0], plans[0], sts[0], work))
+            qpos, qvel, ctrl, userdata, jq[0], jv[0], ic[0],
+            LawCall(tables.addresses[0], tables.laws[0]), first_plan, first_st, work))
         slots = userdata.view(np.int64)
         slots[end - _UD_ENTRY], slots[end - _UD_ENTRY_VALUE] = entry, value
     for k in range(k0, min(k1, last + 1)):
         loop.copy_into(phys.qpos[k], qpos)
-        bad, culprit = _sample_joints(k, qpos, qvel, jq, jv, laws, plans, sts, logs)
+        bad, culprit = loop.OK, 0
+        for j in range(n):  # every joint samples (and logs) before a failure stops the run
+            status = _joint_sample(k, qpos, qvel, j, jq, jv, tables)
+            if status != loop.OK and bad == loop.OK:
+                bad, culprit = status, j
         if bad != loop.OK:
             return bad, k, culprit
         if work is not None:  # stage 0's adaptive rates
-            loop.copy_into(work.rates[0], sts[0].rate)
+            loop.copy_into(work.rates[0], first_st.rate)
         if k == last:
             _mj_forward(mptr, dptr)  # the contacts at t_K, as the callback engine's
             _record_kernel(k, counts, force, actuators, phys)
             return loop.OK, k, 0
-        _actuate_joints(k, qvel, ctrl, jv, ic, plans, sts)
+        for j in range(n):
+            _joint_actuate(k, qvel, ctrl, xfrc, j, jv, ic, tables)
         if mode != NO_STAGES:  # the compiled mjcb_control sets each stage's command
-            arm_kernel(userdata, k, plans[0], sts[0])
-        _push_joints(k, xfrc, plans)  # the dynamics pushes of the step (held over it)
+            arm_kernel(userdata, k, first_plan, first_st)
         _mj_step(mptr, dptr)
         _record_kernel(k, counts, force, actuators, phys)
         if mode != NO_STAGES and userdata[end - _UD_ARMED] != 0.0:
             return loop.NOT_CALLED, k, 0
-        if mode == MOTOR_STAGES and not stages_end_kernel(userdata, plans[0], sts[0]):
+        if mode == MOTOR_STAGES and not stages_end_kernel(userdata, first_plan, first_st):
             return loop.NOT_CALLED, k, 0
         if work is not None:
             if userdata[end - _UD_STAGE] != 4.0:
                 return loop.NOT_CALLED, k, 0
-            loop.stage_rates_end(plans[0], sts[0], work)
+            loop.stage_rates_end(first_plan, first_st, work)
         for w in range(warnings.shape[0]):
             if warnings[w] > warned[w]:
                 return loop.WARNED, k, 0
-        status, culprit = _check_joints(qpos, qvel, jq, jv, plans, sts)
-        if status != loop.OK:
-            return status, k, culprit
+        for j in range(n):  # every joint's state in its bounds, adaptive state finite
+            status = _joint_check(qpos, qvel, j, jq, jv, tables)
+            if status != loop.OK:
+                return status, k, j
         if _outside_kernel(qpos, low, high) >= 0:
             return loop.OUTSIDE_MODEL, k, 0
     return loop.RUNNING, min(k1, last + 1) - 1, 0
 
 
-_COMPILED = compile_twice(_compiled, _sample_joints=_sample_joints_jets)
+_COMPILED = njit(**NO_REFCOUNT)(_compiled)  # one loop for every law (a LawCall each)
 ENGINES = ("compiled", "callback")
 _CONFIG_INTEGRATOR = {"EULER": "Euler", "IMPLICIT": "implicit", "IMPLICITFAST": "implicitfast"}
 
@@ -1112,6 +1125,13 @@ class MujocoRun:
             for p, lw, kn, xj in zip(plants, laws, kernels, starts, strict=True))
         logs = tuple(loop.new_log(plan.steps, p.order, st.adaptive.shape[0])
                      for p, st in zip(plants, sts, strict=True))
+        if not numba.config.DISABLE_JIT:  # the loops call each law through its entry
+            kernels = tuple(None if kn is None else law_call(kn, st.alphas)
+                            for kn, st in zip(kernels, sts, strict=True))
+        self.tables = None
+        if engine == "compiled":  # one row per joint; plans, states, logs: views into them
+            self.tables, plans, sts, logs = joint_tables(kernels, plans, sts, logs)
+            self.plan = plan = plans[0]
         self.st, self.log = sts[0], logs[0]
         self.work = (loop.stage_work(self.st.adaptive.shape[0]) if law_at == "stages"
                      else None)
@@ -1126,8 +1146,6 @@ class MujocoRun:
             plants, kernels, plans, sts, logs,
             *(np.array([p.indices[i] for p in plants], dtype=np.int64) for i in range(3)),
             np.array([p.actuator_id for p in plants], dtype=np.int64))
-        if multi:
-            _check_types(joints)
         self.settings, self.per_joint = first, per_joint
         h = plan.h
         if multi:
@@ -1154,7 +1172,7 @@ class MujocoRun:
         if engine == "compiled":
             if mode != NO_STAGES:
                 write_context(data.userdata, mode, plants[0], plan, data._address)
-            self.compiled = _COMPILED[uses_jet_arrays(kernel)]
+            self.compiled = _COMPILED
         else:
             context = np.zeros(max(context_size(mode, terms), 1))
             if mode != NO_STAGES:
@@ -1182,8 +1200,8 @@ class MujocoRun:
                     self.plant.model._address, data._address, data.qpos, data.qvel,
                     data.ctrl, data.userdata, data.xfrc_applied, data.warning.number,
                     self.counts, data.actuator_force, js.jq, js.jv, js.ic, js.actuators,
-                    self.mode, js.kernels, js.plans, js.sts, js.logs, self.phys, self.low,
-                    self.high, k0, k1, self.work)
+                    self.mode, self.tables, self.phys, self.low, self.high, k0, k1,
+                    self.work)
             finally:
                 clear_entry(data.userdata)
 
@@ -1418,21 +1436,6 @@ def _joint_parts(plant, law, reference, settings) -> tuple[tuple, tuple, tuple, 
                               "one run has one horizon")
     kernels = law.kernels() if isinstance(law, DecentralisedAFBC) else (None,) * n
     return plant.plants, joint_laws, kernels, references, per_joint
-
-
-def _check_types(joints: Joints) -> None:
-    """The compiled loop indexes each joint's kernel, plan, state and log by joint: each
-    kind needs one numba type for all joints."""
-    for what, items in (("compiled laws", joints.kernels), ("loop plans", joints.plans),
-                        ("loop states", joints.sts), ("logs", joints.logs)):
-        if len({compute_fingerprint(item) for item in items}) == 1:
-            continue  # one fingerprint, one type (how numba's dispatcher knows a type)
-        kinds = {numba.typeof(item) for item in items}  # slower (ms); exact
-        if len(kinds) > 1:
-            raise ConfigError(
-                f"the joints' {what} differ in layout ({len(kinds)} kinds for "
-                f"{', '.join(p.joint for p in joints.plants)}); give every joint the same "
-                "feedforward and the same kind of disturbance bounds")
 
 
 def _joint_bounds(plant: MujocoPlant, settings: MujocoSettings, plan: loop.LoopPlan,
