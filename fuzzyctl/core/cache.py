@@ -6,9 +6,12 @@ cache after its own file changed, and a broken formula would go unseen. Here the
 every function defined in the compiled subpackages (core, laws, plants, sim) is the
 content hash of all their sources together, so one change recompiles them all.
 
-A loop compiled for a law of your own (:class:`fuzzyctl.laws.kernel.CompiledLaw`) is not
-saved: numba knows the law's function by its address in this process, so another process
-could never load it, and every run would add a file to the cache.
+A law of your own (:class:`fuzzyctl.laws.kernel.CompiledLaw`) is compiled into an entry
+of its own (:func:`fuzzyctl.laws.abi.user_entry`) whose name carries a hash of the law's
+source, so it is saved too and an edited law compiles anew (numba does not see an edit in
+a function the law calls from another file: change the law's own source, or clear the
+cache). What is never saved is a function taking a compiled function as an argument:
+numba knows that function by its address in this process only.
 """
 
 from __future__ import annotations

@@ -39,24 +39,11 @@ JIT = {"cache": True, "nogil": True}
 #: inlined into their caller by numba, since a call that passes arrays costs ~0.3 us in
 #: reference counting, more than the arithmetic.
 INLINE = {**JIT, "inline": "always"}
-#: ... and of the closed loops when the law runs on floats (no jet arrays): without
-#: numba's reference counting, which costs ~30 ns per array touched per step, 3-7x the
-#: law itself. Such a loop must allocate nothing (its work arrays come from the caller).
+#: ... and of the closed loops: without numba's reference counting, which costs ~30 ns
+#: per array touched per step, 3-7x the law itself. Such a loop must allocate nothing (its
+#: work arrays come from the caller; a law's jets allocate in the law's own compiled
+#: entry, :mod:`fuzzyctl.laws.abi`).
 NO_REFCOUNT = {**JIT, "_nrt": False}
-
-
-def compile_twice(fn, **general_globals):
-    """(fast, general): ``fn`` compiled without reference counting (for laws on floats,
-    :data:`NO_REFCOUNT`) and with it (laws on jet arrays allocate). One source; the
-    second copy is renamed so that numba's on-disk cache keeps the two apart, and sees
-    ``general_globals`` in place of the module's names (the general versions of the
-    compiled functions it calls)."""
-    name = fn.__name__ + "_jets"
-    scope = {**fn.__globals__, **general_globals} if general_globals else fn.__globals__
-    general = type(fn)(fn.__code__.replace(co_name=name, co_qualname=name), scope,
-                       name, fn.__defaults__, fn.__closure__)
-    general.__qualname__, general.__doc__ = name, fn.__doc__
-    return njit(**NO_REFCOUNT)(fn), njit(**JIT)(general)
 
 
 class JetSpace(NamedTuple):

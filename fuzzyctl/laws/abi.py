@@ -24,6 +24,7 @@ the AFBC's virtual-control buffer) are in the buffer too: each run has its own.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import inspect
 import threading
@@ -79,6 +80,26 @@ def call_law(law, t, x, adaptive, ref, rate, z):
     the adaptive rates into rate and the error variables into z. The arrays must be
     contiguous."""
     return _call(law.address, t, x, adaptive, ref, rate, z, law.params)
+
+
+_C_ENTRY = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_double, ctypes.c_void_p, ctypes.c_int64,
+                            ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64,
+                            ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64)
+
+
+def call_from_python(law: LawCall, t: float, x: np.ndarray, adaptive: np.ndarray,
+                     ref: np.ndarray, rate: np.ndarray, z: np.ndarray) -> float:
+    """:func:`call_law` from Python (through ctypes, about a microsecond): a law's own
+    ``__call__`` runs the code the loops run, compiled once. x, adaptive, ref: float64
+    arrays; rate and z: contiguous float64 arrays it writes into."""
+    for name, out in (("rate", rate), ("z", z)):
+        if out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"{name} must be a contiguous float64 array")
+    x, adaptive, ref = (np.ascontiguousarray(v, dtype=float) for v in (x, adaptive, ref))
+    return _C_ENTRY(law.address)(
+        float(t), x.ctypes.data, x.shape[0], adaptive.ctypes.data, adaptive.shape[0],
+        ref.ctypes.data, ref.shape[0], rate.ctypes.data, z.ctypes.data,
+        law.params.ctypes.data, law.params.shape[0])
 
 
 # ------------------------------------------------------------------ the buffer
@@ -218,10 +239,13 @@ def pack_rows(values: list) -> tuple[np.ndarray, list]:
 
 @cache
 def unpacker(shape: tuple):
-    """A compiled ``unpack(buf) -> value`` for kernels of structure ``shape``."""
+    """A compiled ``unpack(buf) -> (value,)`` for values of structure ``shape``, the value
+    rebuilt as views into ``buf``."""
     names: dict = {"at": 0, "count": 0, "classes": {}}
     lines, expr = _unpack_source(shape, names)
-    source = "def unpack(buf):\n" + "\n".join(lines) + f"\n    return {expr}\n"
+    # a 1-tuple: compiled code without reference counting returns a new array view only
+    # inside a tuple
+    source = "def unpack(buf):\n" + "\n".join(lines) + f"\n    return ({expr},)\n"
     scope = {"np": np, **names["classes"]}
     exec(source, scope)  # noqa: S102  (our own text, generated from the kernel's structure)
     # inlined by LLVM, not by numba's own inliner (which can drop writes through the
@@ -233,13 +257,13 @@ def unpacker(shape: tuple):
 
 
 def _builtin_entry(t, xp, n, ap, p, rp, r, ratep, zp, bufp, size):
-    kernel, alphas = UNPACK(carray(bufp, size))  # noqa: F821  (set per structure)
+    kernel, alphas = UNPACK(carray(bufp, size))[0]  # noqa: F821  (set per structure)
     return evaluate(kernel, t, carray(xp, n), carray(ap, p), carray(rp, r),  # noqa: F821
                     carray(ratep, p), carray(zp, n), alphas)
 
 
 def _user_entry(t, xp, n, ap, p, rp, r, ratep, zp, bufp, size):
-    params = UNPACK(carray(bufp, size))  # noqa: F821
+    params = UNPACK(carray(bufp, size))[0]  # noqa: F821
     return FUNCTION(params, t, carray(xp, n), carray(ap, p), carray(rp, r),  # noqa: F821
                     carray(ratep, p), carray(zp, n))
 

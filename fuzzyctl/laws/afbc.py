@@ -327,9 +327,10 @@ class AdaptiveFuzzyBackstepping:
     ) -> LawOutput:
         """u = alpha_n and the adaptation laws' right-hand sides at (t, x)."""
         x, adaptive, ref = check_inputs(self, x, adaptive, ref)
-        kernel = self.kernel()
-        rate, z, alphas = np.empty(2 * self.order), np.empty(self.order), kernel.seed.copy()
-        u = _afbc_call(kernel, x, adaptive, ref, rate, z, alphas)
+        from fuzzyctl.laws.kernel import python_call  # the laws' one compiled interface
+
+        rate, z = np.empty(2 * self.order), np.empty(self.order)
+        u = python_call(self, t, x, adaptive, ref, rate, z)
         return LawOutput(float(u), rate, z)
 
 

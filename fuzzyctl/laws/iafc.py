@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from fuzzyctl.core.fuzzy import FuzzyBasis, GaussianMemberships, MembershipTable, basis
-from fuzzyctl.core.taylor import INLINE, JIT
+from fuzzyctl.core.taylor import INLINE
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.protocol import LawOutput, check_inputs
 
@@ -71,11 +71,6 @@ def iafc(p, x, adaptive, ref, rate, z):
         rate[rules + r] = rate_g
     z[0], z[1] = -e1, -e2
     return u
-
-
-@njit(**JIT)
-def _iafc_call(p, x, adaptive, ref, rate, z):
-    return iafc(p, x, adaptive, ref, rate, z)
 
 
 class IndirectAdaptiveFuzzy:
@@ -139,5 +134,7 @@ class IndirectAdaptiveFuzzy:
     ) -> LawOutput:
         x, adaptive, ref = check_inputs(self, x, adaptive, ref, ref_entries=3)
         rate, z = np.empty(self.n_adapted), np.empty(2)
-        u = _iafc_call(self.kernel(), x, adaptive, ref, rate, z)
+        from fuzzyctl.laws.kernel import python_call  # the laws' one compiled interface
+
+        u = python_call(self, t, x, adaptive, ref, rate, z)
         return LawOutput(float(u), rate, z)

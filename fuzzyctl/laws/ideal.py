@@ -73,11 +73,6 @@ def ideal(p, x, ref, z):
     return tj.value(alpha_prev)
 
 
-@njit(**JIT)
-def _ideal_call(p, x, ref, z):
-    return ideal(p, x, ref, z)
-
-
 class IdealBackstepping:
     """Exact-model backstepping for a :class:`StrictFeedbackPlant`; no adaptive state."""
 
@@ -112,5 +107,7 @@ class IdealBackstepping:
     ) -> LawOutput:
         x, adaptive, ref = check_inputs(self, x, adaptive, ref, ref_entries=self.order + 1)
         z = np.empty(self.order)
-        u = _ideal_call(self._kernel, x, ref, z)
+        from fuzzyctl.laws.kernel import python_call  # the laws' one compiled interface
+
+        u = python_call(self, t, x, adaptive, ref, np.zeros(0), z)
         return LawOutput(float(u), np.zeros(0), z)

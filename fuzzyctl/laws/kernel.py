@@ -1,15 +1,21 @@
-"""One entry point for the compiled laws: :func:`evaluate` picks the law by its kernel's
-type when numba compiles the loop that calls it, so a loop compiled for one law contains
-only that law. The kernels: the built-in laws' (AFBC, IAFC, ideal), a law of your own
-compiled with numba (:class:`CompiledLaw`), and a command given from outside
-(:class:`CommandKernel`: the Gymnasium environment's action). A law written in Python has
-no kernel; :class:`PythonLaw` runs it through the same :func:`evaluate` in the
-simulators' Python paths (the analytic simulator's, the MuJoCo callback engine's)."""
+"""The compiled laws: their kernels, and what the closed loops call.
+
+The kernels: the built-in laws' (AFBC, IAFC, ideal), a law of your own compiled with
+numba (:class:`CompiledLaw`), and a command given from outside (:class:`CommandKernel`:
+the Gymnasium environment's action). :func:`evaluate` runs a kernel by its type. The
+closed loops never see a kernel's type: :func:`law_call` turns a kernel into a
+:class:`~fuzzyctl.laws.abi.LawCall` (the address of the kernel's compiled entry and its
+parameters, :mod:`fuzzyctl.laws.abi`), so every loop is compiled once for all laws and
+each law once for all loops. A law written in Python has no kernel; :class:`PythonLaw`
+runs it through :func:`evaluate` in the simulators' Python paths (the analytic
+simulator's, the MuJoCo callback engine's)."""
 
 from __future__ import annotations
 
+import os
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from numba.extending import overload
 
@@ -35,8 +41,8 @@ class CompiledLaw(NamedTuple):
         params: its parameters: anything numba takes (a float array, a tuple of numbers
             and arrays, a NamedTuple).
 
-    numba compiles the loops again for each such function once per process (a function
-    is known to numba by its address, so these loops are not cached on disk).
+    Its entry (:func:`fuzzyctl.laws.abi.user_entry`) is compiled once per version of
+    the function's source and kept in numba's on-disk cache: another process loads it.
     """
 
     function: Any
@@ -166,13 +172,18 @@ def alpha_buffer(kernel) -> np.ndarray:
     return kernel.seed.copy() if isinstance(kernel, AFBCKernel) else np.zeros(1)
 
 
-def uses_jet_arrays(kernel) -> bool:
-    """Does the law allocate (jets of order >= 1, or a law of your own, which may)? Then
-    its loops need numba's reference counting (:func:`fuzzyctl.core.taylor.compile_twice`)."""
-    if isinstance(kernel, (IdealKernel, CompiledLaw)):
-        return True  # ideal: its jets span (x, y_m, ..) and it allocates at any order
-    seed = getattr(kernel, "seed", None)
-    return seed is not None and seed.ndim > 1
+def python_call(law, t, x, adaptive, ref, rate, z) -> float:
+    """A built-in law's ``__call__``: its compiled entry called from Python
+    (:func:`fuzzyctl.laws.abi.call_from_python`), the code the loops run, compiled once.
+    The law keeps its entry's parameters for this process (a copy of the law in another
+    process makes its own); under NUMBA_DISABLE_JIT, :func:`evaluate` in Python."""
+    kernel = law.kernel()
+    if numba.config.DISABLE_JIT:
+        return evaluate(kernel, t, x, adaptive, ref, rate, z, alpha_buffer(kernel))
+    cached = getattr(law, "_python_call", None)
+    if cached is None or cached[0] != os.getpid():
+        cached = law._python_call = (os.getpid(), law_call(kernel))
+    return abi.call_from_python(cached[1], t, x, adaptive, ref, rate, z)
 
 
 def law_call(kernel, alphas: np.ndarray | None = None) -> LawCall:

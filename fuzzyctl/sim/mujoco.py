@@ -949,15 +949,15 @@ _PHASE = {**JIT, "forceinline": True, "_nrt": False}
 def _joint_sample(k, qpos, qvel, j, jq, jv, tables):
     """Joint j's sample step at physics step k (:func:`_sample_step`) on its rows."""
     return _SAMPLE(k, qpos, qvel, jq[j], jv[j], LawCall(tables.addresses[j], tables.laws[j]),
-                   _plan_row(tables.plans[j]), _state_row(tables.states[j]),
-                   _log_row(tables.logs[j]))
+                   _plan_row(tables.plans[j])[0], _state_row(tables.states[j])[0],
+                   _log_row(tables.logs[j])[0])
 
 
 @njit(**_PHASE)
 def _joint_actuate(k, qvel, ctrl, xfrc, j, jv, ic, tables):
     """Joint j's actuator command and dynamics pushes for the step from sample k."""
-    plan = _plan_row(tables.plans[j])
-    ctrl[ic[j]] = loop.actuation(k, qvel[jv[j]], plan, _state_row(tables.states[j]))
+    plan = _plan_row(tables.plans[j])[0]
+    ctrl[ic[j]] = loop.actuation(k, qvel[jv[j]], plan, _state_row(tables.states[j])[0])
     apply_wrenches(plan.disturbances, k, k * plan.h, xfrc)  # held over the step
 
 
@@ -965,15 +965,15 @@ def _joint_actuate(k, qvel, ctrl, xfrc, j, jv, ic, tables):
 def _joint_check(qpos, qvel, j, jq, jv, tables):
     """After the step: joint j's state in its bounds and adaptive state finite, or the
     failing status."""
-    st = _state_row(tables.states[j])
+    st = _state_row(tables.states[j])[0]
     x = _state(qpos, qvel, jq[j], jv[j], st, st.held[loop.TORQUE_NEXT])
-    return loop.after_step(x, _plan_row(tables.plans[j]), st)
+    return loop.after_step(x, _plan_row(tables.plans[j])[0], st)
 
 
 @njit(**_PHASE)
 def _first_joint(tables):
     """Joint 0's plan and state (the run's steps; the staged joint)."""
-    return _plan_row(tables.plans[0]), _state_row(tables.states[0])
+    return _plan_row(tables.plans[0])[0], _state_row(tables.states[0])[0]
 
 
 def _compiled(mptr, dptr, qpos, qvel, ctrl, userdata, xfrc, warnings, counts, force, jq, jv,
