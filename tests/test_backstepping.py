@@ -16,7 +16,9 @@ from fuzzyctl.config.spec import load_experiment
 from fuzzyctl.core import taylor
 from fuzzyctl.core.fuzzy import GaussianMemberships
 from fuzzyctl.errors import ConfigError
+from fuzzyctl.laws import abi
 from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, DisturbanceBound, StepDesign
+from fuzzyctl.laws.kernel import alpha_buffer, compiled_kernel, law_call
 from fuzzyctl.sim.analytic import simulate
 
 ONE = GaussianMemberships(centres=(0.0,), widths=(1.0,))  # a single rule: xi = 1
@@ -194,11 +196,15 @@ def test_a_law_evaluation_stays_well_inside_its_jet_ring(name, controller):
     fewer rows, or a jet still in use could be overwritten."""
     cfg = load_experiment(name)
     law = _phi_law(cfg) if controller == "afbc_phi" else cfg.build_controller(controller)
-    space = law.kernel().space if controller == "afbc_phi" else law._kernel.space
+    kernel = compiled_kernel(law)
+    call = law_call(kernel)  # what the loops and the law's own call run
+    space = abi.views(call.params, (kernel, alpha_buffer(kernel)))[0].space
     x = np.array(cfg.x0, dtype=float)
     ref = cfg.reference.derivatives(0.0, law.order)
+    adaptive = law.initial_adaptive_state()
     before = int(space.top[0])
-    law(0.0, x, law.initial_adaptive_state(), ref)
+    abi.call_from_python(call, 0.0, x, adaptive, ref, np.zeros(adaptive.shape[0]),
+                         np.zeros(law.order))
     used = int(space.top[0]) - before
     assert 20 < used < taylor.ARENA_ROWS // 8, used
 

@@ -298,13 +298,16 @@ def test_ctrl_c_says_interrupted_exits_130_and_leaves_the_folder_marked(tmp_path
         [sys.executable, "-m", "fuzzyctl", "run", "ex1_pendulum", "--backend", "mujoco",
          "--engine", "callback", "--duration", "3000", "--no-video", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        start_new_session=True)
+        start_new_session=True,
+        # Ctrl-C's default action, even when this test runs where SIGINT is ignored (a
+        # background job of a shell without job control): Python then never raises
+        # KeyboardInterrupt, and the run would go on
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 300
-        while not list(out.glob(f"ex1_pendulum/*/{INCOMPLETE}")):
+        while not list(out.glob(f"ex1_pendulum/*/{INCOMPLETE}")):  # the run has begun
             assert process.poll() is None and time.monotonic() < deadline
             time.sleep(0.2)
-        time.sleep(1.0)  # well inside the rollout (minutes long)
         os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C sends: the whole group
         _, err = process.communicate(timeout=60)
     finally:

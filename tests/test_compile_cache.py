@@ -10,7 +10,7 @@ from fuzzyctl.sim import mujoco as engines
 
 
 def test_compiled_loops_use_the_package_stamp():
-    locator = engines._COMPILED[0]._cache._impl.locator
+    locator = engines._COMPILED._cache._impl.locator
     assert isinstance(locator, (cache.InTreeLocator, cache.UserWideLocator,
                                 cache.UserProvidedLocator))
     assert locator.get_source_stamp()[1] == cache.sources_stamp()

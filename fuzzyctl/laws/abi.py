@@ -141,7 +141,11 @@ def _header_size(value: Any) -> int:
 
 def flatten(value: Any) -> np.ndarray:
     """``value`` (a kernel: NamedTuples, tuples, arrays, numbers) as one float64 buffer
-    (module docstring); the arrays are copied."""
+    (module docstring); the arrays are copied.
+
+    Raises:
+        TypeError: it holds something else."""
+    structure(value)  # checks what it holds
     leaves = _leaves(value)
     head = _header_size(value)
     sizes = [-(-leaf.nbytes // 8) if isinstance(leaf, np.ndarray) else 0 for leaf in leaves]
@@ -217,6 +221,12 @@ def _rebuild(row: np.ndarray, value: Any, at: list) -> Any:
     return row[offset:offset + words].view(value.dtype)[:count].reshape(value.shape)
 
 
+def views(buffer: np.ndarray, like: Any) -> Any:
+    """The value a :func:`flatten` buffer of ``like`` holds, as views into ``buffer``
+    (what a compiled law wrote into its work arrays, say)."""
+    return _rebuild(buffer, like, [0])
+
+
 def pack_rows(values: list) -> tuple[np.ndarray, list]:
     """Values of one structure (one per joint) as the rows of one float64 table (each a
     :func:`flatten` buffer, padded to the longest), and the values rebuilt as views into
@@ -234,7 +244,7 @@ def pack_rows(values: list) -> tuple[np.ndarray, list]:
     table = np.zeros((len(values), max(b.shape[0] for b in buffers)))
     for j, b in enumerate(buffers):
         table[j, :b.shape[0]] = b
-    return table, [_rebuild(table[j], v, [0]) for j, v in enumerate(values)]
+    return table, [views(table[j], v) for j, v in enumerate(values)]
 
 
 @cache

@@ -294,9 +294,11 @@ class AnalyticRun:
             reference=reference.reference_kernel(), disturbances=disturbances,
             motor=np.zeros(0),
             control_limit=settings.limit)
-        self.st = loop.loop_state(a0, n, reference_order(law) + 1, alpha_buffer(self.kernel))
+        # a LawCall has its work buffers inside (the loop's alphas: a placeholder)
+        self.st = loop.loop_state(a0, n, reference_order(law) + 1,
+                                  np.zeros(1) if compiled else alpha_buffer(self.kernel))
         if compiled:
-            self.kernel = law_call(self.kernel, self.st.alphas)
+            self.kernel = law_call(self.kernel)
         self.log = loop.new_log(steps, n, a0.shape[0])
         self.x = x0.copy()
         self.mode = RK4 if settings.mode == "rk4" else ZOH

@@ -1120,14 +1120,13 @@ class MujocoRun:
         starts = plant.split(x0) if multi else [x0]
         sts = tuple(loop.loop_state(
             lw.initial_adaptive_state(), p.order, reference_order(lw) + 1,
-            np.zeros(1) if kn is None else alpha_buffer(kn),
+            np.zeros(1) if kn is None or not numba.config.DISABLE_JIT else alpha_buffer(kn),
             float(xj[2]) if p.motor is not None else 0.0, len(data.warning))
             for p, lw, kn, xj in zip(plants, laws, kernels, starts, strict=True))
         logs = tuple(loop.new_log(plan.steps, p.order, st.adaptive.shape[0])
                      for p, st in zip(plants, sts, strict=True))
         if not numba.config.DISABLE_JIT:  # the loops call each law through its entry
-            kernels = tuple(None if kn is None else law_call(kn, st.alphas)
-                            for kn, st in zip(kernels, sts, strict=True))
+            kernels = tuple(None if kn is None else law_call(kn) for kn in kernels)
         self.tables = None
         if engine == "compiled":  # one row per joint; plans, states, logs: views into them
             self.tables, plans, sts, logs = joint_tables(kernels, plans, sts, logs)
