@@ -83,16 +83,18 @@ def test_compiled_unpack_rebuilds_the_value_and_writes_reach_the_python_views():
         v = unpack(row)[0]
         v.values[1] = 99.0
         v.inner.counts[1, 2] = -5
-        return v.steps, v.on, v.inner.scale, v.inner.flags[3], v.small[2], v.values.sum()
+        return v.steps, v.on, v.inner.scale, v.inner.flags[3], v.small[0], v.values.sum()
 
     steps, on, scale, flag, small, total = read_and_write(table[1])
-    assert (steps, on, scale, flag, small) == (3, True, 0.125, True, 9)
+    assert (steps, on, scale, flag, small) == (3, True, 0.125, True, 7)
     assert total == 1.5 + 99.0 + 3.25
     assert views[1].values[1] == 99.0 and views[1].inner.counts[1, 2] == -5
     assert views[0].values[1] == -2.0  # another row: untouched
     views[0].small[0] = 70  # and the other way round
-    assert read_and_write(table[0])[4] == 9 and abi.unpacker(
-        abi.structure(value)).py_func(table[0])[0].small[0] == 70
+    assert read_and_write(table[0])[4] == 70
+    del views
+    again = abi.views(table[0], value)  # the table outlives the calls (views own nothing)
+    assert again.values[0] == 1.5 and again.small[0] == 70
 
 
 def test_rows_of_different_structures_are_refused():

@@ -74,6 +74,32 @@ def _call(typingctx, address, t, x, adaptive, ref, rate, z, params):
     return sig, codegen
 
 
+@intrinsic
+def _as_pointer(typingctx, address):
+    sig = _DOUBLE(address)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], _POINTER)
+
+    return sig, codegen
+
+
+@intrinsic
+def _detached(typingctx, array):
+    """``array`` as a view that owns nothing (no meminfo, no parent)."""
+    sig = array(array)
+
+    def codegen(context, builder, signature, args):
+        source = context.make_array(signature.args[0])(context, builder, args[0])
+        view = context.make_array(signature.return_type)(context, builder)
+        context.populate_array(view, data=source.data, shape=source.shape,
+                               strides=source.strides, itemsize=source.itemsize,
+                               meminfo=None)
+        return view._getvalue()
+
+    return sig, codegen
+
+
 @njit(**JIT, forceinline=True)
 def call_law(law, t, x, adaptive, ref, rate, z):
     """u of the law behind ``law`` (a :class:`LawCall`) at (t, x, adaptive, ref); writes
@@ -255,8 +281,11 @@ def unpacker(shape: tuple):
     lines, expr = _unpack_source(shape, names)
     # a 1-tuple: compiled code without reference counting returns a new array view only
     # inside a tuple
-    source = "def unpack(buf):\n" + "\n".join(lines) + f"\n    return ({expr},)\n"
-    scope = {"np": np, **names["classes"]}
+    # the views are taken of a pointer, so that they own nothing: a caller with reference
+    # counting then never releases the buffer's own array through them
+    source = ("def unpack(whole):\n    buf = detached(whole)\n"
+              + "\n".join(lines) + f"\n    return ({expr},)\n")
+    scope = {"np": np, "detached": _detached, **names["classes"]}
     exec(source, scope)  # noqa: S102  (our own text, generated from the kernel's structure)
     # inlined by LLVM, not by numba's own inliner (which can drop writes through the
     # views it returns: numba issue 9778); no reference counting (the views own nothing)
@@ -276,16 +305,6 @@ def _user_entry(t, xp, n, ap, p, rp, r, ratep, zp, bufp, size):
     params = UNPACK(carray(bufp, size))[0]  # noqa: F821
     return FUNCTION(params, t, carray(xp, n), carray(ap, p), carray(rp, r),  # noqa: F821
                     carray(ratep, p), carray(zp, n))
-
-
-@intrinsic
-def _as_pointer(typingctx, address):
-    sig = _DOUBLE(address)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], _POINTER)
-
-    return sig, codegen
 
 
 def _command_entry(t, xp, n, ap, p, rp, r, ratep, zp, bufp, size):
