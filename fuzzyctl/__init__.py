@@ -55,6 +55,8 @@ _EXPORTS = {
     "RobustnessSet": "fuzzyctl.studies.tuning",
     # control laws
     "CONTROLLERS": "fuzzyctl.laws",
+    "register_law": "fuzzyctl.laws.registry",
+    "law_names": "fuzzyctl.laws.registry",
     "ControlLaw": "fuzzyctl.laws.protocol",
     "LawOutput": "fuzzyctl.laws.protocol",
     "AdaptiveFuzzyBackstepping": "fuzzyctl.laws.afbc",

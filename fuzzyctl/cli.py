@@ -26,7 +26,7 @@ from pathlib import Path
 
 from fuzzyctl.core.progress import set_quiet
 from fuzzyctl.errors import FuzzyctlError
-from fuzzyctl.laws import CONTROLLERS
+from fuzzyctl.laws.registry import law_entry, law_names
 from fuzzyctl.outputs.gl import RenderingUnavailableError, ensure_gl_backend
 
 # The command renders videos: choose MuJoCo's off-screen backend before mujoco is imported.
@@ -228,7 +228,9 @@ def cmd_list(args: argparse.Namespace) -> int:
         for path in sweeps:
             print(f"  {path.stem:22s} {read_toml(path).get('description', '')}")
     print("models:\n  " + "\n  ".join(available_models()))
-    print("controllers:\n  " + "\n  ".join(CONTROLLERS))
+    print("controllers:")
+    for name in law_names():
+        print(f"  {name:22s} {law_entry(name).description}")
     print("  or a law of your own: --controller package.module:factory or "
           "path/to/file.py:factory")
     return 0

@@ -14,7 +14,6 @@ relative to that file's folder.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,11 +30,10 @@ from fuzzyctl.core.reference import SineSum, Waypoints
 from fuzzyctl.core.resources import data_dir
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws import controllers
-from fuzzyctl.laws.afbc import AdaptiveFuzzyBackstepping, StepDesign
+from fuzzyctl.laws.afbc import StepDesign
 from fuzzyctl.laws.decentralised import DecentralisedAFBC
-from fuzzyctl.laws.iafc import IndirectAdaptiveFuzzy
-from fuzzyctl.laws.ideal import IdealBackstepping
 from fuzzyctl.laws.protocol import ControlLaw
+from fuzzyctl.laws.registry import builtin_names, law_entry
 from fuzzyctl.plants.analytic import PLANTS, StrictFeedbackPlant
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.plants.mujoco.models import PACKAGE_SCHEME, is_model_path
@@ -255,7 +253,9 @@ class ExperimentConfig:
     ``[mujoco]`` table and has no analytic backend and no ``ideal`` controller.
     ``controller`` is a built-in law or a law of your own (``"module:factory"``,
     ``"file.py:factory"``: :mod:`fuzzyctl.laws.controllers`), whose factory gets
-    ``controller_options`` as keyword arguments. ``video`` says where a MuJoCo run's
+    ``controller_options`` as keyword arguments; ``laws`` lists modules or ``.py`` files
+    (relative to the experiment file) to import first, whose laws register by name
+    (:mod:`fuzzyctl.laws.registry`). ``video`` says where a MuJoCo run's
     video looks from (:mod:`fuzzyctl.config.camera`).
     """
 
@@ -268,6 +268,7 @@ class ExperimentConfig:
     description: str = ""
     controller: str = "afbc"
     controller_options: dict = field(default_factory=dict)
+    laws: tuple[str, ...] = ()
     plant_params: dict = field(default_factory=dict)
     iafc: IAFCConfig | None = None
     ideal: IdealConfig | None = None
@@ -305,6 +306,7 @@ class ExperimentConfig:
                 )
         elif self.plant not in PLANTS:
             raise ConfigError(f"unknown plant {self.plant!r}; available: {', '.join(PLANTS)}")
+        controllers.load_laws(self.laws)  # the laws they register, before the name
         controllers.check_name(self.controller)
         if self.plant is not None:
             self.build_plant()  # validates plant_params
@@ -367,44 +369,13 @@ class ExperimentConfig:
         object (checked and returned as it is); for a multi-joint spec the decentralised AFBC
         of its joints."""
         name = name or self.controller
-        if self.multi:
-            if not isinstance(name, str):  # a law of N joints, checked by the simulator
-                return name
-            if controllers.is_spec(name):  # e.g. fuzzyctl.studies.baselines:computed_torque
-                return controllers.build(name, self)
-            if name != "afbc":
-                raise ConfigError(f"experiment {self.name!r} is a multi-joint spec: its "
-                                  f"controller is decentralised afbc or a law of your own "
-                                  f"('module:factory', e.g. fuzzyctl.studies.baselines:pd), "
-                                  f"not {name!r}")
-            return DecentralisedAFBC([_afbc_law(j.afbc) for j in self.mujoco.joints],
-                                     names=[j.name for j in self.mujoco.joints])
-        if not isinstance(name, str):
-            controllers.check_law(name)
+        if not isinstance(name, str):  # a law object (of N joints: the simulator checks)
+            if not self.multi:
+                controllers.check_law(name)
             return name
-        if controllers.is_spec(name):
+        if controllers.is_spec(name):  # e.g. fuzzyctl.studies.baselines:computed_torque
             return controllers.build(name, self)
-        if name == "afbc":
-            return _afbc_law(self.afbc)
-        if name == "iafc":
-            if self.iafc is None:
-                raise ConfigError(f"experiment {self.name!r} has no [iafc] table")
-            fields = dataclasses.asdict(self.iafc)
-            fields["memberships"] = self.iafc.memberships
-            return IndirectAdaptiveFuzzy(**fields)
-        if name == "ideal":
-            if self.plant is None:
-                raise ConfigError(
-                    f"experiment {self.name!r} has no ideal controller: ideal backstepping "
-                    "cancels the exact analytic model (f_i, g_i), and this MuJoCo-only "
-                    "experiment has none (plant is not set); use afbc, or iafc with an "
-                    "[iafc] table"
-                )
-            if self.ideal is None:
-                raise ConfigError(f"experiment {self.name!r} has no [ideal] table")
-            return IdealBackstepping(self.build_plant(), self.ideal.gains)
-        controllers.check_name(name)
-        raise AssertionError(name)  # check_name refused it
+        return controllers.build_registered(name, self)  # fuzzyctl.laws.registry
 
     @property
     def printed_step(self) -> float:
@@ -413,12 +384,10 @@ class ExperimentConfig:
         return self.paper.step if self.paper.step is not None else self.simulation.step
 
     def available_controllers(self) -> list[str]:
-        out = ["afbc"]
-        if self.iafc is not None:
-            out.append("iafc")
-        if self.ideal is not None and self.plant is not None:
-            out.append("ideal")
-        if controllers.is_spec(self.controller):
+        """The built-in laws this experiment can run, then its own controller if it is
+        another (a registered law of your own or a spec)."""
+        out = [n for n in builtin_names() if law_entry(n).reason_unavailable(self) is None]
+        if self.controller not in out:
             out.append(self.controller)
         return out
 
@@ -426,11 +395,6 @@ class ExperimentConfig:
     def default_backend(self) -> str:
         """"analytic" when the experiment has an analytic plant, else "mujoco"."""
         return "analytic" if self.plant is not None else "mujoco"
-
-
-def _afbc_law(c: AFBCConfig) -> AdaptiveFuzzyBackstepping:
-    return AdaptiveFuzzyBackstepping(c.steps, gamma_power=c.gamma_power,
-                                     feedforward=c.feedforward)
 
 
 def experiments_dir() -> Path:
@@ -482,6 +446,10 @@ def read_experiment_data(name_or_path: str | Path) -> dict[str, Any]:
             mujoco_table["model"] = str((path.parent / relative).resolve())
     if isinstance(data.get("controller"), str):  # a file.py:factory next to the file
         data["controller"] = controllers.absolute(data["controller"], path.parent)
+    if isinstance(data.get("laws"), list):  # files that register laws, next to the file
+        data["laws"] = [str((path.parent / Path(m).expanduser()).resolve())
+                        if isinstance(m, str) and m.endswith(".py") else m
+                        for m in data["laws"]]
     return data
 
 

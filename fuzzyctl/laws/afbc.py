@@ -35,6 +35,7 @@ from fuzzyctl.core.fuzzy import GaussianMemberships, MembershipTable, membership
 from fuzzyctl.core.taylor import INLINE, JetSpace
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.protocol import LawOutput, check_inputs
+from fuzzyctl.laws.registry import register_law
 
 
 @dataclass(frozen=True)
@@ -337,3 +338,23 @@ class AdaptiveFuzzyBackstepping:
 @njit(**tj.JIT)
 def _afbc_call(p, x, adaptive, ref, rate, z, alphas):
     return afbc(p, x, adaptive, ref, rate, z, alphas)
+
+
+def afbc_from_config(config):
+    """The AFBC of an experiment (its ``[afbc]`` table); for a multi-joint spec, the
+    decentralised AFBC of its joints (each joint's own table)."""
+    from fuzzyctl.laws.decentralised import DecentralisedAFBC
+
+    def law(c):
+        return AdaptiveFuzzyBackstepping(c.steps, gamma_power=c.gamma_power,
+                                         feedforward=c.feedforward)
+
+    if config.multi:
+        return DecentralisedAFBC([law(j.afbc) for j in config.mujoco.joints],
+                                 names=[j.name for j in config.mujoco.joints])
+    return law(config.afbc)
+
+
+register_law("afbc", afbc_from_config, table="afbc", builtin=True,
+             description="adaptive fuzzy backstepping (the paper's law; decentralised on "
+                         "several joints)")

@@ -3,7 +3,8 @@
 Wherever a controller is named (``controller = ...`` in an experiment file, ``--controller``,
 a sweep's ``controllers = [...]``, ``rollout(config, controller=...)``) it is one of
 
-* ``"afbc"``, ``"iafc"``, ``"ideal"``: the built-in laws (:data:`fuzzyctl.laws.CONTROLLERS`);
+* a registered law's name (:mod:`fuzzyctl.laws.registry`): the built-in ``"afbc"``,
+  ``"iafc"``, ``"ideal"``, or one a file registers (``fuzzyctl.register_law``);
 * ``"package.module:factory"``: ``factory`` imported from an importable module;
 * ``"path/to/file.py:factory"``: ``factory`` from a Python file (a relative path is read
   relative to the experiment or sweep file that names it, or to the working directory on
@@ -23,14 +24,14 @@ import importlib
 import importlib.util
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fuzzyctl.errors import ConfigError
-from fuzzyctl.laws import CONTROLLERS
+from fuzzyctl.laws.registry import is_registered, law_entry, law_names
 
 #: What a controller may be given as through the API: a name (above) or a law object.
 Controller = Any
@@ -38,7 +39,7 @@ Controller = Any
 
 def is_spec(name: str) -> bool:
     """Is ``name`` a ``module:factory`` or ``file.py:factory`` spec (not a built-in)?"""
-    return isinstance(name, str) and ":" in name and name not in CONTROLLERS
+    return isinstance(name, str) and ":" in name and not is_registered(name)
 
 
 def check_name(name: str, where: str = "") -> None:
@@ -51,13 +52,13 @@ def check_name(name: str, where: str = "") -> None:
     if not isinstance(name, str):
         raise ConfigError(f"{prefix}a controller is a name (a string), got "
                           f"{type(name).__name__}")
-    if name in CONTROLLERS:
+    if is_registered(name):
         return
     module, _, factory = name.rpartition(":")
     if not (module and factory.isidentifier()):
         raise ConfigError(
-            f"{prefix}unknown controller {name!r}; available: {', '.join(CONTROLLERS)}, or a "
-            "law of your own as 'package.module:factory' or 'path/to/file.py:factory'")
+            f"{prefix}unknown controller {name!r}; registered: {', '.join(law_names())}, or "
+            "a law of your own as 'package.module:factory' or 'path/to/file.py:factory'")
 
 
 def label(controller: Controller) -> str:
@@ -182,3 +183,50 @@ def check_law(law: Any, where: str = "the law") -> None:
     if a0.ndim != 1:
         raise ConfigError(f"{where}: initial_adaptive_state() must be a 1-D array (empty "
                           f"for a law that adapts nothing), got shape {a0.shape}")
+
+
+def load_laws(modules: Sequence[str]) -> None:
+    """Import each of ``modules`` (an importable module, or a ``.py`` file) so that the
+    laws it registers (:func:`fuzzyctl.laws.registry.register_law`) are known; each file
+    once per version.
+
+    Raises:
+        ConfigError: one cannot be imported.
+    """
+    for name in modules:
+        if not isinstance(name, str) or not name:
+            raise ConfigError(f"laws lists modules or .py files, got {name!r}")
+        if name.endswith(".py"):
+            _module_from_file(Path(name).expanduser())
+            continue
+        try:
+            importlib.import_module(name)
+        except ImportError as exc:
+            raise ConfigError(f"laws: cannot import module {name!r} ({exc}); install it, put "
+                              "its folder on PYTHONPATH, or give its file as "
+                              "'path/to/file.py'") from exc
+
+
+def build_registered(name: str, config: Any) -> Any:
+    """The registered law ``name`` for ``config``: a built-in from its table, a law of your
+    own as ``build(config, **config.controller_options)``, checked against the protocol.
+
+    Raises:
+        ConfigError: no such law, the experiment cannot run it (saying why), or its build
+            failed.
+    """
+    entry = law_entry(name)
+    reason = entry.reason_unavailable(config)
+    if reason is not None:
+        raise ConfigError(reason)
+    if entry.builtin:
+        return entry.build(config)
+    options = dict(config.controller_options)
+    try:
+        law = entry.build(config, **options)
+    except (ConfigError, TypeError) as exc:
+        raise ConfigError(f"controller {name!r}: its build(config"
+                          f"{''.join(f', {k}=...' for k in options)}) failed: {exc}") from exc
+    if not getattr(config, "multi", False):
+        check_law(law, f"controller {name!r}")
+    return law

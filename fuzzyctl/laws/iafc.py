@@ -20,6 +20,7 @@ ghat can cross zero and u becomes singular, the weakness Ho, Wong & Rad remove.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -30,6 +31,7 @@ from fuzzyctl.core.fuzzy import FuzzyBasis, GaussianMemberships, MembershipTable
 from fuzzyctl.core.taylor import INLINE
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.protocol import LawOutput, check_inputs
+from fuzzyctl.laws.registry import register_law
 
 
 class IAFCKernel(NamedTuple):
@@ -138,3 +140,26 @@ class IndirectAdaptiveFuzzy:
 
         u = python_call(self, t, x, adaptive, ref, rate, z)
         return LawOutput(float(u), rate, z)
+
+
+def _iafc_unavailable(config) -> str | None:
+    if config.multi:
+        return "IAFC is a law of one joint (x_1, x_2); this spec has several"
+    if config.iafc is None:
+        return f"experiment {config.name!r} has no [iafc] table"
+    return None
+
+
+def iafc_from_config(config) -> IndirectAdaptiveFuzzy:
+    """Wang's IAFC of an experiment (its ``[iafc]`` table)."""
+    reason = _iafc_unavailable(config)
+    if reason is not None:
+        raise ConfigError(reason)
+    fields = dataclasses.asdict(config.iafc)
+    fields["memberships"] = config.iafc.memberships
+    return IndirectAdaptiveFuzzy(**fields)
+
+
+register_law("iafc", iafc_from_config, table="iafc", available=_iafc_unavailable,
+             builtin=True, description="Wang's indirect adaptive fuzzy control (the "
+                                       "paper's comparison; 50 adapted parameters)")

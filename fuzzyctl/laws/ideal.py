@@ -24,6 +24,7 @@ from fuzzyctl.core import taylor as tj
 from fuzzyctl.core.taylor import JIT, JetSpace
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.protocol import LawOutput, check_inputs
+from fuzzyctl.laws.registry import register_law
 from fuzzyctl.plants.analytic import PlantKernel, StrictFeedbackPlant, plant_fg
 
 
@@ -111,3 +112,28 @@ class IdealBackstepping:
 
         u = python_call(self, t, x, adaptive, ref, np.zeros(0), z)
         return LawOutput(float(u), np.zeros(0), z)
+
+
+def _ideal_unavailable(config) -> str | None:
+    if config.multi:
+        return "ideal backstepping is a law of one joint; this spec has several"
+    if config.plant is None:
+        return (f"experiment {config.name!r} has no ideal controller: ideal backstepping "
+                "cancels the exact analytic model (f_i, g_i), and this MuJoCo-only "
+                "experiment has none (plant is not set); use afbc, or iafc with an "
+                "[iafc] table")
+    if config.ideal is None:
+        return f"experiment {config.name!r} has no [ideal] table"
+    return None
+
+
+def ideal_from_config(config) -> IdealBackstepping:
+    """Exact-model backstepping of an experiment (its analytic plant, ``[ideal]``)."""
+    reason = _ideal_unavailable(config)
+    if reason is not None:
+        raise ConfigError(reason)
+    return IdealBackstepping(config.build_plant(), config.ideal.gains)
+
+
+register_law("ideal", ideal_from_config, table="ideal", available=_ideal_unavailable,
+             builtin=True, description="exact-model backstepping (knows f_i and g_i)")

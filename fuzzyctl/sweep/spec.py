@@ -50,6 +50,7 @@ from fuzzyctl.config.toml import apply_overrides, parse_override, read_toml
 from fuzzyctl.core.data import from_data
 from fuzzyctl.errors import ConfigError
 from fuzzyctl.laws.controllers import absolute, is_spec
+from fuzzyctl.laws.registry import law_entry
 
 if TYPE_CHECKING:
     import numpy as np
@@ -245,8 +246,9 @@ class SweepSpec:
     def __post_init__(self) -> None:
         from fuzzyctl.laws.controllers import check_name
 
-        for c in self.controllers:
-            check_name(c, "controllers")
+        for c in self.controllers:  # a plain name may be registered by the experiment's
+            if not (isinstance(c, str) and c.isidentifier()):  # laws: checked once loaded
+                check_name(c, "controllers")
         if len(set(self.controllers)) != len(self.controllers):
             raise ConfigError(f"controllers has duplicates: {list(self.controllers)}")
         names = [a.name for a in self.axes]
@@ -420,10 +422,12 @@ def controller_path(controller: str, sweep_file: Path | None) -> str:
 
 
 def _applies(key: str, controller: str) -> bool:
-    from fuzzyctl.laws import CONTROLLERS
+    """Does an override ``key`` concern ``controller``? A key in a registered law's
+    settings table (``afbc.steps.1.k``) concerns that law only."""
+    from fuzzyctl.laws.registry import law_tables
 
-    head = key.split(".", 1)[0]
-    return head not in CONTROLLERS or head == controller
+    owner = law_tables().get(key.split(".", 1)[0])
+    return owner is None or owner == controller
 
 
 def _digest(data: Any) -> str:
@@ -543,8 +547,15 @@ def load_sweep(name_or_path: str | os.PathLike | Mapping[str, Any], *,
             except ConfigError as exc:
                 raise ConfigError(f"{where}: controllers: {exc}") from None
         elif c not in config.available_controllers():
-            raise ConfigError(f"{where}: controllers: experiment {config.name!r} has no "
-                              f"[{c}] table; it has {', '.join(config.available_controllers())}")
+            try:
+                entry = law_entry(c)  # the experiment's laws are imported by now
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: controllers: {exc}") from None
+            reason = entry.reason_unavailable(config)
+            if entry.builtin or reason is not None:
+                raise ConfigError(f"{where}: controllers: {reason or ''} (experiment "
+                                  f"{config.name!r} can run "
+                                  f"{', '.join(config.available_controllers())})")
     if spec.backend == "mujoco" and config.mujoco is None:
         raise ConfigError(f"{where}: backend = 'mujoco' but experiment {config.name!r} has "
                           "no [mujoco] table")
