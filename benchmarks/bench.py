@@ -562,8 +562,42 @@ for name in ("ex1_pendulum", "ex2_tracking", "ex3_arm_tracking", "robots/dmc_car
                 done.append([name, c, what, time.perf_counter() - t])
             except Exception as e:
                 failed.append([name, c, what, f"{type(e).__name__}: {e}"])
+for name in ("robots/two_link_arm", "robots/jaco_arm"):  # several joints: 2, 6
+    cfg = load_experiment(name)
+    t = time.perf_counter()
+    try:
+        rollout_mujoco(cfg, cfg.build_controller("afbc"), duration=0.02, engine="compiled")
+        done.append([name, "afbc", "compiled", time.perf_counter() - t])
+    except Exception as e:
+        failed.append([name, "afbc", "compiled", f"{type(e).__name__}: {e}"])
 print(json.dumps({"import_s": t1 - t0, "runs_s": time.perf_counter() - t1,
                   "total_s": time.perf_counter() - t0, "done": done, "failed": failed}))
+"""
+
+# A robot nobody ran, with a number of joints no shipped robot has (3): the first
+# `fuzzyctl run --no-video` of its spec with the built-ins in the cache.
+_UNSEEN_CHILD = r"""
+import json, subprocess, sys, time
+t0 = time.perf_counter()
+done = subprocess.run([sys.executable, "-m", "fuzzyctl", "run", sys.argv[1], "--backend",
+                       "mujoco", "--no-video", "--duration", "4", "--out", sys.argv[2], "-q"],
+                      capture_output=True, text=True)
+print(json.dumps({"wall_s": time.perf_counter() - t0, "returncode": done.returncode,
+                  "stderr": done.stderr[-500:]}))
+"""
+
+# A law of your own, compiled with numba (examples/own_controller_laws.py's PD): a 3 s
+# Ex. 1 run on MuJoCo's compiled engine; run twice, the second loads its entry from disk.
+_USER_LAW_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+sys.path.insert(0, sys.argv[1])
+from own_controller_laws import PD
+from fuzzyctl.config.spec import load_experiment
+from fuzzyctl.runner import rollout_mujoco
+cfg = load_experiment("ex1_pendulum")
+run = rollout_mujoco(cfg, PD(100.0, 20.0), duration=3.0)
+print(json.dumps({"wall_s": time.perf_counter() - t0, "engine": run.meta["engine"]}))
 """
 
 _WARM_CHILD = r"""
@@ -590,6 +624,17 @@ def _child(code: str, env: dict, *args: str) -> tuple[dict, float]:
     return json.loads(done.stdout.strip().splitlines()[-1]), wall
 
 
+def _unseen_robot(env: dict, folder: Path) -> dict:
+    """The first run of a random 3-joint arm (:data:`_UNSEEN_CHILD`), or why not."""
+    generator = ROOT.parent / "shared" / "robots" / "random_arm.py"
+    if not generator.is_file():
+        return {"skipped": f"no {generator}"}
+    spec = subprocess.run([sys.executable, str(generator), "--seed", "5", "--joints", "3",
+                           "--out", str(folder / "arm")], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    return _child(_UNSEEN_CHILD, env, spec, str(folder / "runs"))[0]
+
+
 def compile_bench(quick: bool, log: Callable[[str], None]) -> dict:
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache, "MUJOCO_GL": "egl"}
@@ -597,24 +642,41 @@ def compile_bench(quick: bool, log: Callable[[str], None]) -> dict:
         log(f"  cold compile: {cold_wall:.1f} s")
         warm_runs = [_child(_WARM_CHILD, env) for _ in range(1 if quick else 3)]
         warm_all, warm_all_wall = _child(_COLD_CHILD, env, str(HERE))
+        unseen = _unseen_robot(env, Path(cache))
+        user = [_child(_USER_LAW_CHILD, env, str(ROOT / "examples"))[0] for _ in range(2)]
     warm, warm_wall = min(warm_runs, key=lambda r: r[1])
     log(f"  warm start: {warm_wall:.2f} s")
+    log(f"  unseen 3-joint arm, first run: {unseen.get('wall_s', float('nan')):.1f} s")
+    log(f"  a user's compiled law, 3 s run: {user[0]['wall_s']:.1f} s, then "
+        f"{user[1]['wall_s']:.1f} s in a new process")
     summary = [
         goal("cold compile of everything (subprocess, empty numba cache)", cold_wall,
              f"{cold_wall:.1f} s", "<= 60 s", cold_wall <= 60.0),
         goal("warm start (subprocess: import + one short rollout)", warm_wall,
              f"{warm_wall:.2f} s", "<= 1 s", warm_wall <= 1.0),
     ]
+    if "wall_s" in unseen:
+        summary.append(goal(
+            "first run of an unseen 3-joint arm (fuzzyctl run --no-video, 4 s, warm cache)",
+            unseen["wall_s"], f"{unseen['wall_s']:.1f} s", "<= 5 s", unseen["wall_s"] <= 5.0))
+    second = user[1]["wall_s"]
+    summary.append(goal("a user's compiled law: second 3 s run in a new process",
+                        second, f"{second:.1f} s", "<= 3 s", second <= 3.0))
     return {
         "cold": {"wall_s": cold_wall, **cold}, "warm": {"wall_s": warm_wall, **warm},
         "warm_walls_s": [w for _, w in warm_runs],
         "warm_everything": {"wall_s": warm_all_wall, "import_s": warm_all["import_s"],
                             "runs_s": warm_all["runs_s"]},
+        "unseen_robot": unseen, "user_law_runs": user,
         "what": "cold: every law (afbc, iafc, ideal; afbc with phi != 0 on ex3) on every "
                 "backend/engine (analytic; mujoco compiled and callback) of ex1, ex2, ex3 "
-                "and the three robot specs, 0.05 s each, in a fresh interpreter with an "
+                "and the three robot specs, 0.05 s each, and decentralised AFBC on the "
+                "two-link arm and the JACO (compiled engine), in a fresh interpreter with an "
                 "empty NUMBA_CACHE_DIR; wall time of the subprocess. warm: import + a 0.1 s "
-                "rollout of ex1 AFBC (compiled engine) on that cache, best of the runs.",
+                "rollout of ex1 AFBC (compiled engine) on that cache, best of the runs. "
+                "unseen_robot: `fuzzyctl run` of a random 3-joint arm (shared/robots/"
+                "random_arm.py --joints 3) on that cache. user_law_runs: the PD of "
+                "examples/own_controller_laws.py, 3 s on MuJoCo, in two fresh processes.",
         "summary": summary,
     }
 
