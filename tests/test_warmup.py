@@ -17,23 +17,19 @@ def test_units_are_what_each_experiment_can_run():
     assert robot == {("afbc", "compiled"), ("afbc", "callback")}
 
 
-def test_groups_keep_a_law_on_one_side_together_costliest_first():
+def test_groups_are_one_per_side_each_starting_with_its_costliest_compile():
     todo = [Unit("a", "afbc", "analytic"), Unit("b", "afbc", "analytic"),
-            Unit("a", "afbc", "compiled"), Unit("a", "ideal", "analytic"),
-            Unit("a", "ideal", "compiled"), Unit("a", "ideal", "callback"),
-            Unit("a", "iafc", "compiled")]
+            Unit("a", "afbc", "callback"), Unit("a", "ideal", "analytic"),
+            Unit("a", "ideal", "compiled"), Unit("a", "afbc", "compiled"),
+            Unit("robots/jaco_arm", "afbc", "compiled"), Unit("a", "iafc", "compiled")]
     got = warmup.groups(todo)
     assert sorted(u for g in got for u in g) == sorted(todo)
-    for g in got:
-        assert len({(u.controller, u.engine == "analytic") for u in g}) == 1
-    assert [(g[0].controller, len(g)) for g in got] == [
-        ("ideal", 2), ("ideal", 1), ("afbc", 2), ("afbc", 1), ("iafc", 1)]
-    # a multi-joint loop and law_at = "stages" are compiled apart: a group each
-    special = [Unit("robots/jaco_arm", "afbc", "compiled"),
-               Unit("ex1_pendulum", "afbc", "compiled", ("simulation.law_at=stages",))]
-    got = warmup.groups([Unit("ex1_pendulum", "afbc", "compiled"), *special])
-    assert sorted(got) == sorted([[Unit("ex1_pendulum", "afbc", "compiled")], [special[0]],
-                                  [special[1]]])
+    analytic, mujoco = got
+    assert {u.engine for u in analytic} == {"analytic"}
+    assert "analytic" not in {u.engine for u in mujoco}
+    assert analytic[0] == Unit("a", "ideal", "analytic")  # the ideal law's entry: longest
+    assert (mujoco[0].controller, mujoco[0].engine) == ("afbc", "compiled")
+    assert warmup.groups([Unit("a", "afbc", "compiled")]) == [[Unit("a", "afbc", "compiled")]]
 
 
 def test_units_cover_the_multi_joint_specs_and_the_stage_law():

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
-#: The experiments whose kernels differ in type (the others share these specialisations):
-#: the one-joint examples and specs, and the multi-joint specs, whose closed loop is
-#: compiled for their number of joints (decentralised AFBC: two joints, six).
+#: The experiments whose laws differ in kind (AFBC on floats or on jets, IAFC, ideal
+#: backstepping: one compiled entry each) or that run other pieces (the motor, several
+#: joints, a Python law's per-step kernels); the loops themselves are compiled once.
 EXPERIMENTS = ("ex1_pendulum", "ex2_tracking", "ex3_arm_tracking", "robots/dmc_cartpole",
                "robots/geared_arm", "robots/two_link_arm", "robots/dmc_reacher",
                "robots/jaco_arm")
@@ -89,30 +89,17 @@ def units(experiments: Iterable[str] = EXPERIMENTS,
     return out
 
 
-def _kind(unit: Unit) -> tuple[str, bool, str]:
-    """What a unit's compiled code shares: its law, on one side (analytic or MuJoCo), and
-    the loop: "joints" (a multi-joint spec's), "settings" (a one-joint loop compiled apart,
-    law_at = "stages") or "" (the default one-joint loop)."""
-    from fuzzyctl.config.experiment import read_experiment_data
-    from fuzzyctl.errors import FuzzyctlError
-
-    try:
-        table = read_experiment_data(unit.experiment).get("mujoco") or {}
-    except FuzzyctlError:  # no such experiment: its unit reports that when it runs
-        table = {}
-    loop = "joints" if "joints" in table else ("settings" if unit.overrides else "")
-    return unit.controller, unit.engine == "analytic", loop
-
-
 def groups(todo: Sequence[Unit]) -> list[list[Unit]]:
-    """Units that share compiled code (:func:`_kind`) in one group; the costliest first,
-    as they are handed out in order (ideal backstepping's loops on jets take the longest
-    to compile, then the most units)."""
-    found: dict[tuple[str, bool, str], list[Unit]] = {}
-    for unit in todo:
-        found.setdefault(_kind(unit), []).append(unit)
-    return sorted(found.values(), key=lambda g: (g[0].controller == "ideal", len(g)),
-                  reverse=True)
+    """The units in two groups, one per side: the analytic simulator's and MuJoCo's.
+    Every loop is compiled once for all laws and each law once for all loops
+    (:mod:`fuzzyctl.laws.abi`), so what two processes would compile twice is what both
+    sides need at the same time. The analytic side starts with ideal backstepping (its
+    entry, on jets, takes the longest), MuJoCo's with AFBC (the loops of both engines)."""
+    analytic = sorted((u for u in todo if u.engine == "analytic"),
+                      key=lambda u: u.controller != "ideal")
+    mujoco = sorted((u for u in todo if u.engine != "analytic"),
+                    key=lambda u: (u.controller != "afbc", u.engine != "compiled"))
+    return [g for g in (analytic, mujoco) if g]
 
 
 def run_unit(unit: Unit) -> float:
