@@ -38,7 +38,8 @@ from fuzzyctl.plants.analytic import PLANTS, StrictFeedbackPlant
 from fuzzyctl.plants.motor import DCMotor
 from fuzzyctl.plants.mujoco.models import PACKAGE_SCHEME, is_model_path
 from fuzzyctl.plants.mujoco.variants import ModelOverrides
-from fuzzyctl.sim.analytic import SimulationSettings, check_law_at, whole_steps
+from fuzzyctl.sim.analytic import SimulationSettings
+from fuzzyctl.sim.settings import check_law_at, whole_steps
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,8 @@ from fuzzyctl.plants.mujoco.bounds import model_bounds
 from fuzzyctl.plants.mujoco.callback import callbacks_suspended
 from fuzzyctl.plants.mujoco.models import joint_id, load_spec, model_path
 from fuzzyctl.plants.mujoco.plant import JointsPlant, MujocoPlant
-from fuzzyctl.sim.analytic import reference_order, whole_steps
+from fuzzyctl.sim.analytic import reference_order
+from fuzzyctl.sim.settings import whole_steps
 
 
 def format_values(values: Any) -> str:

@@ -55,7 +55,8 @@ from fuzzyctl.errors import ConfigError, ModelError
 from fuzzyctl.plants.mujoco.callback import callbacks_suspended
 from fuzzyctl.plants.mujoco.models import joint_id
 from fuzzyctl.plants.mujoco.plant import JointsPlant, MujocoPlant
-from fuzzyctl.sim.analytic import SimulationSettings, whole_steps
+from fuzzyctl.sim.analytic import SimulationSettings
+from fuzzyctl.sim.settings import whole_steps
 
 
 def afbc_is_complete(table: Any) -> bool:

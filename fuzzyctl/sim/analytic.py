@@ -44,66 +44,31 @@ from fuzzyctl.laws.kernel import PythonLaw, alpha_buffer, evaluate, law_call, ru
 from fuzzyctl.laws.protocol import ControlLaw
 from fuzzyctl.plants.analytic import StrictFeedbackPlant, dynamics, inertia
 from fuzzyctl.sim import loop
-from fuzzyctl.sim.disturbance import Disturbance, generalised_force, input_value, pack
+from fuzzyctl.sim.disturbance import generalised_force, input_value, pack
+from fuzzyctl.sim.settings import Settings, whole_steps
 from fuzzyctl.sim.trajectory import Trajectory
 
 
-@dataclass(frozen=True)
-class SimulationSettings:
-    """How to integrate a closed loop.
+@dataclass(frozen=True, kw_only=True)
+class SimulationSettings(Settings):
+    """How the analytic simulator integrates a closed loop: :class:`Settings` and
 
     Attributes:
-        duration: horizon (s).
         step: integration step h (s); the paper uses 0.01.
-        mode: "rk4" (law at every stage) or "zoh" (law once per control period).
-        control_period: zoh control period (s); a whole multiple of ``step``; None = step.
-        noise_variance: variance of the Gaussian noise on the measured output (rad^2).
-        noise_period: a new noise sample every this many seconds (a whole multiple of
-            ``step``), so refining the step keeps the paper's noise process; None = one
-            sample per control sample.
-        seed: seed of the noise generator (and of the disturbances' draws).
-        state_bound: |x_i| above this counts as divergence: one number for every state,
-            or one per state (Ex. 1: the pole past horizontal, |x_1| > pi/2, has fallen).
-        control_bound: |u| above this counts as divergence (a singular control).
-        control_limit: the law's u is clipped to +-this (an amplifier's voltage or force
-            limit) before it reaches the plant, at every evaluation; None = no limit.
-        disturbances: on the input, the output and the dynamics, each a table
-            (:class:`fuzzyctl.sim.disturbance.Disturbance`); on MuJoCo too.
-        law_at: where the MuJoCo engines evaluate the law (:data:`LAW_AT`): "steps" (once
-            per control period, u held, Euler adaptation: a sampled-data controller) or
-            "stages" (at each of RK4's four stages, the adaptive and motor states
-            integrated with RK4's weights: the continuous-time controller, as ``mode =
-            "rk4"`` here). The analytic simulator follows ``mode``.
+        mode: "rk4" (law at every stage) or "zoh" (law once per control period; the
+            control period applies in this mode). ``law_at`` is MuJoCo's: the analytic
+            simulator follows ``mode``.
     """
 
-    duration: float
     step: float = 0.01
     mode: Literal["rk4", "zoh"] = "rk4"
-    control_period: float | None = None
-    noise_variance: float = 0.0
-    noise_period: float | None = None
-    seed: int = 0
-    state_bound: float | tuple[float, ...] = 1e3
-    control_bound: float = 1e8
-    control_limit: float | None = None
-    disturbances: tuple[Disturbance, ...] = ()
-    law_at: Literal["steps", "stages"] = "steps"
 
     def __post_init__(self) -> None:
-        for name in ("duration", "step", "control_bound"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ConfigError(f"{name} must be finite and > 0, got {value}")
-        if self.control_limit is not None and not (
-                np.isfinite(self.control_limit) and self.control_limit > 0):
-            raise ConfigError(f"control_limit must be finite and > 0, got {self.control_limit}")
-        if np.any(~(np.asarray(self.state_bound) > 0)):
-            raise ConfigError(f"state_bound must be > 0, got {self.state_bound}")
-        if self.noise_variance < 0:
-            raise ConfigError(f"noise_variance must be >= 0, got {self.noise_variance}")
+        super().__post_init__()
+        if not np.isfinite(self.step) or self.step <= 0:
+            raise ConfigError(f"step must be finite and > 0, got {self.step}")
         if self.mode not in ("rk4", "zoh"):
             raise ConfigError(f"mode must be 'rk4' or 'zoh', got {self.mode!r}")
-        check_law_at(self.law_at)
         self.substeps, self.noise_steps  # noqa: B018  (validates both periods)
 
     @property
@@ -121,11 +86,6 @@ class SimulationSettings:
         return whole_steps(self.noise_period, self.step, "noise_period")
 
     @property
-    def limit(self) -> float:
-        """The control limit as a number (inf for none)."""
-        return np.inf if self.control_limit is None else float(self.control_limit)
-
-    @property
     def n_steps(self) -> int:
         return int(round(self.duration / self.step))
 
@@ -139,35 +99,6 @@ def check_samples(settings: SimulationSettings) -> None:
         raise ConfigError(f"simulation.duration {settings.duration:g} s is shorter than one "
                           f"step ({settings.step:g} s): a run needs at least two samples; "
                           "lengthen it or shorten simulation.step")
-
-
-#: Where the MuJoCo engines evaluate the law (``simulation.law_at``).
-LAW_AT = ("steps", "stages")
-
-
-def check_law_at(law_at: str, integrator: str | None = None) -> None:
-    """A ConfigError unless ``law_at`` is one of :data:`LAW_AT` and, for "stages", the
-    MuJoCo ``integrator`` (when given) is RK4, the one integrator with stages."""
-    if law_at not in LAW_AT:
-        raise ConfigError(f"simulation.law_at must be one of {', '.join(map(repr, LAW_AT))}, "
-                          f"got {law_at!r}")
-    if law_at == "stages" and integrator is not None and integrator != "RK4":
-        raise ConfigError(
-            f"simulation.law_at = 'stages' evaluates the law at RK4's four stages: it needs "
-            f"mujoco.integrator = 'RK4', got {integrator!r} (accepted with 'stages': RK4; "
-            "law_at = 'steps' runs with Euler, RK4, implicit and implicitfast)")
-
-
-def whole_steps(period: float, step: float, name: str) -> int:
-    """period / step as an integer >= 1, or a ConfigError saying why it is not one."""
-    ratio = period / step
-    m = int(round(ratio))
-    if m < 1 or abs(ratio - m) > 1e-9 * max(1.0, ratio):
-        raise ConfigError(
-            f"{name} {period} must be a whole multiple (>= 1) of the step {step} "
-            f"(ratio {ratio:.6g})"
-        )
-    return m
 
 
 def describe_bad_state(x: np.ndarray, adaptive: np.ndarray, bound: np.ndarray,

@@ -110,7 +110,7 @@ from fuzzyctl.plants.mujoco.bounds import actuator_ctrl_limits, bound_arrays, mo
 from fuzzyctl.plants.mujoco.callback import callbacks_suspended, control_callback, shared_callback
 from fuzzyctl.plants.mujoco.plant import JointsPlant, MujocoPlant
 from fuzzyctl.sim import loop
-from fuzzyctl.sim.analytic import check_law_at, reference_order, whole_steps
+from fuzzyctl.sim.analytic import reference_order
 from fuzzyctl.sim.disturbance import (
     DYNAMICS,
     ENTRY,
@@ -124,6 +124,7 @@ from fuzzyctl.sim.disturbance import (
     stage_signal,
 )
 from fuzzyctl.sim.entry import call_entry, entry_point_for
+from fuzzyctl.sim.settings import Settings, check_law_at, whole_steps
 from fuzzyctl.sim.trajectory import Trajectory
 
 StepObserver = Callable[[mujoco.MjModel, mujoco.MjData, int], None]
@@ -610,50 +611,22 @@ def _new_warnings(before: list[int], data: mujoco.MjData) -> list[str]:
     ]
 
 
-@dataclass(frozen=True)
-class MujocoSettings:
-    """How a closed loop runs on MuJoCo; the step h and the integrator are the model's.
+@dataclass(frozen=True, kw_only=True)
+class MujocoSettings(Settings):
+    """How a closed loop runs on MuJoCo: :class:`fuzzyctl.sim.settings.Settings` (the
+    step h and the integrator are the model's; ``control_period`` and ``noise_period``
+    whole numbers of its steps) and
 
     Attributes:
-        duration: horizon (s).
-        control_period: the law runs every this many seconds (a whole number of physics
-            steps; u is held in between); None = every physics step.
-        noise_variance, noise_period, seed: the measurement noise on x_1, as in
-            :class:`fuzzyctl.sim.analytic.SimulationSettings`.
-        control_bound: |u| above this stops the run (a singular control).
-        control_limit: the law's u is clipped to +-this before it is applied (an
-            amplifier's voltage or force limit); None = no limit.
-        state_bound: |x_i| above this stops the run (one number, or one per state).
         input_disturbance: added to u in the actuator: to the force without a motor, to
             the armature voltage with one (Ex. 1: 0.01 sin 5t N on the cart); a periodic
             input disturbance.
-        disturbances: on the input, the output and the dynamics (a force or torque on a
-            named body, through ``xfrc_applied``): :mod:`fuzzyctl.sim.disturbance`.
-        bounds: the joints' bounds (:func:`fuzzyctl.verdict.model_bounds` data); the run
-            stops when a joint leaves them. None: derived from the model.
-        law_at: "steps" (the law once per control period: a sampled-data controller) or
-            "stages" (at RK4's four stages: the continuous-time controller; RK4 only);
-            :class:`fuzzyctl.sim.analytic.SimulationSettings`.
+        bounds: the joints' bounds (:func:`fuzzyctl.plants.mujoco.bounds.model_bounds`
+            data); the run stops when a joint leaves them. None: derived from the model.
     """
 
-    duration: float
-    control_period: float | None = None
-    noise_variance: float = 0.0
-    noise_period: float | None = None
-    seed: int = 0
-    control_bound: float = 1e8
-    control_limit: float | None = None
-    state_bound: float | tuple[float, ...] = 1e3
     input_disturbance: SineSum = field(default_factory=SineSum)
     bounds: dict | None = None
-    disturbances: tuple[Disturbance, ...] = ()
-    law_at: str = "steps"
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.duration) and self.duration > 0):
-            raise ConfigError(f"duration must be finite and > 0 (s), got {self.duration}")
-        _limit(self.control_limit)
-        check_law_at(self.law_at)
 
 
 class PhysicsLog(NamedTuple):
@@ -790,7 +763,7 @@ def _plan(plant: MujocoPlant, law: ControlLaw, reference: SineSum | Waypoints,
                           extra=legacy_input(settings.input_disturbance)),
         motor=(plant.motor.kernel(h, actuator_torque_range(plant.model, plant.actuator_id))
                if plant.motor is not None else np.zeros(0)),
-        control_limit=_limit(settings.control_limit))
+        control_limit=settings.limit)
 
 
 # ------------------------------------------------------------------ the compiled engine
@@ -1507,11 +1480,3 @@ def _outside_message(bounds: dict, qpos: np.ndarray, t: float) -> str:
                                                                    "source": ""})
     return (f"failed: outside_bounds: joint {joint['name']!r} q = {qpos[i]:.4g} left "
             f"[{low[i]:.4g}, {high[i]:.4g}] ({joint['source']}) at t = {t:.3f} s")
-
-
-def _limit(value: float | None) -> float:
-    if value is None:
-        return float("inf")
-    if not (np.isfinite(value) and value > 0):
-        raise ConfigError(f"the control limit must be finite and > 0, got {value}")
-    return float(value)
