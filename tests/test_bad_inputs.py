@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -297,24 +298,32 @@ def test_ctrl_c_says_interrupted_exits_130_and_leaves_the_folder_marked(tmp_path
     process = subprocess.Popen(
         [sys.executable, "-m", "fuzzyctl", "run", "ex1_pendulum", "--backend", "mujoco",
          "--engine", "callback", "--duration", "3000", "--no-video", "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env,
         start_new_session=True,
         # Ctrl-C's default action, even when this test runs where SIGINT is ignored (a
         # background job of a shell without job control): Python then never raises
         # KeyboardInterrupt, and the run would go on
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(process.stderr), daemon=True)
+    reader.start()
     try:
         deadline = time.monotonic() + 300
-        while not list(out.glob(f"ex1_pendulum/*/{INCOMPLETE}")):  # the run has begun
-            assert process.poll() is None and time.monotonic() < deadline
+        # the rollout is running once its progress line is out (a SIGINT while numba
+        # compiles can land in a ctypes callback of LLVM's, which swallows exceptions)
+        while not any(line.startswith("mujoco:") for line in list(lines)):
+            assert process.poll() is None and time.monotonic() < deadline, "".join(lines)
             time.sleep(0.2)
         os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C sends: the whole group
-        _, err = process.communicate(timeout=60)
+        process.wait(timeout=60)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
-            process.communicate()
-    assert process.returncode == 130 and err == "fuzzyctl: interrupted\n", err
+            process.wait()
+    reader.join(timeout=10)
+    err = "".join(lines)
+    assert process.returncode == 130 and err.endswith("fuzzyctl: interrupted\n"), err
+    assert "Traceback" not in err, err
     (run_dir,) = (out / "ex1_pendulum").iterdir()
     marker = (run_dir / INCOMPLETE).read_text()
     assert marker.startswith("this run did not finish: interrupted (Ctrl-C) at ")

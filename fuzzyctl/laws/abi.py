@@ -1,8 +1,8 @@
 """One compiled interface for every law: the closed loops call a law through its address.
 
-A closed loop compiled for one law's kernel type contains that law, so every (loop, law)
-pair used to be its own compilation, minutes in all. Here a law is compiled once, on its
-own, into a C function of one signature (:data:`SIGNATURE`)::
+A closed loop compiled for one law's kernel type would contain that law: every (loop,
+law) pair its own compilation, minutes in all. Instead a law is compiled once, on its own,
+into a C function of one signature (:data:`SIGNATURE`)::
 
     double entry(double t, double *x, int64 n, double *adaptive, int64 p, double *ref,
                  int64 r, double *rate, double *z, double *params, int64 size)
