@@ -1,8 +1,8 @@
 """The laws' one compiled interface (fuzzyctl.laws.abi) and the loops compiled once.
 
-The buffer layout is checked against hand-built values; a law called through its entry
-against the same kernel evaluated directly (bit for bit); "compiled once" by counting the
-loops' compiled signatures across laws, plants and joint counts (not by timing)."""
+The buffer layout is checked against hand-built values; a law's entry called from
+compiled code against its own call (bit for bit); "compiled once" by counting the loops'
+compiled signatures across laws, plants and joint counts (not by timing)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ from numba import njit
 from fuzzyctl.laws import abi
 from fuzzyctl.laws.kernel import (
     CommandKernel,
-    alpha_buffer,
     compiled_kernel,
     evaluate,
     law_call,
@@ -110,33 +109,29 @@ def _through_loop(law, t, x, adaptive, ref, rate, z, alphas):
 
 
 @pytest.mark.parametrize(("name", "controller"), [
-    ("ex1_pendulum", "afbc"), ("ex1_pendulum", "iafc")])
-def test_a_law_through_its_entry_equals_its_kernel_bit_for_bit(name, controller):
-    """The entry against the kernel compiled into a loop, as the loops ran it before (the
-    laws on jets and the ideal law: tests/test_laws_reference.py checks their ``__call__``,
-    which is the entry, against the NumPy reference)."""
+    ("ex1_pendulum", "afbc"), ("ex1_pendulum", "iafc"), ("ex1_pendulum", "ideal"),
+    ("ex3_arm_tracking", "afbc")])
+def test_a_law_in_a_compiled_loop_equals_its_own_call_bit_for_bit(name, controller):
+    """The entry called from compiled code (as the loops call it) and from Python (the
+    law's ``__call__``, which tests/test_laws_reference.py checks against the NumPy
+    reference of each law); with its buffer written from the kernel's arrays."""
     from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.sim.analytic import reference_order
 
     config = load_experiment(name)
     law = config.build_controller(controller)
-    kernel = compiled_kernel(law)
+    call = law_call(compiled_kernel(law))
     rng = np.random.default_rng(3)
     for _ in range(3):
         x = np.asarray(config.x0, float) + rng.normal(0, 0.05, len(config.x0))
         adaptive = law.initial_adaptive_state()
         adaptive = adaptive + rng.uniform(0, 0.1, adaptive.shape[0])
         ref = rng.normal(0, 0.2, reference_order(law) + 1)
-        outputs = []
-        for runnable, alphas in ((law_call(kernel), np.zeros(1)),
-                                 (kernel, alpha_buffer(kernel))):
-            rate, z = np.zeros(adaptive.shape[0]), np.zeros(len(x))
-            u = _through_loop(runnable, 0.7, x, adaptive, ref, rate, z, alphas)
-            outputs.append((u, rate, z))
-        (u1, r1, z1), (u2, r2, z2) = outputs
-        assert u1 == u2 and np.array_equal(r1, r2) and np.array_equal(z1, z2)
-        call = law(0.7, x, adaptive, ref)  # the law's own __call__: the same entry
-        assert call.u == u2 and np.array_equal(call.adaptive_rate, r2)
+        rate, z = np.zeros(adaptive.shape[0]), np.zeros(len(x))
+        u = _through_loop(call, 0.7, x, adaptive, ref, rate, z, np.zeros(1))
+        own = law(0.7, x, adaptive, ref)
+        assert u == own.u and np.array_equal(rate, own.adaptive_rate)
+        assert np.array_equal(z, own.z)
 
 
 def test_a_command_is_read_where_it_is_written():
