@@ -185,7 +185,7 @@ _SIMULATE = njit(**NO_REFCOUNT)(_simulate)
 class AnalyticRun:
     """One closed loop on an analytic plant, set up and advanced in pieces:
     :func:`simulate` runs it to the horizon, the Gymnasium environment
-    (:mod:`fuzzyctl.gym_env`) one control period at a time.
+    (:mod:`fuzzyctl.envs.gym`) one control period at a time.
 
     A law with a compiled kernel runs in the compiled loop (``meta["engine"]`` =
     "compiled"); a law written in Python runs in the same loop's Python source (its

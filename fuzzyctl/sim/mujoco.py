@@ -8,7 +8,7 @@ bit for bit (tests/test_mujoco_engines.py):
   directly (linked from the ``libmujoco`` beside the Python bindings): no Python per
   physics step; it releases the GIL.
 * ``engine="callback"``: the Python loop below, with the controller inside
-  ``mjcb_control`` (installed through :func:`fuzzyctl.sim.callback.control_callback`), the
+  ``mjcb_control`` (installed through :func:`fuzzyctl.plants.mujoco.callback.control_callback`), the
   testbed's reference design; it also runs laws written in Python.
 
 How one physics step k (t_k = k h) runs. MuJoCo may call the callback several times per
@@ -138,7 +138,8 @@ class _ControlDiverged(Exception):
 
 class CallbackNotCalledError(FuzzyctlError, RuntimeError):
     """mj_step ran without calling the rollout's control callback: something replaced
-    ``mjcb_control`` during the run (only :func:`fuzzyctl.sim.callback.control_callback` may)."""
+    ``mjcb_control`` during the run (only
+    :func:`fuzzyctl.plants.mujoco.callback.control_callback` may)."""
 
 
 class Joints(NamedTuple):
@@ -721,8 +722,8 @@ def _record(k, counts, force, actuators, phys):
 def actuator_torque_range(model: mujoco.MjModel, actuator: int) -> tuple[float, float]:
     """The motor torque (the ctrl of its torque actuator) that MuJoCo applies unclamped:
     the intersection of the actuator's ctrl limits
-    (:func:`fuzzyctl.verdict.actuator_ctrl_limits`). The motor state is kept inside it, so
-    what the law measures (x_3) is what MuJoCo applies."""
+    (:func:`fuzzyctl.plants.mujoco.bounds.actuator_ctrl_limits`). The motor state is kept
+    inside it, so what the law measures (x_3) is what MuJoCo applies."""
     low, high = -np.inf, np.inf
     for lo, hi in actuator_ctrl_limits(model, actuator).values():
         low, high = max(low, lo), min(high, hi)
@@ -1024,9 +1025,9 @@ def clear_entry(userdata: np.ndarray) -> None:
 
 class MujocoRun:
     """One closed loop on MuJoCo, set up and advanced in pieces: :func:`simulate_mujoco`
-    runs it to the horizon, the Gymnasium environment (:mod:`fuzzyctl.gym_env`) one
+    runs it to the horizon, the Gymnasium environment (:mod:`fuzzyctl.envs.gym`) one
     control period at a time. Arguments, engines and errors as :func:`simulate_mujoco`'s;
-    a :class:`~fuzzyctl.mujoco_plant.JointsPlant` runs one loop per joint (:class:`Joints`).
+    a :class:`~fuzzyctl.plants.mujoco.plant.JointsPlant` runs one loop per joint (:class:`Joints`).
     """
 
     def __init__(self, plant: MujocoPlant | JointsPlant, law: ControlLaw | DecentralisedAFBC,
@@ -1270,7 +1271,7 @@ class MujocoRun:
             raise CallbackNotCalledError(
                 f"MuJoCo did not call the rollout's control callback at step {k}: "
                 "mjcb_control was replaced during the run (use "
-                "fuzzyctl.sim.callback.control_callback, which restores it)")
+                "fuzzyctl.plants.mujoco.callback.control_callback, which restores it)")
         who = f"joint {js.plants[j].joint!r}: " if self.multi else ""
         t_stop, criterion = t_next, "outside_bounds"
         if status == loop.BAD_CONTROL:
@@ -1319,7 +1320,7 @@ def simulate_mujoco(
     Args:
         plant: the plant; its model is only read (compile it with the userdata the
             compiled engine needs for a staged disturbance: :func:`userdata_needed`). A
-            :class:`~fuzzyctl.mujoco_plant.JointsPlant` runs N joints, each with its own
+            :class:`~fuzzyctl.plants.mujoco.plant.JointsPlant` runs N joints, each with its own
             single-joint loop inside the one physics step (decentralised control).
         law: a control law of the plant's order: a built-in one (compiled), or one
             written in Python (callback engine only); for a JointsPlant a
@@ -1347,7 +1348,7 @@ def simulate_mujoco(
         record (qpos, contacts, limits, actuator_force) of every sample. For a
         JointsPlant y, y_m, u and actuator_force have one column per joint, x, z and
         adaptive the joints' columns side by side, ``meta["joints"]`` the layout and each
-        joint's bounds (:meth:`~fuzzyctl.trajectory.Trajectory.joint` takes one out).
+        joint's bounds (:meth:`~fuzzyctl.sim.trajectory.Trajectory.joint` takes one out).
 
     Raises:
         ConfigError: a period that is not a whole number of physics steps, an x0 or law
@@ -1425,7 +1426,7 @@ def _joint_bounds(plant: MujocoPlant, settings: MujocoSettings, plan: loop.LoopP
 
 def _joints_meta(plants, laws, per_joint, plans, bounds) -> dict:
     """meta["joints"]: each joint's names, columns (states: of x and z, adaptive) and
-    bounds, for :meth:`fuzzyctl.trajectory.Trajectory.joint`."""
+    bounds, for :meth:`fuzzyctl.sim.trajectory.Trajectory.joint`."""
     out, x_at, a_at = [], 0, 0
     for p, lw, s, pl, b in zip(plants, laws, per_joint, plans, bounds, strict=True):
         size = lw.initial_adaptive_state().shape[0]
@@ -1453,9 +1454,9 @@ _BOUNDS_KEPT = 32
 
 
 def _model_bounds(plant: MujocoPlant, held: tuple[int, ...] = ()) -> dict:
-    """:func:`fuzzyctl.verdict.model_bounds` of the plant, once per model (a sweep reuses
-    the per-process model; ~120 mj_forward calls otherwise at every run). A copy: callers
-    may add to it."""
+    """:func:`fuzzyctl.plants.mujoco.bounds.model_bounds` of the plant, once per model (a
+    sweep reuses the per-process model; ~120 mj_forward calls otherwise at every run). A
+    copy: callers may add to it."""
     key = (plant.model._address, plant.joint_id, plant.actuator_id, plant.motor is not None,
            held)
     with _NATIVE_LOCK:
@@ -1473,7 +1474,7 @@ def _model_bounds(plant: MujocoPlant, held: tuple[int, ...] = ()) -> dict:
 
 
 def _outside_message(bounds: dict, qpos: np.ndarray, t: float) -> str:
-    """Which joint left the model's bounds (:func:`fuzzyctl.verdict.model_bounds`)."""
+    """Which joint left the model's bounds (:func:`fuzzyctl.plants.mujoco.bounds.model_bounds`)."""
     low, high = bound_arrays(bounds)
     i = int(_outside(qpos, low, high))
     joint = next((j for j in bounds["joints"] if j["qpos"] == i), {"name": f"qpos[{i}]",
