@@ -20,6 +20,7 @@ What these protect:
 
 from __future__ import annotations
 
+import json
 import math
 import xml.etree.ElementTree as ET
 
@@ -363,6 +364,36 @@ def test_trajectory_csv_reads_back_bit_for_bit_and_parquet_matches(tmp_path):
         assert np.array_equal(np.array(parquet[name], dtype=float),
                               np.array(csv[name], dtype=float)), name
     assert parquet["contacts"][:4] == [0, 1, 2, 0]  # integers stay integers
+
+
+def test_trajectory_csv_is_python_repr_of_every_number_and_parquet_the_csv_read_back(
+        tmp_path):
+    """The fast writer (Arrow formats the text, the Parquet table is built from the
+    numbers) writes the bytes of the plain one: repr of each number, the CSV read back."""
+    pytest.importorskip("pyarrow")
+    from fuzzyctl.export import csv_text, csv_to_parquet, trajectory_columns, write_trajectory
+
+    rng = np.random.default_rng(0)
+    traj = _traj(CARTPOLE, qpos=True)
+    n = len(traj.t)
+    wild = rng.standard_normal(n) * 10.0 ** rng.uniform(-8, 18, n)
+    wild[:12] = [0.0, -0.0, 1.0, -3.0, 1e-4, 9.999999999999999e-05, 1e-5, 1e-7, 1e15,
+                 12345678901234.5, 2.0 ** 53, 5e-324]
+    wild[12::9], wild[13::11] = np.nan, -np.inf
+    traj.x = np.column_stack([wild, np.trunc(wild[::-1])])  # x2: integers, many huge
+    traj.z = traj.z.astype(np.float32)
+    traj.adaptive = np.column_stack([traj.adaptive, np.full(n, np.nan)])  # an empty column
+    traj.contacts = rng.integers(0, 3, n)
+    traj.limits = rng.integers(0, 2, n).astype(bool)
+    files = write_trajectory(traj, tmp_path / "fast" / "trajectory.csv")
+    plain = tmp_path / "plain" / "trajectory.csv"
+    plain.parent.mkdir()
+    plain.write_text(csv_text(trajectory_columns(traj)))
+    assert files[0].read_bytes() == plain.read_bytes()
+    meta = {"units": traj.meta.get("units"), "success": traj.success,
+            "message": traj.message}
+    twin = csv_to_parquet(plain, metadata={"fuzzyctl": json.dumps(meta, default=str)})
+    assert files[1].read_bytes() == twin.read_bytes()
 
 
 def test_tables_with_text_and_empty_cells_go_to_parquet(tmp_path):
