@@ -54,7 +54,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-SECTIONS = ("analytic", "mujoco", "sweep", "video", "compile")
+SECTIONS = ("analytic", "mujoco", "run", "sweep", "video", "compile")
 SWEEP_FILE = ROOT / "experiments" / "sweeps" / "ex1_pole_mujoco.toml"
 
 
@@ -520,6 +520,81 @@ def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], No
     }
 
 
+# ------------------------------------------------------------------ whole run
+
+RUN_CASES = (  # (label, experiment, backend, law)
+    ("ex3_arm_tracking AFBC, mujoco", "ex3_arm_tracking", "mujoco", "afbc"),
+    ("ex3_arm_tracking ideal, mujoco", "ex3_arm_tracking", "mujoco", "ideal"),
+    ("ex3_arm_tracking AFBC, analytic", "ex3_arm_tracking", "analytic", "afbc"),
+)
+RUN_SECONDS, EMPTY_SECONDS = 100.0, 0.01
+
+
+def run_command(name: str, backend: str, controller: str, duration: float,
+                out: str) -> list[str]:
+    return [sys.executable, "-m", "fuzzyctl", "run", name, "--no-video", "--backend",
+            backend, "--controller", controller, "--duration", repr(duration), "--out", out,
+            "-q"]
+
+
+def whole_run(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
+    """The whole ``fuzzyctl run --no-video`` (a fresh process: start-up, checks, the run,
+    trajectory.npz / .csv / .parquet, metrics, verdict, plots, manifest) of a 100 s
+    horizon minus the same with a near-empty one (0.01 s), per step, against one bare
+    RK4 ``mj_step`` of the experiment's model (mujoco.rollout, zero control, CPU time):
+    what a step costs the user with every output written. Wall time, best of interleaved
+    repeats."""
+    from fuzzyctl.runner import compiled_model
+    from fuzzyctl.spec import load_experiment
+
+    rows, summary = [], []
+    seconds = 20.0 if quick else RUN_SECONDS
+    for label, name, backend, controller in RUN_CASES:
+        cfg = load_experiment(name)
+        h = cfg.mujoco.physics_step if backend == "mujoco" else \
+            cfg.simulation.step * cfg.simulation.substeps
+        steps = int(round(seconds / h))
+        empty_steps = int(round(EMPTY_SECONDS / h))
+        model = compiled_model(cfg)
+        bare = bare_rollout(model, cfg, steps - empty_steps)
+        with tempfile.TemporaryDirectory() as out:
+            def run(duration, out=out, name=name, backend=backend, controller=controller):
+                def go():
+                    done = subprocess.run(run_command(name, backend, controller, duration,
+                                                      out),
+                                          env={**os.environ, "MUJOCO_GL": "egl"},
+                                          capture_output=True, text=True)
+                    if done.returncode not in (0, 1):  # 1: the verdict failed, a result
+                        raise RuntimeError(f"fuzzyctl run failed:\n{done.stderr}")
+                return go
+
+            run(seconds)()  # the numba cache warm, the files' first write done
+            best = {"full": math.inf, "empty": math.inf, "bare": math.inf}
+            sides = {"full": (run(seconds), time.perf_counter),
+                     "empty": (run(EMPTY_SECONDS), time.perf_counter),
+                     "bare": (bare, time.process_time)}
+            names = list(sides)
+            for r in range(repeats):
+                for k in (names if r % 2 == 0 else names[::-1]):
+                    fn, clock = sides[k]
+                    best[k] = min(best[k], timed(fn, clock))
+        bare_step = best["bare"] / (steps - empty_steps)
+        per_step = (best["full"] - best["empty"]) / (steps - empty_steps)
+        ratio = per_step / bare_step
+        rows.append({"case": label, "experiment": name, "backend": backend, "law": controller,
+                     "step": h, "horizon_s": seconds, "steps": steps,
+                     "empty_horizon_s": EMPTY_SECONDS, "repeats": repeats,
+                     "best_s": best, "seconds_per_step": {"run": per_step, "bare": bare_step},
+                     "ratio": ratio,
+                     "command": " ".join(run_command(name, backend, controller, seconds,
+                                                     "OUT")[1:])})
+        log(f"  run {label}: {best['full']:.2f} s ({seconds:.0f} s) - {best['empty']:.2f} s "
+            f"({EMPTY_SECONDS} s): {us(per_step)} per step, {ratio:.2f}x a bare step")
+        summary.append(goal(f"whole fuzzyctl run {label}, {seconds:.0f} s: per step / bare "
+                            "mj_step", ratio, f"{ratio:.2f}x", "<= 1.5x", ratio <= 1.5))
+    return {"cases": rows, "summary": summary}
+
+
 # ------------------------------------------------------------------ compile
 
 # Fresh interpreters (``python -c``) on the NUMBA_CACHE_DIR the parent sets.
@@ -825,6 +900,15 @@ def report(results: dict) -> None:
               "repeats",
               ["case", "h, integrator", "bare", "compiled", "ratio", "(marginal)", "callback",
                "ratio", "bare control"], rows)
+    if "run" in results and "cases" in results["run"]:
+        rows = [[r["case"], f"{r['best_s']['full']:.2f} s", f"{r['best_s']['empty']:.2f} s",
+                 r["steps"], us(r["seconds_per_step"]["run"]),
+                 us(r["seconds_per_step"]["bare"]), f"{r['ratio']:.2f}x"]
+                for r in results["run"]["cases"]]
+        table("whole `fuzzyctl run --no-video` (a process, every output written): 100 s "
+              "minus 0.01 s, per step, vs bare mj_step; best of interleaved repeats",
+              ["case", "100 s run", "0.01 s run", "steps", "per step", "bare", "ratio"],
+              rows)
     s = results.get("sweep")
     if s and "best_s" in s:
         w = str(s["workers"])
@@ -901,6 +985,7 @@ def main(argv: list[str] | None = None) -> int:
         "compile": lambda: compile_bench(args.quick, log),
         "analytic": lambda: analytic(args.quick, repeats, log),
         "mujoco": lambda: mujoco_loop(args.quick, repeats, log),
+        "run": lambda: whole_run(args.quick, 1 if args.quick else 3, log),
         "sweep": lambda: sweep_bench(args.quick, workers, 1 if args.quick else 2, log),
         "video": lambda: video_section(args.video_full, workers, log),
     }

@@ -6,6 +6,7 @@ import dataclasses
 import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -157,22 +158,30 @@ def run_experiment(
             "metadata": run_metadata(),
         }
         write_json(run_dir / "config.json", to_data(config))
-        started = time.perf_counter()
-        traj = rollout(config, backend=backend, controller=law, progress=progress,
-                       engine=engine)
-        traj.meta["controller"] = name
-        manifest["wall_time_s"] = round(time.perf_counter() - started, 3)
-        manifest["engine"] = traj.meta["engine"]  # the engine that ran
-        manifest["law_engine"] = traj.meta.get("law_engine", traj.meta["engine"])
-        files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
-        traj.save(run_dir / "trajectory.npz")
-        files += [p.name for p in write_trajectory(traj, run_dir / "trajectory.csv")]
-        metrics = compute_metrics(traj)  # success: the verdict's (it tracked), not "completed"
-        metrics |= {"message": traj.message, "n_adapted": int(law.n_adapted)}
-        manifest |= {"success": metrics["success"], "summary": metrics["summary"],
-                     "message": traj.message}
-        write_json(run_dir / "metrics.json", metrics)
-        files += _write_plots(run_dir, config, controllers.label(name), traj, metrics)
+        # The plotting modules (matplotlib: ~1 s) load beside the run, whose compiled
+        # loop releases the GIL; the files are written beside the plots (zlib and Arrow
+        # release it too), and every one is written before the manifest.
+        with ThreadPoolExecutor(2, thread_name_prefix="fuzzyctl-out") as pool:
+            plotting = pool.submit(_plot_modules)
+            started = time.perf_counter()
+            traj = rollout(config, backend=backend, controller=law, progress=progress,
+                           engine=engine)
+            traj.meta["controller"] = name
+            manifest["wall_time_s"] = round(time.perf_counter() - started, 3)
+            manifest["engine"] = traj.meta["engine"]  # the engine that ran
+            manifest["law_engine"] = traj.meta.get("law_engine", traj.meta["engine"])
+            files = ["config.json", "manifest.json", "trajectory.npz", "metrics.json"]
+            saved = pool.submit(traj.save, run_dir / "trajectory.npz")
+            tables = pool.submit(write_trajectory, traj, run_dir / "trajectory.csv")
+            metrics = compute_metrics(traj)  # success: the verdict's (it tracked)
+            metrics |= {"message": traj.message, "n_adapted": int(law.n_adapted)}
+            manifest |= {"success": metrics["success"], "summary": metrics["summary"],
+                         "message": traj.message}
+            write_json(run_dir / "metrics.json", metrics)
+            plotting.result()
+            plots = _write_plots(run_dir, config, controllers.label(name), traj, metrics)
+            saved.result()
+            files += [p.name for p in tables.result()] + plots
         if video and len(traj) > 1:
             from fuzzyctl.outputs.render import render_video
             from fuzzyctl.plants.mujoco.plant import configured_model
@@ -185,6 +194,12 @@ def run_experiment(
         manifest["files"] = files
         write_json(run_dir / "manifest.json", manifest)
     return RunRecord(run_dir, traj, metrics, files)
+
+
+def _plot_modules() -> None:
+    """Import what :func:`_write_plots` needs (matplotlib and the figure modules)."""
+    import fuzzyctl.plots  # noqa: F401
+    import fuzzyctl.studies.figures  # noqa: F401
 
 
 def _write_plots(run_dir: Path, config: ExperimentConfig, controller: str,
