@@ -37,8 +37,10 @@ import io
 import json
 import os
 import sys
+import threading
 import time
 from collections.abc import Iterable, Mapping, Sequence
+from contextlib import suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -184,6 +186,10 @@ def run_sweep(
         bar.update()
 
     with marked_incomplete(out):  # until the table and manifest are written
+        # matplotlib (~1 s) loads beside the runs, whose compiled loops release the GIL
+        plotting = threading.Thread(target=_plot_modules, name="fuzzyctl-plot-import",
+                                    daemon=True)
+        plotting.start()
         started = time.perf_counter()
         with bar:
             executor = execute(payloads, on_result, workers=workers,
@@ -193,11 +199,18 @@ def run_sweep(
         from fuzzyctl.outputs.export import write_csv
 
         tables = write_csv(out / "sweep.csv", rows_to_csv(sweep, rows))  # and .parquet
+        plotting.join()
         files = [p.name for p in tables] + write_plots(sweep, rows, out)
         counts = {s: sum(r["status"] == s for r in rows) for s in (*STATUSES, "pending")}
         _write_manifest(sweep, out, counts, executor, elapsed, len(todo), files, argv)
     return SweepResult(out, rows, counts, len(todo), skipped, [*files, "manifest.json"],
                        invalid)
+
+
+def _plot_modules() -> None:
+    """Import what the plots need; an error shows where they are drawn, not here."""
+    with suppress(Exception):
+        import fuzzyctl.outputs.plots  # noqa: F401
 
 
 def _write_manifest(sweep: Sweep, out: Path, counts: dict, executor: dict, elapsed: float,
