@@ -446,7 +446,10 @@ def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], No
                                                   for p in pools}
     inside: dict[str, dict[str, float]] = {p: {} for p in pools}
     results: dict = {}
+    # the fixed cost: the same sweep again on its own folder, every run's record there
+    # (resumed: nothing to run; the records read, the table, plots and manifest written)
     order = [(p, w) for p in pools for w in counts]
+    resumed_s: list[float] = []
     for r in range(repeats):
         for pool, w in (order if r % 2 == 0 else order[::-1]):
             with tempfile.TemporaryDirectory() as out:
@@ -454,6 +457,13 @@ def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], No
                 result = run_sweep(sweep, out, workers=w, limit=limit, progress=False,
                                    pool=pool)
                 seconds[pool][str(w)].append(time.perf_counter() - start)
+                if pool == "threads" and w == workers:
+                    start = time.perf_counter()
+                    again = run_sweep(sweep, out, workers=w, limit=limit, progress=False,
+                                      pool=pool)
+                    resumed_s.append(time.perf_counter() - start)
+                    if again.executed:
+                        raise RuntimeError(f"the resumed sweep ran {again.executed} runs")
             if result.counts.get("failed", 0):  # diverged runs are results, not errors
                 raise RuntimeError(f"sweep runs failed: {result.counts}")
             results[(pool, str(w))] = result
@@ -486,6 +496,10 @@ def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], No
     open_steps_per_s = {k: runs * per_run / v for k, v in open_best.items()}
     fraction = steps_per_s[str(workers)] / open_steps_per_s[str(workers)]
     speedup = best["1"] / best[str(workers)]
+    # steady state: the steps over the sweep's time less its fixed cost
+    fixed_s = min(resumed_s)
+    steady = physics_steps / max(best[str(workers)] - fixed_s, 1e-9)
+    steady_fraction = steady / open_steps_per_s[str(workers)]
     processes = best_by_pool["processes"]
     log(f"  sweep: {steps_per_s[str(workers)]:.0f} steps/s on {workers} threads "
         f"({fraction:.1%} of open loop), {speedup:.2f}x over 1; processes: "
@@ -497,6 +511,11 @@ def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], No
              fraction >= 0.5),
         goal(f"sweep ex1_pole_mujoco: 1 -> {workers} workers speed-up", speedup,
              f"{speedup:.2f}x", ">= 1.8x", speedup >= 1.8),
+        goal(f"sweep ex1_pole_mujoco, steady state (less the fixed cost): steps/s on "
+             f"{workers} workers / open loop", steady_fraction, f"{steady_fraction:.1%}",
+             ">= 50 %", steady_fraction >= 0.5),
+        goal("sweep ex1_pole_mujoco: fixed cost per sweep (the sweep resumed, nothing to "
+             "run)", fixed_s, f"{fixed_s:.2f} s", "<= 1 s", fixed_s <= 1.0),
     ]
     return {
         "sweep_file": str(SWEEP_FILE.relative_to(ROOT)), "note": note, "runs": runs,
@@ -516,6 +535,11 @@ def sweep_bench(quick: bool, workers: int, repeats: int, log: Callable[[str], No
                               "per thread", "best_s": open_best,
                       "steps_per_s": open_steps_per_s},
         "fraction_of_open_loop": fraction, "speedup": speedup,
+        "steady_state": {"what": "fixed cost: the sweep run again on its folder (every "
+                                 "record there: read, table, plots, manifest); steady: "
+                                 "the steps over the best sweep time less that",
+                         "resumed_s": resumed_s, "fixed_cost_s": fixed_s,
+                         "steps_per_s": steady, "fraction_of_open_loop": steady_fraction},
         "summary": summary,
     }
 
@@ -923,6 +947,11 @@ def report(results: dict) -> None:
               rows)
         print(f"  1 -> {w} threads: {s['speedup']:.2f}x; time inside the runs (sum of "
               f"wall_time_s): {s['time_inside_runs_s'][w]:.2f} s")
+        if "steady_state" in s:
+            st = s["steady_state"]
+            print(f"  steady state ({w} threads, less the fixed cost of a resumed sweep): "
+                  f"{st['steps_per_s']:.0f} steps/s ({st['fraction_of_open_loop']:.1%} of "
+                  f"open loop), fixed cost {st['fixed_cost_s']:.2f} s")
         if "processes" in s:
             print(f"  1 -> {w} processes: {s['processes']['speedup']:.2f}x; inside the runs "
                   f"{s['processes']['time_inside_runs_s'][w]:.2f} s")
