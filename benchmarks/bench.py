@@ -15,6 +15,9 @@ Sections (benchmarks/README.md says what each compares and why):
             engine) against bare ``mj_step`` in C (``mujoco.rollout.rollout``, open loop):
             AFBC, IAFC and the ideal law on the cart-pole, AFBC and ideal on the arm with
             motor, AFBC on each robot spec (goal <= 1.5x);
+  run       the whole ``fuzzyctl run --no-video`` of Ex. 3 (a process, every output
+            written), 100 s minus 0.01 s, per step against one bare RK4 ``mj_step``
+            (goal <= 1.5x): AFBC and ideal on MuJoCo, AFBC analytic;
   sweep     the shipped MuJoCo sweep (experiments/sweeps/ex1_pole_mujoco.toml) in physics
             steps per second on all cores against open-loop ``mujoco.rollout`` of the same
             model on as many threads (goal >= 50 %), and its 1 -> 2 worker speed-up
