@@ -571,8 +571,8 @@ def whole_run(quick: bool, repeats: int, log: Callable[[str], None]) -> dict:
     RK4 ``mj_step`` of the experiment's model (mujoco.rollout, zero control, CPU time):
     what a step costs the user with every output written. Wall time, best of interleaved
     repeats."""
+    from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.runner import compiled_model
-    from fuzzyctl.spec import load_experiment
 
     rows, summary = [], []
     seconds = 20.0 if quick else RUN_SECONDS

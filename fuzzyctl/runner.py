@@ -197,9 +197,8 @@ def run_experiment(
 
 
 def _plot_modules() -> None:
-    """Import what :func:`_write_plots` needs (matplotlib and the figure modules)."""
-    import fuzzyctl.plots  # noqa: F401
-    import fuzzyctl.studies.figures  # noqa: F401
+    """Import what :func:`_write_plots` needs (matplotlib and the figure module)."""
+    import fuzzyctl.outputs.plots  # noqa: F401
 
 
 def _write_plots(run_dir: Path, config: ExperimentConfig, controller: str,

@@ -371,7 +371,12 @@ def test_trajectory_csv_is_python_repr_of_every_number_and_parquet_the_csv_read_
     """The fast writer (Arrow formats the text, the Parquet table is built from the
     numbers) writes the bytes of the plain one: repr of each number, the CSV read back."""
     pytest.importorskip("pyarrow")
-    from fuzzyctl.export import csv_text, csv_to_parquet, trajectory_columns, write_trajectory
+    from fuzzyctl.outputs.export import (
+        csv_text,
+        csv_to_parquet,
+        trajectory_columns,
+        write_trajectory,
+    )
 
     rng = np.random.default_rng(0)
     traj = _traj(CARTPOLE, qpos=True)
