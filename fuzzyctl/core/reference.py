@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -252,14 +253,21 @@ class Waypoints:
     def derivatives(self, t: float, order: int = 2) -> np.ndarray:
         """[y_m, y_m', ..., y_m^(order)] at time t."""
         out = np.empty(order + 1)
-        _reference_derivatives(self.reference_kernel(), float(t), out)
+        _reference_derivatives(_kernel_of(self), float(t), out)
         return out
 
     def __call__(self, t: float | np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
-        kernel = self.reference_kernel()
+        kernel = _kernel_of(self)
         flat = np.array([_value(kernel, float(v)) for v in t.ravel()])
         return flat.reshape(t.shape)
+
+
+@lru_cache(maxsize=256)
+def _kernel_of(reference: Waypoints) -> Reference:
+    """The kernel of a trajectory, built once (its polynomial coefficients, a spline for
+    "cubic"), for the calls that evaluate it point by point; read only."""
+    return reference.reference_kernel()
 
 
 def _speed(value: float, what: str) -> float:
