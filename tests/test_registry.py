@@ -131,7 +131,7 @@ def test_bad_registrations_are_refused_saying_why():
         register_law("not a name", lambda config: None)
     with pytest.raises(ConfigError, match="registered already"):
         register_law("afbc", lambda config: None)
-    with pytest.raises(ConfigError, match="registered: afbc, iafc, ideal"):
+    with pytest.raises(ConfigError, match="available: afbc, iafc, ideal"):
         law_entry("no_such_law")
     config = load_experiment("robots/dmc_cartpole")
     with pytest.raises(ConfigError, match="no ideal controller"):

@@ -57,7 +57,7 @@ def check_name(name: str, where: str = "") -> None:
     module, _, factory = name.rpartition(":")
     if not (module and factory.isidentifier()):
         raise ConfigError(
-            f"{prefix}unknown controller {name!r}; registered: {', '.join(law_names())}, or "
+            f"{prefix}unknown controller {name!r}; available: {', '.join(law_names())}, or "
             "a law of your own as 'package.module:factory' or 'path/to/file.py:factory'")
 
 

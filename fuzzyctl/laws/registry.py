@@ -63,6 +63,7 @@ class LawEntry:
 _LOCK = threading.RLock()
 _LAWS: dict[str, LawEntry] = {}
 _PLUGINS_LOADED = False
+_BUILTIN_NAMES: tuple[str, ...] = ()
 
 
 def register_law(name: str, build: Callable[..., Any], *, table: str | None = None,
@@ -126,10 +127,14 @@ def law_names() -> tuple[str, ...]:
 
 
 def builtin_names() -> tuple[str, ...]:
-    """The built-in laws' names."""
+    """The built-in laws' names (one tuple object: ``fuzzyctl.CONTROLLERS``)."""
+    global _BUILTIN_NAMES
     _builtins()
     with _LOCK:
-        return tuple(e.name for e in _LAWS.values() if e.builtin)
+        names = tuple(e.name for e in _LAWS.values() if e.builtin)
+        if names != _BUILTIN_NAMES:
+            _BUILTIN_NAMES = names
+        return _BUILTIN_NAMES
 
 
 def is_registered(name: object) -> bool:
@@ -146,7 +151,7 @@ def law_entry(name: str) -> LawEntry:
     with _LOCK:
         entry = _LAWS.get(name)
     if entry is None:
-        raise ConfigError(f"unknown controller {name!r}; registered: {', '.join(names)}, or "
+        raise ConfigError(f"unknown controller {name!r}; available: {', '.join(names)}, or "
                           "a law of your own as 'package.module:factory' or "
                           "'path/to/file.py:factory' (or registered with "
                           "fuzzyctl.register_law in a file the experiment lists in laws)")

@@ -10,6 +10,7 @@ step and the integrator are the model's). Keyword arguments only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -82,7 +83,7 @@ class Settings:
     control_bound: float = 1e8
     control_limit: float | None = None
     disturbances: tuple[Disturbance, ...] = ()
-    law_at: str = "steps"
+    law_at: Literal["steps", "stages"] = "steps"
 
     def __post_init__(self) -> None:
         for name in ("duration", "control_bound"):
