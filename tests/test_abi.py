@@ -156,7 +156,8 @@ def test_every_law_plant_and_joint_count_runs_in_one_compiled_loop(tmp_path):
 
     from fuzzyctl.config.spec import load_experiment
     from fuzzyctl.runner import rollout_mujoco
-    from fuzzyctl.sim import analytic, mujoco
+    from fuzzyctl.sim import analytic
+    from fuzzyctl.sim.mujoco import compiled
 
     for name, controller in (("ex1_pendulum", "afbc"), ("ex1_pendulum", "iafc"),
                              ("ex1_pendulum", "ideal"), ("ex2_tracking", "afbc"),
@@ -172,7 +173,7 @@ def test_every_law_plant_and_joint_count_runs_in_one_compiled_loop(tmp_path):
         rollout_mujoco(config, config.build_controller("afbc"), duration=0.02,
                        engine="compiled")
     assert _signatures(analytic._SIMULATE) == 1
-    assert _signatures(mujoco._COMPILED) == 1
+    assert _signatures(compiled._COMPILED) == 1
 
 
 USER_LAW = '''

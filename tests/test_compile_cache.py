@@ -6,11 +6,11 @@ from __future__ import annotations
 import shutil
 
 from fuzzyctl.core import cache
-from fuzzyctl.sim import mujoco as engines
+from fuzzyctl.sim.mujoco import compiled
 
 
 def test_compiled_loops_use_the_package_stamp():
-    locator = engines._COMPILED._cache._impl.locator
+    locator = compiled._COMPILED._cache._impl.locator
     assert isinstance(locator, (cache.InTreeLocator, cache.UserWideLocator,
                                 cache.UserProvidedLocator))
     assert locator.get_source_stamp()[1] == cache.sources_stamp()

@@ -135,6 +135,26 @@ def test_every_import_points_down():
     assert not problems, "upward imports:\n" + "\n".join(problems)
 
 
+#: fuzzyctl.sim.mujoco's modules, bottom to top: each imports only those before it.
+MUJOCO_MODULES = ("stages", "native", "physics", "plan", "callback_engine", "compiled", "run")
+
+
+def test_the_mujoco_simulator_s_modules_import_one_way():
+    folder = PACKAGE / "sim" / "mujoco"
+    on_disk = {p.stem for p in folder.glob("*.py")} - {"__init__"}
+    assert on_disk == set(MUJOCO_MODULES), "add the module to MUJOCO_MODULES"
+    known = {module_name(p) for p in PACKAGE.rglob("*.py")}
+    problems = []
+    for index, name in enumerate(MUJOCO_MODULES):
+        below = {f"fuzzyctl.sim.mujoco.{m}" for m in MUJOCO_MODULES[:index]}
+        module = f"fuzzyctl.sim.mujoco.{name}"
+        for imported, line in imported_modules((folder / f"{name}.py").read_text(), module,
+                                               False, known):
+            if imported.startswith("fuzzyctl.sim.mujoco") and imported not in below:
+                problems.append(f"{module} imports {imported} (line {line})")
+    assert not problems, "\n".join(problems)
+
+
 def test_every_layer_exists():
     known = {module_name(p) for p in PACKAGE.rglob("*.py")}
     for prefixes in LAYERS:

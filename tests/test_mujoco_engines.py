@@ -25,6 +25,7 @@ from fuzzyctl.plants.mujoco.callback import control_callback
 from fuzzyctl.plants.mujoco.models import load_model
 from fuzzyctl.runner import compiled_model, rollout_mujoco
 from fuzzyctl.sim import mujoco as engines
+from fuzzyctl.sim.mujoco import native
 
 DURATION = 2.0
 ARRAYS = ("t", "x", "y", "y_m", "u", "z", "adaptive", "qpos", "contacts", "limits",
@@ -226,7 +227,7 @@ def test_the_previous_callback_is_back_after_a_run():
 
 def test_the_staged_callback_ignores_data_it_does_not_own():
     cfg = load_experiment("ex1_pendulum")
-    callback = engines._ensure_native()["callback"].ctypes
+    callback = native._ensure_native()["callback"].ctypes
     for model in (load_model("cartpole"), compiled_model(cfg)):  # no userdata; no tag
         data = mujoco.MjData(model)
         data.ctrl[:] = 1.5

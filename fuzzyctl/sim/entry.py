@@ -1,6 +1,6 @@
 """A C entry point into a running compiled loop, for MuJoCo's ``mjcb_control``.
 
-The compiled engine's callback (:func:`fuzzyctl.sim.mujoco._staged_callback`) is one
+The compiled engine's callback (:func:`fuzzyctl.sim.mujoco.native._staged_callback`) is one
 ``cfunc`` for every run; with the law at RK4's stages it must run the law the loop was
 compiled for, on that loop's arrays. :func:`entry_point`, called inside the compiled loop,
 compiles ``fn(value, now)`` for the type of ``value`` (a NamedTuple of the loop's law, plan,
