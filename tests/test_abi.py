@@ -145,7 +145,12 @@ def test_a_command_is_read_where_it_is_written():
 
 
 def _signatures(dispatcher) -> int:
-    return len(dispatcher.signatures)
+    """Compiled signatures, less those of the law at RK4's stages (``law_at = "stages"``:
+    the loop's last argument, its stage work, not None; a variant another test compiles)."""
+    from numba import types
+
+    return sum(1 for sig in dispatcher.signatures
+               if not (len(sig) > 20 and not isinstance(sig[-1], types.NoneType)))
 
 
 def test_every_law_plant_and_joint_count_runs_in_one_compiled_loop(tmp_path):
