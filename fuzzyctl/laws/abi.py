@@ -113,6 +113,12 @@ _C_ENTRY = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_double, ctypes.c_void_p, c
                             ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64)
 
 
+@cache
+def _c_entry(address: int):
+    """The ctypes function at an entry's address (one per entry and process)."""
+    return _C_ENTRY(address)
+
+
 def call_from_python(law: LawCall, t: float, x: np.ndarray, adaptive: np.ndarray,
                      ref: np.ndarray, rate: np.ndarray, z: np.ndarray) -> float:
     """:func:`call_law` from Python (through ctypes, about a microsecond): a law's own
@@ -122,7 +128,7 @@ def call_from_python(law: LawCall, t: float, x: np.ndarray, adaptive: np.ndarray
         if out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"{name} must be a contiguous float64 array")
     x, adaptive, ref = (np.ascontiguousarray(v, dtype=float) for v in (x, adaptive, ref))
-    return _C_ENTRY(law.address)(
+    return _c_entry(law.address)(
         float(t), x.ctypes.data, x.shape[0], adaptive.ctypes.data, adaptive.shape[0],
         ref.ctypes.data, ref.shape[0], rate.ctypes.data, z.ctypes.data,
         law.params.ctypes.data, law.params.shape[0])

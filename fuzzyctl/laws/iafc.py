@@ -151,10 +151,8 @@ def _iafc_unavailable(config) -> str | None:
 
 
 def iafc_from_config(config) -> IndirectAdaptiveFuzzy:
-    """Wang's IAFC of an experiment (its ``[iafc]`` table)."""
-    reason = _iafc_unavailable(config)
-    if reason is not None:
-        raise ConfigError(reason)
+    """Wang's IAFC of an experiment (its ``[iafc]`` table); the registry checks
+    :func:`_iafc_unavailable` first."""
     fields = dataclasses.asdict(config.iafc)
     fields["memberships"] = config.iafc.memberships
     return IndirectAdaptiveFuzzy(**fields)

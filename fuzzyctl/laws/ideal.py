@@ -128,10 +128,8 @@ def _ideal_unavailable(config) -> str | None:
 
 
 def ideal_from_config(config) -> IdealBackstepping:
-    """Exact-model backstepping of an experiment (its analytic plant, ``[ideal]``)."""
-    reason = _ideal_unavailable(config)
-    if reason is not None:
-        raise ConfigError(reason)
+    """Exact-model backstepping of an experiment (its analytic plant, ``[ideal]``); the
+    registry checks :func:`_ideal_unavailable` first."""
     return IdealBackstepping(config.build_plant(), config.ideal.gains)
 
 

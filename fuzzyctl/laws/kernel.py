@@ -177,12 +177,12 @@ def python_call(law, t, x, adaptive, ref, rate, z) -> float:
     (:func:`fuzzyctl.laws.abi.call_from_python`), the code the loops run, compiled once.
     The law keeps its entry's parameters for this process (a copy of the law in another
     process makes its own); under NUMBA_DISABLE_JIT, :func:`evaluate` in Python."""
-    kernel = law.kernel()
     if numba.config.DISABLE_JIT:
+        kernel = law.kernel()
         return evaluate(kernel, t, x, adaptive, ref, rate, z, alpha_buffer(kernel))
     cached = getattr(law, "_python_call", None)
-    if cached is None or cached[0] != os.getpid():
-        cached = law._python_call = (os.getpid(), law_call(kernel))
+    if cached is None or cached[0] != os.getpid():  # the kernel packed once, not per call
+        cached = law._python_call = (os.getpid(), law_call(law.kernel()))
     return abi.call_from_python(cached[1], t, x, adaptive, ref, rate, z)
 
 
